@@ -1,0 +1,184 @@
+"""Implicit Lyapunov functions of the paper, written in log space.
+
+Every ILF here has the form ``Q(V, x) = x' D_w(l) P D_w(l) x - 1`` for a weight vector w and a
+scalar l that depends on V and on the branch:
+
+=========================  ============  ==========================  ===================
+family                     branch        weights w                   l(V)
+=========================  ============  ==========================  ===================
+finite_time (Q)            everywhere    q = 1 + (n - i) mu          1 / V
+hyperexponential (Q1)      V <= 1        q                           rho(V)
+hyperexponential (Q2)      V > 1         1 (all ones)                1 / V
+fixed-time outer (Qbar2)   V > 1         p = 1 + (i - 1) nu          1 / V
+=========================  ============  ==========================  ===================
+
+with ``rho(V) = ln((V + e - 1) / V)``. We carry ``s = ln l`` and ``ln V``, never V itself:
+under hyperexponential control V reaches 1e-(10^12) (MATH.md point 2).
+"""
+
+from __future__ import annotations
+
+import math
+from enum import StrEnum
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from hyperjax.plant import jnp_fixed_time_weights, jnp_weights
+
+LOG_E_MINUS_1 = math.log(math.e - 1.0)
+# exp() overflows past 709; derivatives of a dilation beyond this are reported as inf-free caps
+_EXP_CAP = 700.0
+
+
+class Family(StrEnum):
+    """Which controller / ILF family a computation refers to."""
+
+    LINEAR = "linear"
+    FINITE_TIME = "finite_time"
+    HYPEREXPONENTIAL = "hyperexponential"
+    HYPEREXPONENTIAL_FIXED_TIME = "hyperexponential_fixed_time"
+
+
+class Gains(NamedTuple):
+    """Dynamic (sweepable, differentiable) parameters of a design.
+
+    P: [n, n] Lyapunov matrix; K: [n] gain row; mu: [] homogeneity degree in (0, 1];
+    nu: [] Corollary 1's fixed-time weight increment (> 0, used only by that family);
+    gain_scale: [] scalar multiplying K (1 for the certified design).
+    """
+
+    P: jnp.ndarray
+    K: jnp.ndarray
+    mu: jnp.ndarray
+    nu: jnp.ndarray
+    gain_scale: jnp.ndarray
+
+
+def make_gains(P, K, mu, nu=1.0, gain_scale=1.0) -> Gains:
+    """Build Gains as float arrays (no validation; validate at the boundary with plant.check_*)."""
+    dtype = jnp.result_type(float)
+    return Gains(
+        P=jnp.asarray(P, dtype=dtype),
+        K=jnp.asarray(K, dtype=dtype).reshape(-1),
+        mu=jnp.asarray(mu, dtype=dtype),
+        nu=jnp.asarray(nu, dtype=dtype),
+        gain_scale=jnp.asarray(gain_scale, dtype=dtype),
+    )
+
+
+def fold_sum(terms: jnp.ndarray) -> jnp.ndarray:
+    """Sum the last axis left to right, element by element.
+
+    A fixed summation order makes a vmapped rollout equal its single rollout bit for bit (a
+    reduction op may be reordered when XLA vectorises it), and fuses into the loop body.
+    """
+    total = terms[..., 0]
+    for i in range(1, terms.shape[-1]):
+        total = total + terms[..., i]
+    return total
+
+
+def quadratic_form(z: jnp.ndarray, P: jnp.ndarray) -> jnp.ndarray:
+    """Return z' P z as a fused elementwise expression (no matmul: XLA fuses it in loops)."""
+    return fold_sum(fold_sum(P * z[:, None] * z[None, :]))
+
+
+@jax.custom_jvp
+def dilate(x: jnp.ndarray, s: jnp.ndarray, w: jnp.ndarray) -> jnp.ndarray:
+    """Return z = D_w(e^s) x, i.e. z_i = x_i l^{w_i}, without overflow for tiny x and huge l.
+
+    Args:
+        x: [n] state.
+        s: [] ln l.
+        w: [n] weights.
+    Returns:
+        [n] dilated state; x_i = 0 gives z_i = 0 for any finite s.
+    """
+    log_abs = jnp.log(jnp.where(x == 0.0, 1.0, jnp.abs(x)))
+    return jnp.where(x == 0.0, 0.0, jnp.sign(x) * jnp.exp(log_abs + w * s))
+
+
+@dilate.defjvp
+def _dilate_jvp(primals, tangents):
+    x, s, w = primals
+    dx, ds, dw = tangents
+    z = dilate(x, s, w)
+    scale = jnp.exp(jnp.minimum(w * s, _EXP_CAP))
+    return z, scale * dx + z * (w * ds + s * dw)
+
+
+def log_rho(log_v: jnp.ndarray) -> jnp.ndarray:
+    """Return ln rho(V), rho(V) = ln(1 + (e - 1)/V), from ln V (stable for ln V -> -inf)."""
+    return jnp.log(jax.nn.softplus(LOG_E_MINUS_1 - log_v))
+
+
+def log_expm1(l: jnp.ndarray) -> jnp.ndarray:
+    """Return ln(e^l - 1) for l > 0 without overflow (large l) or cancellation (small l)."""
+    big = l > 30.0
+    l_small = jnp.where(big, 1.0, l)
+    return jnp.where(
+        big, l + jnp.log1p(-jnp.exp(-jnp.where(big, l, 30.0))), jnp.log(jnp.expm1(l_small))
+    )
+
+
+def log_v_of_rho(log_l: jnp.ndarray) -> jnp.ndarray:
+    """Inverse of log_rho: ln V = ln(e - 1) - ln(e^l - 1) for l = e^{log_l}."""
+    return LOG_E_MINUS_1 - log_expm1(jnp.exp(log_l))
+
+
+def branch_weights(family: Family, outer: jnp.ndarray, gains: Gains) -> jnp.ndarray:
+    """Return the ILF weights [n] of the active branch (outer: the V > 1 branch)."""
+    n = gains.K.shape[0]
+    q = jnp_weights(n, gains.mu)
+    if family == Family.HYPEREXPONENTIAL:
+        return jnp.where(outer, jnp.ones_like(q), q)
+    if family == Family.HYPEREXPONENTIAL_FIXED_TIME:
+        return jnp.where(outer, jnp_fixed_time_weights(n, gains.nu), q)
+    return q
+
+
+def log_l_of_log_v(family: Family, log_v: jnp.ndarray, outer: jnp.ndarray) -> jnp.ndarray:
+    """Return s = ln l(V) of the ILF branch selected by ``outer``."""
+    if family in (Family.HYPEREXPONENTIAL, Family.HYPEREXPONENTIAL_FIXED_TIME):
+        return jnp.where(outer, -log_v, log_rho(jnp.where(outer, 0.0, log_v)))
+    return -log_v
+
+
+def log_v_of_log_l(family: Family, log_l: jnp.ndarray, outer: jnp.ndarray) -> jnp.ndarray:
+    """Return ln V from s = ln l on the branch selected by ``outer`` (inverse of log_l_of_log_v)."""
+    if family in (Family.HYPEREXPONENTIAL, Family.HYPEREXPONENTIAL_FIXED_TIME):
+        return jnp.where(outer, -log_l, log_v_of_rho(jnp.where(outer, 0.0, log_l)))
+    return -log_l
+
+
+def ilf_value(family: Family, log_v: jnp.ndarray, x: jnp.ndarray, gains: Gains) -> jnp.ndarray:
+    """Return Q(V, x) = x' D_w(l(V)) P D_w(l(V)) x - 1 of the family's combined ILF.
+
+    For the hyperexponential families the branch is V <= 1 (Q1) or V > 1 (Q2 or Qbar2), which
+    is continuous across V = 1 because rho(1) = 1 (condition C5 of Theorem 4).
+
+    Args:
+        family: ILF family (linear has none; it is treated as finite_time).
+        log_v: [] ln V.
+        x: [n] state.
+        gains: design parameters.
+    Returns:
+        [] Q, negative when V is larger than the root, positive when smaller.
+
+    Example:
+        >>> g = make_gains(PAPER_P, PAPER_K, 0.5)           # doctest: +SKIP
+        >>> ilf_value(Family.HYPEREXPONENTIAL, 0.0, x, g)   # = x'Px - 1   # doctest: +SKIP
+    """
+    outer = log_v > 0.0
+    s = log_l_of_log_v(family, log_v, outer)
+    z = dilate(x, s, branch_weights(family, outer, gains))
+    return quadratic_form(z, gains.P) - 1.0
+
+
+def outer_region(family: Family, x: jnp.ndarray, gains: Gains) -> jnp.ndarray:
+    """Return True where x' P x >= 1 for the two-branch families, False otherwise."""
+    if family in (Family.HYPEREXPONENTIAL, Family.HYPEREXPONENTIAL_FIXED_TIME):
+        return quadratic_form(x, gains.P) >= 1.0
+    return jnp.zeros((), dtype=bool)

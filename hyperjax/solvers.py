@@ -1,0 +1,287 @@
+"""Solvers for the implicit Lyapunov function V(x): exact (log-space bisection) and Remark 1's.
+
+Both share one interface so a rollout switches between them by configuration:
+
+    state = solver.init(dtype)                      # SolverState(a, b)
+    state, log_v, outer = solver.update(state, family, y, gains, v_min)
+
+``exact`` solves ``x' D_w(l) P D_w(l) x = 1`` for ``s = ln l`` by a fixed number of branch-free
+bisection steps inside the (normus) bracket, polished by one Newton step, and is differentiated
+by the implicit function theorem. ``paper`` is Remark 1's recurrent bisection exactly as printed:
+a state machine in V-space whose bracket (a, b) persists between control updates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from hyperjax.errors import InvalidParameterError
+from hyperjax.ilf import (
+    Family,
+    Gains,
+    branch_weights,
+    dilate,
+    fold_sum,
+    log_l_of_log_v,
+    log_v_of_log_l,
+    outer_region,
+    quadratic_form,
+)
+
+# Bisection steps of the exact solver: the (normus) bracket in s is at most ~ln(cond P) wide
+# for moderate |x| and a few hundred wide at |x| ~ 1e-300; 2^-64 of that is below ulp(s).
+DEFAULT_EXACT_ITERATIONS = 64
+# Relative margin on the (normus) bracket so that rounding never excludes the root.
+_BRACKET_MARGIN = 1e-6
+
+
+class SolverState(NamedTuple):
+    """Persistent V-solver state (Remark 1's bracket in V-space; unused by the exact solver).
+
+    a: [] lower end of the bracket, floored at Vmin; b: [] upper end, the reported V.
+    """
+
+    a: jnp.ndarray
+    b: jnp.ndarray
+
+
+def _bracket(x: jnp.ndarray, P: jnp.ndarray, w: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Return (s_lo, s_hi) enclosing the root of x' D_w(e^s) P D_w(e^s) x = 1 (from normus)."""
+    eig = jax.lax.stop_gradient(jnp.linalg.eigvalsh(P))
+    # ln |x|^2 by scaling with max|x_i|: x_i^2 underflows already at |x| ~ 1e-160
+    x_max = jnp.max(jnp.abs(x))
+    log_x2 = 2.0 * jnp.log(x_max) + jnp.log(fold_sum((x / x_max) ** 2))
+    c_max = -(jnp.log(eig[-1]) + log_x2)  # from lambda_max |x|^2 max_i l^(2 w_i) >= 1
+    c_min = -(jnp.log(eig[0]) + log_x2)  # from lambda_min |x|^2 min_i l^(2 w_i) <= 1
+    w_lo, w_hi = jnp.min(w), jnp.max(w)
+    s_lo = jnp.where(c_max >= 0.0, c_max / (2.0 * w_hi), c_max / (2.0 * w_lo))
+    s_hi = jnp.where(c_min >= 0.0, c_min / (2.0 * w_lo), c_min / (2.0 * w_hi))
+    pad = _BRACKET_MARGIN * (1.0 + jnp.abs(s_lo) + jnp.abs(s_hi))
+    # snap outward to a 1/16 grid: the last-bit noise of log() (which differs between fused
+    # and unfused XLA kernels) then never changes the bisection sequence, so a vmapped solve
+    # equals the single solve bit for bit
+    return jnp.floor(16.0 * (s_lo - pad)) / 16.0, jnp.ceil(16.0 * (s_hi + pad)) / 16.0
+
+
+def _residual(s, x, P, w):
+    z = dilate(x, s, w)
+    return quadratic_form(z, P) - 1.0
+
+
+def _log_form(s, x, P, w):
+    """Return (ln F, d ln F / ds) of F(s) = x' D_w(e^s) P D_w(e^s) x, overflow-free.
+
+    z is scaled by its largest entry before the form is taken: far from the root z_i l^w_i
+    overflows, and terms of both signs would give inf - inf.
+    """
+    log_abs = jnp.log(jnp.where(x == 0.0, 1.0, jnp.abs(x)))
+    expo = jnp.where(x == 0.0, -jnp.inf, log_abs + w * s)
+    top = jnp.max(expo)
+    z_hat = jnp.where(x == 0.0, 0.0, jnp.sign(x) * jnp.exp(expo - top))
+    terms = P * z_hat[:, None] * z_hat[None, :]
+    form = fold_sum(fold_sum(terms))
+    slope = fold_sum(fold_sum(terms * (w[:, None] + w[None, :]))) / form
+    return 2.0 * top + jnp.log(form), slope
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(3,))
+def log_dilation_root(
+    x: jnp.ndarray, P: jnp.ndarray, w: jnp.ndarray, iterations: int
+) -> jnp.ndarray:
+    """Return s = ln l solving x' D_w(l) P D_w(l) x = 1; 0 for x = 0 (callers mask that case).
+
+    Fixed-count, branch-free bisection (vmap friendly) inside the (normus) bracket, then one
+    Newton step in s. The derivative is the implicit-function one, exact at the root.
+
+    Args:
+        x: [n] state.
+        P: [n, n] symmetric positive definite.
+        w: [n] positive weights.
+        iterations: static bisection count.
+    Returns:
+        [] s.
+
+    Example:
+        >>> s = log_dilation_root(jnp.array([1e-6, 0.0, 0.0]), P, q, 64)   # doctest: +SKIP
+    """
+    is_zero = jnp.all(x == 0.0)
+    x_safe = jnp.where(is_zero, jnp.ones_like(x), x)
+    lo, hi = _bracket(x_safe, P, w)
+
+    def step(_, bracket):
+        lo, hi = bracket
+        mid = 0.5 * (lo + hi)
+        below = _log_form(mid, x_safe, P, w)[0] < 0.0
+        return jnp.where(below, mid, lo), jnp.where(below, hi, mid)
+
+    lo, hi = jax.lax.fori_loop(0, iterations, step, (lo, hi))
+    s = 0.5 * (lo + hi)
+    # one Newton step on ln F(s) = 0, kept only if it stays inside the final bracket
+    log_f, slope = _log_form(s, x_safe, P, w)
+    newton = s - log_f / slope
+    s = jnp.where((newton >= lo) & (newton <= hi), newton, s)
+    return jnp.where(is_zero, 0.0, s)
+
+
+@log_dilation_root.defjvp
+def _log_dilation_root_jvp(iterations, primals, tangents):
+    x, P, w = primals
+    dx, dP, dw = tangents
+    s = log_dilation_root(x, P, w, iterations)
+    # implicit function theorem on F(s; x, P, w) = 1: ds = -dF / (dF/ds)
+    F_s, dF = jax.jvp(lambda xx, PP, ww: _residual(s, xx, PP, ww), (x, P, w), (dx, dP, dw))
+    del F_s
+    z = dilate(x, s, w)
+    dF_ds = fold_sum(fold_sum(P * z[:, None] * z[None, :] * (w[:, None] + w[None, :])))
+    is_zero = jnp.all(x == 0.0)
+    ds = jnp.where(is_zero, 0.0, -dF / jnp.where(is_zero, 1.0, dF_ds))
+    return s, ds
+
+
+@dataclass(frozen=True)
+class ExactSolver:
+    """Exact V: bisection for s = ln l to the last few ulp of s, every update.
+
+    iterations: static bisection count (64 resolves s to its last bits over any float64 state).
+    """
+
+    iterations: int = DEFAULT_EXACT_ITERATIONS
+    name: str = "exact"
+    differentiable: bool = True
+
+    def __post_init__(self):
+        if not isinstance(self.iterations, int) or self.iterations < 1:
+            raise InvalidParameterError(
+                f"exact solver iterations must be an integer >= 1, got {self.iterations!r}"
+            )
+
+    def init(self, dtype=None) -> SolverState:
+        """Return a SolverState(a=1, b=1) (carried for interface parity, not used)."""
+        one = jnp.ones((), dtype=dtype or jnp.result_type(float))
+        return SolverState(one, one)
+
+    def update(self, state: SolverState, family: Family, y: jnp.ndarray, gains: Gains, v_min):
+        """Return (state, ln V [], outer []) for measurement y [n]; ln V = -inf at y = 0."""
+        del v_min
+        if family == Family.LINEAR:
+            log_v = 0.5 * jnp.log(quadratic_form(y, gains.P))
+            return state, log_v, jnp.zeros((), dtype=bool)
+        outer = outer_region(family, y, gains)
+        w = branch_weights(family, outer, gains)
+        s = log_dilation_root(y, gains.P, w, self.iterations)
+        log_v = log_v_of_log_l(family, s, outer)
+        log_v = jnp.where(jnp.all(y == 0.0), -jnp.inf, log_v)
+        v = jnp.exp(jnp.minimum(log_v, 700.0))
+        return SolverState(v, v), log_v, outer
+
+
+@dataclass(frozen=True)
+class PaperSolver:
+    """Remark 1's recurrent bisection in V-space, as printed; a state machine, not a root finder.
+
+    One update applies ``steps_per_update`` STEPs to the bracket (a, b) carried from the last
+    update and reports V_i = b. ``a`` is floored at ``v_min`` (dynamic, per trajectory). The
+    ILF evaluated is the family's combined one (Q1 for V <= 1, Q2 or Qbar2 for V > 1; finite
+    time uses Q with l = 1/V), so a V-space floor caps the HE gain at l ~ ln(1/Vmin) and the
+    FT gain at 1/Vmin (MATH.md point 3).
+    """
+
+    steps_per_update: int = 1
+    name: str = "paper"
+    differentiable: bool = False
+
+    def __post_init__(self):
+        if not isinstance(self.steps_per_update, int) or self.steps_per_update < 1:
+            raise InvalidParameterError(
+                "paper solver steps_per_update must be an integer >= 1, "
+                f"got {self.steps_per_update!r}"
+            )
+
+    def init(self, dtype=None) -> SolverState:
+        """Return Remark 1's INITIALIZATION: b = V_0 = 1 (a is set to Vmin on the first STEP)."""
+        one = jnp.ones((), dtype=dtype or jnp.result_type(float))
+        return SolverState(jnp.zeros_like(one), one)
+
+    def step(self, state: SolverState, family: Family, y: jnp.ndarray, gains: Gains, v_min):
+        """Apply one STEP of Remark 1 to the bracket for the measurement y [n]."""
+        a = jnp.maximum(state.a, v_min)
+        b = state.b
+        y = jax.lax.stop_gradient(y)
+        gains = jax.tree_util.tree_map(jax.lax.stop_gradient, gains)
+
+        def q(v):
+            # sign of Q(V, y) = F - 1 as the sign of ln F (overflow-free far from the root)
+            log_v = jnp.log(v)
+            outer = log_v > 0.0
+            s = log_l_of_log_v(family, log_v, outer)
+            return _log_form(s, y, gains.P, branch_weights(family, outer, gains))[0]
+
+        grow = q(b) > 0.0  # x' D(rho(b)) P D(rho(b)) x > 1: V is above b
+        shrink = ~grow & (q(a) < 0.0)  # x' D(rho(a)) P D(rho(a)) x < 1: V is below a
+        c = 0.5 * (a + b)
+        c_high = q(c) < 0.0
+        new_a = jnp.where(
+            grow,
+            b,
+            jnp.where(
+                shrink, jnp.maximum(0.5 * a, v_min), jnp.where(c_high, a, jnp.maximum(v_min, c))
+            ),
+        )
+        new_b = jnp.where(grow, 2.0 * b, jnp.where(shrink, a, jnp.where(c_high, c, b)))
+        return SolverState(new_a, new_b)
+
+    def update(self, state: SolverState, family: Family, y: jnp.ndarray, gains: Gains, v_min):
+        """Return (state, ln V_i = ln b, outer) after ``steps_per_update`` STEPs on y [n]."""
+        if family == Family.LINEAR:
+            log_v = 0.5 * jnp.log(quadratic_form(y, gains.P))
+            return state, log_v, jnp.zeros((), dtype=bool)
+        state = jax.lax.fori_loop(
+            0, self.steps_per_update, lambda _, st: self.step(st, family, y, gains, v_min), state
+        )
+        log_v = jnp.where(jnp.all(y == 0.0), -jnp.inf, jnp.log(state.b))
+        return state, log_v, outer_region(family, y, gains)
+
+
+VSolver = ExactSolver | PaperSolver
+
+
+def make_solver(
+    kind: str, *, iterations: int = DEFAULT_EXACT_ITERATIONS, steps_per_update: int = 1
+) -> VSolver:
+    """Return the V solver named ``kind`` ('exact' or 'paper')."""
+    if kind == "exact":
+        return ExactSolver(iterations=iterations)
+    if kind == "paper":
+        return PaperSolver(steps_per_update=steps_per_update)
+    raise InvalidParameterError(f"V solver must be 'exact' or 'paper', got {kind!r}")
+
+
+def exact_log_v(
+    family: Family, x: jnp.ndarray, gains: Gains, iterations: int = DEFAULT_EXACT_ITERATIONS
+):
+    """Return ln V(x) [] of the family's ILF by the exact solver (-inf at x = 0).
+
+    Example:
+        >>> exact_log_v(Family.FINITE_TIME, jnp.array([1.0, 0.0, 0.0]), gains)  # doctest: +SKIP
+    """
+    solver = ExactSolver(iterations=iterations)
+    _, log_v, _ = solver.update(solver.init(x.dtype), family, x, gains, 0.0)
+    return log_v
+
+
+__all__ = [
+    "DEFAULT_EXACT_ITERATIONS",
+    "ExactSolver",
+    "PaperSolver",
+    "SolverState",
+    "VSolver",
+    "exact_log_v",
+    "log_dilation_root",
+    "log_l_of_log_v",
+    "make_solver",
+]

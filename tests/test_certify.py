@@ -1,0 +1,147 @@
+"""Tests of the independent (P, K) certificate and of the paper's preset gains."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from hyperjax.certify import Certificate, certify
+from hyperjax.errors import CertificateError, InvalidParameterError
+from hyperjax.plant import closed_loop_matrix, fixed_time_weights, weight_matrix
+from hyperjax.presets import PAPER_K, PAPER_P, Design, paper_design
+
+
+def _lie(P: np.ndarray, K: np.ndarray) -> np.ndarray:
+    A_cl = closed_loop_matrix(K)
+    return P @ A_cl + A_cl.T @ P
+
+
+@pytest.mark.parametrize("mu", [0.5, 0.2])
+def test_paper_gains_certified(mu: float) -> None:
+    cert = certify(PAPER_P, PAPER_K, mu)
+    print(
+        f"mu={mu}: P_min_eig={cert.P_min_eig:.6g} HP_min_eig={cert.HP_min_eig:.6g} "
+        f"finite_time_rate={cert.finite_time_rate:.6g} "
+        f"hyperexponential_rate={cert.hyperexponential_rate:.6g}"
+    )
+    assert cert.valid
+    assert cert.finite_time_rate > 0 and cert.hyperexponential_rate > 0
+    assert cert.fixed_time_min_eig is None
+    assert cert.require() is cert
+    # Values measured once; the FT rate does not depend on mu, the HE rate does.
+    assert cert.finite_time_rate == pytest.approx(1.27622, rel=1e-4)
+    expected_he = {0.5: 0.306315, 0.2: 0.446223}[mu]
+    assert cert.hyperexponential_rate == pytest.approx(expected_he, rel=1e-4)
+
+
+def test_paper_design_preset() -> None:
+    d = paper_design(0.2)
+    assert isinstance(d, Design)
+    assert d.rate_kind == "preset" and d.nu is None
+    assert d.certificate.valid and d.rate == d.certificate.finite_time_rate
+    assert d.P.shape == (3, 3) and d.K.shape == (3,)
+    with pytest.raises(ValueError):
+        PAPER_P[0, 0] = 1.0  # the preset is read-only
+
+
+def test_destabilising_gain_is_invalid() -> None:
+    cert = certify(PAPER_P, -PAPER_K, 0.5)
+    assert not cert.valid
+    assert cert.finite_time_rate < 0 and cert.hyperexponential_rate < 0
+    with pytest.raises(CertificateError, match=r"P A_cl \+ A_cl' P \+ a P <= 0.*largest a = -"):
+        cert.require()
+    with pytest.raises(CertificateError, match="gamma"):
+        cert.require("hyperexponential")
+
+
+def test_non_positive_P_reports_nan_rate() -> None:
+    P = np.diag([1.0, -1.0, 1.0])
+    cert = certify(P, PAPER_K, 0.5)
+    assert np.isnan(cert.finite_time_rate) and np.isnan(cert.hyperexponential_rate)
+    with pytest.raises(CertificateError, match=r"P > 0 fails"):
+        cert.require()
+
+
+@pytest.mark.parametrize("mu", [0.5, 0.2])
+def test_rates_are_tight(mu: float) -> None:
+    cert = certify(PAPER_P, PAPER_K, mu)
+    L = _lie(PAPER_P, PAPER_K)
+    scale = np.linalg.norm(L, 2) + np.linalg.norm(PAPER_P, 2)
+    a = cert.finite_time_rate
+    assert abs(np.linalg.eigvalsh(L + a * PAPER_P)[-1]) < 1e-9 * scale
+    assert np.linalg.eigvalsh(L + a * (1 + 1e-6) * PAPER_P)[-1] > 0
+    H = weight_matrix(3, mu)
+    N = H @ PAPER_P + PAPER_P @ H
+    g = cert.hyperexponential_rate
+    assert abs(np.linalg.eigvalsh(L + g * N)[-1]) < 1e-9 * (scale + np.linalg.norm(N, 2))
+    assert np.linalg.eigvalsh(L + g * (1 + 1e-6) * N)[-1] > 0
+
+
+def test_rates_match_scipy_generalized_eigenvalues() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        M = rng.normal(size=(4, 4))
+        P = M @ M.T + 0.5 * np.eye(4)
+        K = rng.normal(size=4)
+        mu = float(rng.uniform(0.1, 1.0))
+        cert = certify(P, K, mu, nu=0.3)
+        S = -_lie(P, K)
+        assert cert.finite_time_rate == pytest.approx(
+            scipy.linalg.eigh(S, P, eigvals_only=True)[0], rel=1e-9, abs=1e-12
+        )
+        H = weight_matrix(4, mu)
+        N = H @ P + P @ H
+        if cert.HP_min_eig > 0:
+            assert cert.hyperexponential_rate == pytest.approx(
+                scipy.linalg.eigh(S, N, eigvals_only=True)[0], rel=1e-9, abs=1e-12
+            )
+        else:
+            assert np.isnan(cert.hyperexponential_rate)
+        Hbar = np.diag(fixed_time_weights(4, 0.3))
+        assert cert.fixed_time_min_eig == pytest.approx(
+            np.linalg.eigvalsh(Hbar @ P + P @ Hbar)[0], rel=1e-12
+        )
+        assert cert.HP_min_eig == pytest.approx(np.linalg.eigvalsh(N)[0], rel=1e-12)
+
+
+def test_fixed_time_requirement() -> None:
+    cert = certify(PAPER_P, PAPER_K, 0.5, nu=0.5)
+    assert cert.fixed_time_min_eig is not None
+    assert cert.valid == (cert.fixed_time_min_eig > 0)
+    with pytest.raises(CertificateError, match="nu=None"):
+        certify(PAPER_P, PAPER_K, 0.5).require("fixed_time")
+
+
+def test_accepts_row_gain_and_tiny_asymmetry() -> None:
+    P = PAPER_P.copy()
+    P[0, 1] += 1e-12
+    cert = certify(P, PAPER_K.reshape(1, 3), 0.5)
+    assert isinstance(cert, Certificate) and cert.valid
+
+
+@pytest.mark.parametrize(
+    ("P", "K", "mu", "nu", "match"),
+    [
+        (np.eye(3)[:2], PAPER_K, 0.5, None, r"square \[n, n\]"),
+        (np.ones((1, 1)), [1.0], 0.5, None, "n >= 2"),
+        (PAPER_P + np.triu(np.ones((3, 3)), 1) * 1e-3, PAPER_K, 0.5, None, "symmetric"),
+        (PAPER_P, PAPER_K[:2], 0.5, None, r"shape \[3\] or \[1, 3\]"),
+        (PAPER_P, np.ones((3, 1)), 0.5, None, r"shape \[3\] or \[1, 3\]"),
+        (np.full((3, 3), np.nan), PAPER_K, 0.5, None, "finite"),
+        (PAPER_P, [np.inf, 0.0, 0.0], 0.5, None, "finite"),
+        (PAPER_P, PAPER_K, 1.5, None, r"\(0, 1\]"),
+        (PAPER_P, PAPER_K, 0.0, None, r"\(0, 1\]"),
+        (PAPER_P, PAPER_K, 0.5, -1.0, "nu"),
+    ],
+)
+def test_input_errors(P, K, mu, nu, match) -> None:
+    with pytest.raises(InvalidParameterError, match=match):
+        certify(P, K, mu, nu=nu)
+
+
+def test_bad_tol_and_requirement_names() -> None:
+    with pytest.raises(InvalidParameterError, match="tol"):
+        certify(PAPER_P, PAPER_K, 0.5, tol=-1.0)
+    with pytest.raises(InvalidParameterError, match="allowed"):
+        certify(PAPER_P, PAPER_K, 0.5).require("exponential")

@@ -1,0 +1,193 @@
+"""Exact and paper V solvers: accuracy against a 50-digit reference, derivatives, Remark 1."""
+
+import jax
+import jax.numpy as jnp
+import mpmath as mp
+import numpy as np
+import pytest
+
+from hyperjax.ilf import Family, ilf_value, make_gains, quadratic_form
+from hyperjax.plant import weights
+from hyperjax.presets import PAPER_K, PAPER_P
+from hyperjax.solvers import ExactSolver, PaperSolver, exact_log_v, log_dilation_root, make_solver
+
+EPS = np.finfo(np.float64).eps
+
+
+def mp_root(x, P, w):
+    """50-digit bisection for s = ln l with x' D_w(e^s) P D_w(e^s) x = 1 (slow reference)."""
+    mp.mp.dps = 50
+    xs = [mp.mpf(float(v)) for v in x]
+
+    def F(s):
+        z = [xs[i] * mp.e ** (s * mp.mpf(float(w[i]))) for i in range(len(xs))]
+        return (
+            sum(
+                mp.mpf(float(P[i, j])) * z[i] * z[j] for i in range(len(xs)) for j in range(len(xs))
+            )
+            - 1
+        )
+
+    lo, hi = mp.mpf(-2000), mp.mpf(2000)
+    for _ in range(200):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if F(mid) < 0 else (lo, mid)
+    return lo
+
+
+@pytest.mark.parametrize("scale", [1e-300, 1e-100, 1e-12, 1e-3, 1.0, 1e3, 1e100])
+@pytest.mark.parametrize("mu", [0.2, 0.5, 1.0])
+def test_exact_root_matches_50_digit_reference(scale, mu, rng):
+    w = weights(3, mu)
+    root = jax.jit(lambda x: log_dilation_root(x, jnp.asarray(PAPER_P), jnp.asarray(w), 64))
+    for _ in range(3):
+        x = rng.normal(size=3) * scale
+        s = float(root(jnp.asarray(x)))
+        ref = mp_root(x, PAPER_P, w)
+        # relative error of l = e^s is |ds|: a few ulp of s (s itself is stored in float64)
+        assert abs(float(mp.mpf(s) - ref)) <= 4 * EPS * max(1.0, abs(s)), (x, s, ref)
+
+
+def test_exact_root_n4_random_spd(rng):
+    n = 4
+    M = rng.normal(size=(n, n))
+    P = M @ M.T + n * np.eye(n)
+    w = weights(n, 0.3)
+    for scale in (1e-8, 1.0, 1e8):
+        x = rng.normal(size=n) * scale
+        s = float(log_dilation_root(jnp.asarray(x), jnp.asarray(P), jnp.asarray(w), 64))
+        assert abs(float(mp.mpf(s) - mp_root(x, P, w))) <= 4 * EPS * max(1.0, abs(s))
+
+
+def test_zero_state_gives_minus_inf_and_no_nan(paper_gains):
+    g = paper_gains(0.5)
+    for fam in Family:
+        log_v = exact_log_v(fam, jnp.zeros(3), g)
+        assert np.isneginf(log_v) or fam == Family.LINEAR
+    grad = jax.grad(lambda x: log_dilation_root(x, g.P, jnp.asarray(weights(3, 0.5)), 64))(
+        jnp.zeros(3)
+    )
+    assert np.all(np.isfinite(grad))
+
+
+def _central(f, x, h):
+    x = np.asarray(x, dtype=float)
+    out = np.zeros_like(x)
+    for idx in np.ndindex(x.shape):
+        e = np.zeros_like(x)
+        e[idx] = h
+        out[idx] = (f(x + e) - f(x - e)) / (2 * h)
+    return out
+
+
+@pytest.mark.parametrize(
+    "fam", [Family.FINITE_TIME, Family.HYPEREXPONENTIAL, Family.HYPEREXPONENTIAL_FIXED_TIME]
+)
+def test_log_v_derivatives_match_central_differences(fam, rng):
+    x0 = (
+        np.array([0.3, -0.2, 0.1])
+        if fam != Family.HYPEREXPONENTIAL_FIXED_TIME
+        else np.array([1.2, -0.4, 0.3])
+    )
+
+    def lv(x, P, mu, nu):
+        return exact_log_v(fam, x, make_gains(P, PAPER_K, mu, nu))
+
+    grads = jax.grad(lv, argnums=(0, 1, 2, 3))(jnp.asarray(x0), jnp.asarray(PAPER_P), 0.4, 0.5)
+    fd_x = _central(lambda x: float(lv(jnp.asarray(x), PAPER_P, 0.4, 0.5)), x0, 1e-6)
+    np.testing.assert_allclose(grads[0], fd_x, rtol=1e-6, atol=1e-9)
+    # P perturbed symmetrically: compare directional derivatives
+    E = rng.normal(size=(3, 3))
+    E = E + E.T
+    fd_P = (
+        float(lv(x0, PAPER_P + 1e-6 * E, 0.4, 0.5)) - float(lv(x0, PAPER_P - 1e-6 * E, 0.4, 0.5))
+    ) / 2e-6
+    np.testing.assert_allclose(np.sum(np.asarray(grads[1]) * E), fd_P, rtol=1e-6)
+    fd_mu = (
+        float(lv(x0, PAPER_P, 0.4 + 1e-6, 0.5)) - float(lv(x0, PAPER_P, 0.4 - 1e-6, 0.5))
+    ) / 2e-6
+    np.testing.assert_allclose(grads[2], fd_mu, rtol=1e-6, atol=1e-10)
+    fd_nu = (
+        float(lv(x0, PAPER_P, 0.4, 0.5 + 1e-6)) - float(lv(x0, PAPER_P, 0.4, 0.5 - 1e-6))
+    ) / 2e-6
+    np.testing.assert_allclose(grads[3], fd_nu, rtol=1e-6, atol=1e-10)
+
+
+def test_root_solves_ilf(paper_gains, rng):
+    g = paper_gains(0.2)
+    for fam in (Family.FINITE_TIME, Family.HYPEREXPONENTIAL, Family.HYPEREXPONENTIAL_FIXED_TIME):
+        for scale in (1e-6, 0.3, 5.0):
+            x = jnp.asarray(rng.normal(size=3) * scale)
+            log_v = exact_log_v(fam, x, g)
+            assert abs(float(ilf_value(fam, log_v, x, g))) < 1e-12
+
+
+@pytest.mark.parametrize("fam", [Family.HYPEREXPONENTIAL, Family.HYPEREXPONENTIAL_FIXED_TIME])
+def test_log_v_continuous_across_unit_ellipsoid(fam, paper_gains, rng):
+    g = paper_gains(0.5)
+    for _ in range(5):
+        d = rng.normal(size=3)
+        d /= np.sqrt(float(quadratic_form(jnp.asarray(d), g.P)))  # on x'Px = 1
+        inside = exact_log_v(fam, jnp.asarray(d * (1 - 1e-9)), g)
+        outside = exact_log_v(fam, jnp.asarray(d * (1 + 1e-9)), g)
+        assert float(inside) < 0.0 <= float(outside)
+        assert abs(float(inside)) < 1e-8 and abs(float(outside)) < 1e-8
+
+
+@pytest.mark.parametrize(
+    "fam", [Family.FINITE_TIME, Family.HYPEREXPONENTIAL, Family.HYPEREXPONENTIAL_FIXED_TIME]
+)
+def test_paper_solver_converges_to_exact_v(fam, paper_gains):
+    g = paper_gains(0.5)
+    solver = PaperSolver(steps_per_update=1)
+    for x in ([0.3, -0.1, 0.05], [1e-4, 0.0, 0.0], [2.0, 1.0, -1.0]):
+        x = jnp.asarray(x)
+        state = solver.init()
+        step = jax.jit(lambda st, x=x: solver.step(st, fam, x, g, 1e-300))
+        for _ in range(200):
+            state = step(state)
+        exact = float(exact_log_v(fam, x, g))
+        assert abs(float(jnp.log(state.b)) - exact) < 1e-12
+        # the bracket (a, b) collapses onto the root
+        assert float(state.a) <= float(state.b)
+        assert abs(float(jnp.log(state.a)) - exact) < 1e-12
+
+
+def test_paper_solver_follows_remark_1_as_printed(paper_gains):
+    """Hand-traced STEPs: grow from b = 1, then bisect; floor Vmin on a."""
+    g = paper_gains(0.5)
+    fam = Family.HYPEREXPONENTIAL
+    x = jnp.asarray([2.0, 0.0, 0.0])  # x'Px = 13.2: V > 1, so b doubles first
+    solver = PaperSolver()
+    st = solver.init()
+    st = solver.step(st, fam, x, g, 1e-3)
+    assert (float(st.a), float(st.b)) == (1.0, 2.0)
+    st = solver.step(st, fam, x, g, 1e-3)
+    assert (float(st.a), float(st.b)) == (2.0, 4.0)
+    # V(x) = sqrt(13.2476) = 3.64 lies in (2, 4): bisection c = 3 -> a = 3
+    st = solver.step(st, fam, x, g, 1e-3)
+    assert (float(st.a), float(st.b)) == (3.0, 4.0)
+    # a small state drives b down by halving a, never below Vmin
+    tiny = jnp.asarray([1e-9, 0.0, 0.0])
+    for _ in range(60):
+        st = solver.step(st, fam, tiny, g, 1e-3)
+    assert float(st.a) == 1e-3 and float(st.b) == 1e-3
+
+
+def test_paper_solver_caps_gain_by_vmin(paper_gains):
+    """Vmin caps the HE gain at l = rho(Vmin) ~ ln(1/Vmin) but the FT gain at 1/Vmin."""
+    g = paper_gains(0.5)
+    tiny = jnp.asarray([1e-30, 0.0, 0.0])
+    _, log_v, _ = PaperSolver(steps_per_update=200).update(
+        PaperSolver().init(), Family.FINITE_TIME, tiny, g, 1e-6
+    )
+    assert abs(float(log_v) - np.log(1e-6)) < 1e-12
+
+
+def test_make_solver_rejects_unknown():
+    with pytest.raises(ValueError, match="'exact' or 'paper'"):
+        make_solver("newton")
+    with pytest.raises(ValueError, match="iterations"):
+        ExactSolver(iterations=0)
+    with pytest.raises(ValueError, match="steps_per_update"):
+        PaperSolver(steps_per_update=0)
