@@ -160,9 +160,9 @@ def metrics_frame(metrics: Metrics, eps: Sequence[float]) -> pd.DataFrame:
     cols = {}
     for name, values in zip(Metrics._fields, metrics, strict=True):
         values = np.asarray(values)
-        if name == "first_hit_time":
+        if values.ndim == 2:  # one column per eps threshold
             for j, e in enumerate(eps):
-                cols[f"first_hit_time_{e:g}"] = values[:, j]
+                cols[f"{name}_{e:g}"] = values[:, j]
         else:
             cols[name] = values
     return pd.DataFrame(cols)

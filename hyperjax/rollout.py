@@ -64,6 +64,8 @@ class RolloutConfig:
         tail_steps: length of the tail window (last steps) for tail max / RMS of |x|.
         divergence_bound: |x| above this flags divergence.
         trace_every: record t, x, u, ln V every this many steps; 0 records nothing.
+        checkpoint_every: for reverse-mode gradients, rematerialise the scan in segments of
+            this many steps (memory ~ steps / segment + segment instead of steps); 0: off.
     """
 
     n: int = 3
@@ -79,6 +81,7 @@ class RolloutConfig:
     tail_steps: int = 100
     divergence_bound: float = 1e6
     trace_every: int = 0
+    checkpoint_every: int = 0
 
     def __post_init__(self):
         check_order(self.n)
@@ -108,6 +111,12 @@ class RolloutConfig:
                 f"tail_steps must lie in [1, steps={self.steps}] (tail window within the horizon), "
                 f"got {self.tail_steps!r}"
             )
+        if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
+            raise InvalidParameterError(
+                f"checkpoint_every must be an integer >= 0, got {self.checkpoint_every!r}"
+            )
+        if self.checkpoint_every and self.trace_every:
+            raise InvalidParameterError("checkpoint_every and trace_every cannot both be set")
         if not isinstance(self.trace_every, int) or self.trace_every < 0:
             raise InvalidParameterError(
                 f"trace_every must be an integer >= 0, got {self.trace_every!r}"
@@ -186,6 +195,11 @@ class Metrics(NamedTuple):
     of |x|^2 dt (trapezoid); max_abs_u: max |applied u|; total_variation_u: sum |u_k - u_k-1| of
     the applied control; final_log_v / min_log_v: last and smallest ln V computed by the
     solver; diverged: flag; divergence_time: t at which it diverged (inf if never).
+
+    Smooth variants for gradients (max and first passage have kinks): soft_tail_max_norm is
+    the power mean (mean over the tail of |x|^p)^(1/p), p = SOFT_MAX_POWER, which tends to the
+    max as p grows; time_above_eps: [len(eps)] integral of sigmoid(ln(|x| / eps) / w) dt,
+    w = SMOOTH_PASSAGE_WIDTH, which equals the first-passage time for a monotone |x| as w -> 0.
     """
 
     final_norm: jnp.ndarray
@@ -199,6 +213,14 @@ class Metrics(NamedTuple):
     min_log_v: jnp.ndarray
     diverged: jnp.ndarray
     divergence_time: jnp.ndarray
+    soft_tail_max_norm: jnp.ndarray
+    time_above_eps: jnp.ndarray
+
+
+# soft max of |x| over the tail: power mean of order 32 (within 2% of the max for a decay
+# of e^-1 over the tail window); smooth first passage: logistic width 0.25 in ln |x|
+SOFT_MAX_POWER = 32.0
+SMOOTH_PASSAGE_WIDTH = 0.25
 
 
 class Trace(NamedTuple):
@@ -424,6 +446,17 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
             min_log_v=jnp.minimum(m.min_log_v, log_v_ok),
             diverged=diverged,
             divergence_time=jnp.where(newly, t_next, m.divergence_time),
+            soft_tail_max_norm=jnp.where(
+                live & in_tail,
+                jnp.logaddexp(m.soft_tail_max_norm, SOFT_MAX_POWER * jnp.log(norm_next)),
+                m.soft_tail_max_norm,
+            ),
+            time_above_eps=jnp.where(
+                live,
+                m.time_above_eps
+                + dt * jax.nn.sigmoid(jnp.log(norm_next / eps) / SMOOTH_PASSAGE_WIDTH),
+                m.time_above_eps,
+            ),
         )
         new_carry = _Carry(x_next, solver_state, level, u_held, buffer, u_ok, diverged, metrics)
         return new_carry, (t_next, x_next, u_applied, u_computed, level.log_v, noise)
@@ -446,6 +479,8 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         min_log_v=inf,
         diverged=jnp.zeros((), dtype=bool),
         divergence_time=inf,
+        soft_tail_max_norm=-inf,  # running log-sum-exp of p ln|x| over the tail
+        time_above_eps=jnp.zeros_like(eps),
     )
     carry = _Carry(
         x0,
@@ -471,12 +506,29 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         if head < config.steps:
             carry, _ = jax.lax.scan(step, carry, ks[head:])
         trace = Trace(*outs)
+    elif config.checkpoint_every > 0:
+        seg = config.checkpoint_every
+        m_seg = config.steps // seg
+        head = m_seg * seg
+
+        @jax.checkpoint
+        def segment(c, ks_seg):
+            return jax.lax.scan(lambda c, k: (step(c, k)[0], None), c, ks_seg)[0], None
+
+        carry, _ = jax.lax.scan(segment, carry, ks[:head].reshape(m_seg, seg))
+        if head < config.steps:
+            carry, _ = jax.lax.scan(lambda c, k: (step(c, k)[0], None), carry, ks[head:])
+        trace = None
     else:
         carry, _ = jax.lax.scan(lambda c, k: (step(c, k)[0], None), carry, ks)
         trace = None
 
     m = carry.metrics
-    metrics = m._replace(tail_rms_norm=jnp.sqrt(m.tail_rms_norm / config.tail_steps))
+    log_mean = m.soft_tail_max_norm - jnp.log(float(config.tail_steps))
+    metrics = m._replace(
+        tail_rms_norm=jnp.sqrt(m.tail_rms_norm / config.tail_steps),
+        soft_tail_max_norm=jnp.exp(log_mean / SOFT_MAX_POWER),
+    )
     return metrics, trace
 
 

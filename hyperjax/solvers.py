@@ -20,7 +20,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from hyperjax.errors import InvalidParameterError
+from hyperjax.errors import InvalidParameterError, NotDifferentiableError
 from hyperjax.ilf import (
     Family,
     Gains,
@@ -240,11 +240,26 @@ class PaperSolver:
         if family == Family.LINEAR:
             log_v = 0.5 * jnp.log(quadratic_form(y, gains.P))
             return state, log_v, jnp.zeros((), dtype=bool)
-        state = jax.lax.fori_loop(
-            0, self.steps_per_update, lambda _, st: self.step(st, family, y, gains, v_min), state
-        )
+        state = _paper_update(self, family, state, y, gains, v_min)
         log_v = jnp.where(jnp.all(y == 0.0), -jnp.inf, jnp.log(state.b))
         return state, log_v, outer_region(family, y, gains)
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0, 1))
+def _paper_update(solver: PaperSolver, family: Family, state, y, gains, v_min):
+    """``steps_per_update`` STEPs of Remark 1; differentiating through it raises."""
+    return jax.lax.fori_loop(
+        0, solver.steps_per_update, lambda _, st: solver.step(st, family, y, gains, v_min), state
+    )
+
+
+@_paper_update.defjvp
+def _paper_update_jvp(solver, family, primals, tangents):
+    raise NotDifferentiableError(
+        "the paper V solver (Remark 1's bisection) is a state machine of comparisons: its V is "
+        "piecewise constant in x, P and mu and has no useful derivative. Differentiate rollouts "
+        "that use solver=ExactSolver() (V solver 'exact'), whose derivative is the implicit one."
+    )
 
 
 VSolver = ExactSolver | PaperSolver
