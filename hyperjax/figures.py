@@ -31,6 +31,7 @@ from hyperjax.ilf import Family, make_gains  # noqa: E402
 from hyperjax.lyapunov import worst_margin  # noqa: E402
 from hyperjax.presets import PAPER_K, PAPER_P  # noqa: E402
 from hyperjax.rates import fit_rate, rho  # noqa: E402
+from hyperjax.report import markdown_table  # noqa: E402
 from hyperjax.rollout import RolloutConfig  # noqa: E402
 from hyperjax.solvers import exact_log_v, make_solver  # noqa: E402
 from hyperjax.sweep import write_atomic  # noqa: E402
@@ -390,13 +391,13 @@ def claims_study(run: Run, claims: Claims, solvers: list[SolverChoice]) -> pd.Da
     return pd.DataFrame(rows)
 
 
-def _md_table(df: pd.DataFrame, floatfmt: str = ".3g") -> str:
-    cols = list(df.columns)
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for _, row in df.iterrows():
-        cells = [format(v, floatfmt) if isinstance(v, float) else str(v) for v in row]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+def frame_markdown(df: pd.DataFrame, floatfmt: str = ".3g") -> str:
+    """Return a DataFrame as a Markdown table (floats formatted with ``floatfmt``)."""
+    rows = [
+        [format(v, floatfmt) if isinstance(v, float) else str(v) for v in row]
+        for row in df.itertuples(index=False)
+    ]
+    return markdown_table(list(map(str, df.columns)), rows)
 
 
 def _run_line(run: Run) -> str:
@@ -520,7 +521,7 @@ def write_report(
             "",
             f"Measured HE/FT ratio of {metric} (paired by noise seed):",
             "",
-            _md_table(table),
+            frame_markdown(table),
             "",
         ]
         for _, row in table.iterrows():
@@ -541,7 +542,7 @@ def write_report(
             "",
             "Rate fits per run:",
             "",
-            _md_table(part[["solver", "controller", "seed", "rate_fit"]].drop_duplicates()),
+            frame_markdown(part[["solver", "controller", "seed", "rate_fit"]].drop_duplicates()),
             "",
         ]
     L += [
@@ -551,7 +552,7 @@ def write_report(
         "metric is the RMS of |x| over the tail window, ratio HE/FT paired by seed (< 1: HE "
         "degrades less).",
         "",
-        _md_table(claims),
+        frame_markdown(claims),
         "",
     ]
     for solver, part in claims.groupby("solver", sort=False):

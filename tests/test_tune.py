@@ -1,0 +1,61 @@
+"""Tuning on a tiny problem: the objective goes down and every design stays certified."""
+
+import pandas as pd
+import pytest
+import yaml
+
+from hyperjax.certify import certify
+from hyperjax.errors import ConfigError
+from hyperjax.presets import PAPER_K, PAPER_P
+from hyperjax.tune import load_tune_config, run_tune
+
+
+def tiny(tmp_path, **overrides):
+    data = {
+        "name": "tiny",
+        "controller": "hyperexponential",
+        "mu": 0.2,
+        "parameters": ["gain_scale", "mu"],
+        "scenarios": {
+            "x0": [[0.5, 0.0, 0.0]],
+            "seeds": [0, 1],
+            "noise_power": [1e-5],
+            "delay": [0.02],
+            "noise_sample_time": 0.005,
+            "dt": 0.005,
+            "horizon": 0.5,
+            "tail_window": 0.2,
+        },
+        "objective": {"metric": "integral_norm2", "reduce": "mean"},
+        "optimizer": {"iterations": 3, "step": 0.1},
+    }
+    data.update(overrides)
+    path = tmp_path / "tune.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_tuning_lowers_objective_and_keeps_certificate(tmp_path):
+    out = tmp_path / "out"
+    history = run_tune(tiny(tmp_path), out, log=lambda *_: None)
+    assert len(history) >= 2
+    assert history.objective.iloc[-1] < history.objective.iloc[0]
+    assert history.objective.is_monotonic_decreasing
+    for _, row in history.iterrows():
+        K = [row.K1, row.K2, row.K3]
+        assert certify(PAPER_P, K, row.mu).valid
+    assert (history.finite_time_rate > 0).all() and (history.hyperexponential_rate > 0).all()
+    for name in ("history.csv", "before_after.csv", "tune.png", "report.md"):
+        assert (out / name).stat().st_size > 0
+    table = pd.read_csv(out / "before_after.csv")
+    assert set(table.tuned) == {"before", "after"}
+    assert history.K1.iloc[0] == pytest.approx(PAPER_K[0])
+
+
+def test_tune_config_errors(tmp_path):
+    with pytest.raises(ConfigError, match="smooth metric"):
+        load_tune_config(tiny(tmp_path, objective={"metric": "max_abs_u"}))
+    with pytest.raises(ConfigError, match="parameters"):
+        load_tune_config(tiny(tmp_path, parameters=["gamma"]))
+    with pytest.raises(ConfigError, match="no such file"):
+        load_tune_config(tmp_path / "missing.yaml")
