@@ -37,12 +37,13 @@ fig8:
   dt: 0.001
   horizon: 10.0
   delay: 0.05
-claims:
+claims:            # x0 outside x'Px < 1, where HE (linear there) and FT differ even with exact V
   base:
     mu: 0.2
-    x0: [0.5, 0.0, 0.0]
+    x0: [1.0, 0.0, 0.0]
     dt: 0.001
-    horizon: 6.0
+    horizon: 15.0
+    tail_window: 3.0
     noise_sample_time: 0.001
     seeds: [0, 1, 2, 3, 4]
   noise_power: [1.0e-7, 1.0e-6, 1.0e-5, 1.0e-4]

@@ -67,6 +67,9 @@ def simulate(
 ) -> tuple[Metrics, Trace | None]:
     """Run every scenario of a batch under one compiled program; return batched Metrics (numpy).
 
+    Each chunk is sharded over all local devices (``jax.devices()``): on a CPU, hyperjax asks XLA
+    for one host device per core at import (see hyperjax/__init__.py), so all cores work.
+
     Args:
         config: static settings (hashable; one compilation per distinct config and chunk shape).
         scenarios: Scenario whose leaves carry a leading batch axis [b, ...].
@@ -83,12 +86,21 @@ def simulate(
     _validate(config, scenarios)
     b = batch_size(scenarios)
     chunk = b if chunk_size is None else max(1, min(int(chunk_size), b))
+    devices = jax.devices()
+    # every chunk is split evenly over the local devices (CPU host devices or GPUs)
+    chunk = -(-chunk // len(devices)) * len(devices)
+    sharding = None
+    if len(devices) > 1:
+        mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
+        sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
     outs = []
     for start in range(0, b, chunk):
         stop = min(start + chunk, b)
         idx = np.arange(start, start + chunk)
         idx[idx >= b] = 0  # pad the last chunk to the common shape
         part = jax.tree_util.tree_map(lambda a, idx=idx: a[idx], scenarios)
+        if sharding is not None:
+            part = jax.device_put(part, sharding)
         result = jax.device_get(_simulate_jit(config, part))
         outs.append(jax.tree_util.tree_map(lambda a, n=stop - start: np.asarray(a)[:n], result))
         if on_chunk is not None:

@@ -345,13 +345,23 @@ def ratio_table(df: pd.DataFrame, metric: str) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
+# HE/FT ratios within 1% of 1 are ties: with exact V the two feedbacks coincide inside the
+# ellipsoid, and last-bit differences must not read as a verdict either way
+TIE = 0.01
+
+
 def verdict(ratios: pd.Series) -> str:
-    """'holds' if HE/FT < 1 for every seed, 'holds on the median' if only there, else 'fails'."""
-    if (ratios < 1).all():
-        return "holds"
-    if np.median(ratios) < 1:
+    """Verdict on "HE degrades less than FT" from per-seed HE/FT ratios of a metric."""
+    r = np.asarray(ratios, dtype=float)
+    if np.all(np.abs(r - 1) <= TIE):
+        return f"no difference (HE/FT within {TIE:.0%} of 1 for every seed)"
+    if np.all(r < 1 - TIE):
+        return "holds (HE smaller for every seed)"
+    if np.median(r) < 1 - TIE:
         return "holds on the median only"
-    return "fails"
+    if np.all(r > 1 + TIE):
+        return "fails (FT smaller for every seed)"
+    return "fails (median HE/FT >= 0.99)"
 
 
 def claims_study(run: Run, claims: Claims, solvers: list[SolverChoice]) -> pd.DataFrame:
@@ -535,7 +545,7 @@ def write_report(
                 )
             else:
                 L.append(
-                    f"- {row.solver}: claim {verdict(he / ft)} (median ratio "
+                    f"- {row.solver}: {verdict(he / ft)} (median ratio "
                     f"{row.ratio_median:.3g}, range {row.ratio_min:.3g}-{row.ratio_max:.3g})."
                 )
         L += [
@@ -557,11 +567,12 @@ def write_report(
     ]
     for solver, part in claims.groupby("solver", sort=False):
         for axis, sub in part.groupby("axis", sort=False):
-            better = sub[sub.ratio_max < 1]["level"].tolist()
-            worse = sub[sub.ratio_min > 1]["level"].tolist()
+            better = sub[sub.ratio_max < 1 - TIE]["level"].tolist()
+            worse = sub[sub.ratio_min > 1 + TIE]["level"].tolist()
             L.append(
-                f"- {solver}, {axis}: HE better at every seed for {better or 'no level'}; "
-                f"FT better at every seed for {worse or 'no level'}."
+                f"- {solver}, {axis}: HE better by more than {TIE:.0%} at every seed for "
+                f"{better or 'no level'}; FT better by more than {TIE:.0%} at every seed for "
+                f"{worse or 'no level'}."
             )
     L += [
         "",
