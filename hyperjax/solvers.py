@@ -36,6 +36,9 @@ from hyperjax.ilf import (
 # Bisection steps of the exact solver: the (normus) bracket in s is at most ~ln(cond P) wide
 # for moderate |x| and a few hundred wide at |x| ~ 1e-300; 2^-64 of that is below ulp(s).
 DEFAULT_EXACT_ITERATIONS = 64
+# Safeguarded Newton: ln F is nearly linear in s; 6 steps reached the root from the middle of
+# the widest bracket (|x| from 1e-300 to 1e300) to 1e-14 in l; 8 leave a margin.
+DEFAULT_NEWTON_ITERATIONS = 8
 # Relative margin on the (normus) bracket so that rounding never excludes the root.
 _BRACKET_MARGIN = 1e-6
 
@@ -89,20 +92,71 @@ def _log_form(s, x, P, w):
     return 2.0 * top + jnp.log(form), slope
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(3,))
+METHODS = ("bisection", "newton")
+
+
+def _bisection(x, P, w, lo, hi, iterations):
+    def step(_, bracket):
+        lo, hi = bracket
+        mid = 0.5 * (lo + hi)
+        below = _log_form(mid, x, P, w)[0] < 0.0
+        return jnp.where(below, mid, lo), jnp.where(below, hi, mid)
+
+    lo, hi = jax.lax.fori_loop(0, iterations, step, (lo, hi))
+    s = 0.5 * (lo + hi)
+    # one Newton step on ln F(s) = 0, kept only if it stays inside the final bracket
+    log_f, slope = _log_form(s, x, P, w)
+    newton = s - log_f / slope
+    return jnp.where((newton >= lo) & (newton <= hi), newton, s)
+
+
+def _safeguarded_newton(x, P, w, lo, hi, iterations, warm):
+    """Newton on ln F(s) = 0 inside a shrinking bracket; a bisection step whenever Newton leaves it.
+
+    ln F is a log-sum-exp of lines in s with slopes 2 w_i, so Newton converges in a few steps
+    from anywhere in the bracket, quadratically near the root; a warm start inside the bracket
+    (the previous update's s) saves most of them.
+    """
+    start = jnp.where(jnp.isfinite(warm) & (warm > lo) & (warm < hi), warm, 0.5 * (lo + hi))
+
+    def step(_, carry):
+        s, lo, hi = carry
+        log_f, slope = _log_form(s, x, P, w)
+        below = log_f < 0.0
+        lo = jnp.where(below, s, lo)
+        hi = jnp.where(below, hi, s)
+        newton = s - log_f / slope
+        # non-strict: at convergence the step rounds to s itself, which is a bracket end
+        inside = (newton >= lo) & (newton <= hi)
+        return jnp.where(inside, newton, 0.5 * (lo + hi)), lo, hi
+
+    s, _, _ = jax.lax.fori_loop(0, iterations, step, (start, lo, hi))
+    return s
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(3, 4))
 def log_dilation_root(
-    x: jnp.ndarray, P: jnp.ndarray, w: jnp.ndarray, iterations: int
+    x: jnp.ndarray,
+    P: jnp.ndarray,
+    w: jnp.ndarray,
+    iterations: int,
+    method: str = "bisection",
+    warm: jnp.ndarray | float = jnp.nan,
 ) -> jnp.ndarray:
     """Return s = ln l solving x' D_w(l) P D_w(l) x = 1; 0 for x = 0 (callers mask that case).
 
-    Fixed-count, branch-free bisection (vmap friendly) inside the (normus) bracket, then one
-    Newton step in s. The derivative is the implicit-function one, exact at the root.
+    Fixed-count, branch-free iterations (vmap friendly) inside the (normus) bracket: plain
+    bisection followed by one Newton step (``method='bisection'``), or safeguarded Newton from
+    an optional warm start (``method='newton'``). The derivative is the implicit-function one,
+    exact at the root, whatever the method.
 
     Args:
         x: [n] state.
         P: [n, n] symmetric positive definite.
         w: [n] positive weights.
-        iterations: static bisection count.
+        iterations: static iteration count.
+        method: 'bisection' or 'newton' (static).
+        warm: [] starting guess for s (newton only; ignored when NaN or outside the bracket).
     Returns:
         [] s.
 
@@ -112,30 +166,22 @@ def log_dilation_root(
     is_zero = jnp.all(x == 0.0)
     x_safe = jnp.where(is_zero, jnp.ones_like(x), x)
     lo, hi = _bracket(x_safe, P, w)
-
-    def step(_, bracket):
-        lo, hi = bracket
-        mid = 0.5 * (lo + hi)
-        below = _log_form(mid, x_safe, P, w)[0] < 0.0
-        return jnp.where(below, mid, lo), jnp.where(below, hi, mid)
-
-    lo, hi = jax.lax.fori_loop(0, iterations, step, (lo, hi))
-    s = 0.5 * (lo + hi)
-    # one Newton step on ln F(s) = 0, kept only if it stays inside the final bracket
-    log_f, slope = _log_form(s, x_safe, P, w)
-    newton = s - log_f / slope
-    s = jnp.where((newton >= lo) & (newton <= hi), newton, s)
+    if method == "bisection":
+        s = _bisection(x_safe, P, w, lo, hi, iterations)
+    elif method == "newton":
+        s = _safeguarded_newton(x_safe, P, w, lo, hi, iterations, jax.lax.stop_gradient(warm))
+    else:
+        raise InvalidParameterError(f"root method must be one of {METHODS}, got {method!r}")
     return jnp.where(is_zero, 0.0, s)
 
 
 @log_dilation_root.defjvp
-def _log_dilation_root_jvp(iterations, primals, tangents):
-    x, P, w = primals
-    dx, dP, dw = tangents
-    s = log_dilation_root(x, P, w, iterations)
+def _log_dilation_root_jvp(iterations, method, primals, tangents):
+    x, P, w, warm = primals
+    dx, dP, dw, _ = tangents
+    s = log_dilation_root(x, P, w, iterations, method, warm)
     # implicit function theorem on F(s; x, P, w) = 1: ds = -dF / (dF/ds)
-    F_s, dF = jax.jvp(lambda xx, PP, ww: _residual(s, xx, PP, ww), (x, P, w), (dx, dP, dw))
-    del F_s
+    _, dF = jax.jvp(lambda xx, PP, ww: _residual(s, xx, PP, ww), (x, P, w), (dx, dP, dw))
     z = dilate(x, s, w)
     dF_ds = fold_sum(fold_sum(P * z[:, None] * z[None, :] * (w[:, None] + w[None, :])))
     is_zero = jnp.all(x == 0.0)
@@ -145,25 +191,41 @@ def _log_dilation_root_jvp(iterations, primals, tangents):
 
 @dataclass(frozen=True)
 class ExactSolver:
-    """Exact V: bisection for s = ln l to the last few ulp of s, every update.
+    """Exact V: s = ln l solved to the last few ulp of s at every update.
 
-    iterations: static bisection count (64 resolves s to its last bits over any float64 state).
+    method: 'bisection' (a fixed count of halvings of the (normus) bracket, then one Newton
+        step; 64 resolve s over any float64 state) or 'newton' (safeguarded Newton inside the
+        same bracket, warm-started from the previous update's s; 8 iterations by default).
+    iterations: static iteration count (default: 64 for bisection, 12 for newton).
+    The state carries the previous s in ``a`` (the warm start) and V in ``b``.
     """
 
-    iterations: int = DEFAULT_EXACT_ITERATIONS
+    iterations: int | None = None
+    method: str = "newton"
     name: str = "exact"
     differentiable: bool = True
 
     def __post_init__(self):
+        if self.method not in METHODS:
+            raise InvalidParameterError(
+                f"exact solver method must be one of {METHODS}, got {self.method!r}"
+            )
+        if self.iterations is None:
+            default = (
+                DEFAULT_EXACT_ITERATIONS
+                if self.method == "bisection"
+                else DEFAULT_NEWTON_ITERATIONS
+            )
+            object.__setattr__(self, "iterations", default)
         if not isinstance(self.iterations, int) or self.iterations < 1:
             raise InvalidParameterError(
                 f"exact solver iterations must be an integer >= 1, got {self.iterations!r}"
             )
 
     def init(self, dtype=None) -> SolverState:
-        """Return a SolverState(a=1, b=1) (carried for interface parity, not used)."""
+        """Return SolverState(a=NaN: no warm start yet, b=1)."""
         one = jnp.ones((), dtype=dtype or jnp.result_type(float))
-        return SolverState(one, one)
+        return SolverState(jnp.full_like(one, jnp.nan), one)
 
     def update(self, state: SolverState, family: Family, y: jnp.ndarray, gains: Gains, v_min):
         """Return (state, ln V [], outer []) for measurement y [n]; ln V = -inf at y = 0."""
@@ -173,11 +235,11 @@ class ExactSolver:
             return state, log_v, jnp.zeros((), dtype=bool)
         outer = outer_region(family, y, gains)
         w = branch_weights(family, outer, gains)
-        s = log_dilation_root(y, gains.P, w, self.iterations)
+        s = log_dilation_root(y, gains.P, w, self.iterations, self.method, state.a)
         log_v = log_v_of_log_l(family, s, outer)
         log_v = jnp.where(jnp.all(y == 0.0), -jnp.inf, log_v)
         v = jnp.exp(jnp.minimum(log_v, 700.0))
-        return SolverState(v, v), log_v, outer
+        return SolverState(jax.lax.stop_gradient(s), v), log_v, outer
 
 
 @dataclass(frozen=True)
@@ -266,11 +328,15 @@ VSolver = ExactSolver | PaperSolver
 
 
 def make_solver(
-    kind: str, *, iterations: int = DEFAULT_EXACT_ITERATIONS, steps_per_update: int = 1
+    kind: str,
+    *,
+    iterations: int | None = None,
+    steps_per_update: int = 1,
+    method: str = "newton",
 ) -> VSolver:
-    """Return the V solver named ``kind`` ('exact' or 'paper')."""
+    """Return the V solver named ``kind`` ('exact' or 'paper'); method and iterations: exact's."""
     if kind == "exact":
-        return ExactSolver(iterations=iterations)
+        return ExactSolver(iterations=iterations, method=method)
     if kind == "paper":
         return PaperSolver(steps_per_update=steps_per_update)
     raise InvalidParameterError(f"V solver must be 'exact' or 'paper', got {kind!r}")
@@ -279,12 +345,12 @@ def make_solver(
 def exact_log_v(
     family: Family, x: jnp.ndarray, gains: Gains, iterations: int = DEFAULT_EXACT_ITERATIONS
 ):
-    """Return ln V(x) [] of the family's ILF by the exact solver (-inf at x = 0).
+    """Return ln V(x) [] of the family's ILF by bisection (-inf at x = 0): the reference solve.
 
     Example:
         >>> exact_log_v(Family.FINITE_TIME, jnp.array([1.0, 0.0, 0.0]), gains)  # doctest: +SKIP
     """
-    solver = ExactSolver(iterations=iterations)
+    solver = ExactSolver(iterations=iterations, method="bisection")
     _, log_v, _ = solver.update(solver.init(x.dtype), family, x, gains, 0.0)
     return log_v
 

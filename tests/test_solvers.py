@@ -191,3 +191,51 @@ def test_make_solver_rejects_unknown():
         ExactSolver(iterations=0)
     with pytest.raises(ValueError, match="steps_per_update"):
         PaperSolver(steps_per_update=0)
+
+
+@pytest.mark.parametrize("mu", [0.1, 0.2, 0.5, 1.0])
+def test_newton_matches_bisection_to_1e12_over_all_scales(mu, rng):
+    """Safeguarded Newton (8 steps, cold start) equals 64 bisections to 1e-12 relative in l."""
+    w = jnp.asarray(weights(3, mu))
+    P = jnp.asarray(PAPER_P)
+    X = jnp.asarray(rng.normal(size=(600, 3)) * 10.0 ** rng.uniform(-300, 300, size=(600, 1)))
+    bis = jax.vmap(lambda x: log_dilation_root(x, P, w, 64))(X)
+    newton = jax.vmap(lambda x: log_dilation_root(x, P, w, 8, "newton"))(X)
+    assert float(jnp.max(jnp.abs(jnp.expm1(newton - bis)))) < 1e-12
+
+
+def test_newton_warm_start_and_derivative(paper_gains):
+    g = paper_gains(0.5)
+    w = jnp.asarray(weights(3, 0.5))
+    x = jnp.asarray([0.3, -0.2, 0.1])
+    exact = log_dilation_root(x, g.P, w, 64)
+    # a warm start next to the root converges in 2 steps; one outside the bracket is ignored
+    assert abs(float(log_dilation_root(x, g.P, w, 2, "newton", exact + 1e-3) - exact)) < 1e-13
+    assert abs(float(log_dilation_root(x, g.P, w, 8, "newton", 1e6) - exact)) < 1e-13
+    grad_n = jax.grad(lambda xx: log_dilation_root(xx, g.P, w, 8, "newton"))(x)
+    grad_b = jax.grad(lambda xx: log_dilation_root(xx, g.P, w, 64))(x)
+    np.testing.assert_allclose(grad_n, grad_b, rtol=1e-12)
+
+
+def test_newton_solver_in_rollouts_matches_bisection(paper_gains):
+    from hyperjax.batch import grid, simulate
+    from hyperjax.rollout import RolloutConfig
+
+    sc, _ = grid(
+        x0=[[0.5, 0, 0], [2.0, 1.0, -1.0], [1e-8, 0, 0]],
+        gains=paper_gains(0.2),
+        sample_steps=[1, 10],
+    )
+    runs = {}
+    for method in ("newton", "bisection"):
+        cfg = RolloutConfig(
+            controller="hyperexponential",
+            steps=400,
+            tail_steps=10,
+            solver=ExactSolver(method=method),
+        )
+        runs[method], _ = simulate(cfg, sc)
+    for name in ("final_norm", "integral_norm2", "final_log_v", "max_abs_u"):
+        np.testing.assert_allclose(
+            getattr(runs["newton"], name), getattr(runs["bisection"], name), rtol=1e-12
+        )
