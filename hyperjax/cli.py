@@ -1,0 +1,268 @@
+"""The ``hyperjax`` command line: ``hyperjax sweep`` and ``hyperjax validate`` (and more later).
+
+Subcommands are registered with ``add_subcommand(name, help, configure, run)``: ``configure``
+adds the arguments to its argparse sub-parser, ``run(args) -> int`` does the work and returns
+the exit status. To add one (figures, tune, bench, ...), write those two functions in your
+module and register them at the bottom of this file, next to ``sweep`` and ``validate``::
+
+    from hyperjax import bench
+    add_subcommand("bench", "time rollouts", bench.configure_cli, bench.run_cli)
+
+Exit status: 0 success, 2 invalid config or arguments (message on stderr, no traceback),
+130 interrupted (finished chunks are kept; rerun with --resume).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from hyperjax import __version__
+from hyperjax.errors import ConfigError
+
+EXIT_OK = 0
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+@dataclass(frozen=True)
+class Subcommand:
+    """A registered subcommand: its name, one-line help, argument setup and action."""
+
+    name: str
+    help: str
+    configure: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+    description: str | None = None
+
+
+_SUBCOMMANDS: dict[str, Subcommand] = {}
+
+
+def add_subcommand(
+    name: str,
+    help: str,
+    configure: Callable[[argparse.ArgumentParser], None],
+    run: Callable[[argparse.Namespace], int],
+    description: str | None = None,
+) -> None:
+    """Register a subcommand (replacing one of the same name).
+
+    Args:
+        name: the word after ``hyperjax``.
+        help: one line shown by ``hyperjax --help``.
+        configure: adds arguments to the sub-parser.
+        run: returns the exit status; raise ConfigError for bad input (exit 2).
+        description: longer text for ``hyperjax NAME --help`` (default: help).
+    """
+    _SUBCOMMANDS[name] = Subcommand(name, help, configure, run, description)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the top-level parser with every registered subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="hyperjax",
+        description="Robustness studies of finite-time and hyperexponential ILF control.",
+        epilog="Run 'hyperjax COMMAND --help' for a command's options.",
+    )
+    parser.add_argument("--version", action="version", version=f"hyperjax {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for cmd in _SUBCOMMANDS.values():
+        p = sub.add_parser(
+            cmd.name,
+            help=cmd.help,
+            description=cmd.description or cmd.help,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        cmd.configure(p)
+        p.set_defaults(_run=cmd.run)
+    return parser
+
+
+def _error(msg: str) -> None:
+    print(f"hyperjax: error: {msg}", file=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit status (never raises for bad input).
+
+    Example:
+        >>> main(["validate", "configs/default.yaml"])                       # doctest: +SKIP
+        0
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version and argparse's own usage errors
+        return int(exc.code) if isinstance(exc.code, int) else EXIT_USAGE
+    try:
+        return int(args._run(args))
+    except ConfigError as exc:
+        _error(str(exc))
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        _error("interrupted; finished chunks are kept, rerun with --resume to continue")
+        return EXIT_INTERRUPTED
+
+
+# ---------------------------------------------------------------- sweep / validate
+
+_CONFIG_HELP = "YAML sweep config (see configs/default.yaml and hyperjax.config for the schema)"
+_SET_HELP = (
+    "override a config key, e.g. --set grid.seeds=5 --set 'grid.delay=[0, 0.05]' "
+    "--set solvers.1.v_min=1e-9; the value is read as YAML (repeatable)"
+)
+
+
+def _configure_sweep(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", metavar="CONFIG", help=_CONFIG_HELP)
+    p.add_argument(
+        "--out", metavar="DIR", default=None, help="output folder (default: results/<config name>/)"
+    )
+    p.add_argument(
+        "--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides", help=_SET_HELP
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="reuse the finished chunk files in DIR/chunks/ that belong to the same "
+        "resolved config (matching hash); compute only the missing ones",
+    )
+    p.add_argument(
+        "--chunk-size",
+        metavar="N",
+        type=int,
+        default=None,
+        help="trajectories per chunk and result file (overrides outputs.chunk_size)",
+    )
+    p.add_argument(
+        "--no-report", action="store_true", help="write the CSV files only (no plots, no report.md)"
+    )
+
+
+def _load(args: argparse.Namespace):
+    from hyperjax.config import load_config
+
+    overrides = list(args.overrides)
+    if getattr(args, "chunk_size", None) is not None:
+        overrides.append(f"outputs.chunk_size={args.chunk_size}")
+    return load_config(args.config, overrides)
+
+
+def _run_sweep(args: argparse.Namespace) -> int:
+    from hyperjax.report import write_report
+    from hyperjax.sweep import run_sweep
+
+    cfg = _load(args)
+    out = Path(args.out) if args.out else Path("results") / cfg.name
+    result = run_sweep(cfg, out, resume=args.resume, source=str(args.config))
+    if not args.no_report:
+        write_report(result)
+    print(f"{out / 'report.md' if not args.no_report else out / 'results.csv'}")
+    return EXIT_OK
+
+
+def _configure_validate(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", metavar="CONFIG", help=_CONFIG_HELP)
+    p.add_argument(
+        "--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides", help=_SET_HELP
+    )
+
+
+def _run_validate(args: argparse.Namespace) -> int:
+    from hyperjax.sweep import plan
+
+    cfg = _load(args)
+    p = plan(cfg)
+    steps = p.trajectories * cfg.steps
+    print(
+        f"{args.config}: valid. {cfg.name}: {len(p.combos)} static combinations, "
+        f"{p.trajectories} trajectories x {cfg.steps} steps = {steps:.3g} steps, "
+        f"{len(p.chunks)} chunks; design {p.design.name}."
+    )
+    return EXIT_OK
+
+
+add_subcommand(
+    "sweep",
+    "run a YAML-configured sweep and write CSV tables, plots and report.md",
+    _configure_sweep,
+    _run_sweep,
+    description=(
+        "Run every static combination of CONFIG (controller x V solver x sampling mode x\n"
+        "integrator) over its grid of dynamic axes, in chunks written to DIR/chunks/.\n"
+        "Writes DIR/config.resolved.yaml, results.csv (one row per trajectory), summary.csv\n"
+        "(per grid point), degradation.csv (per perturbation axis and level), traces.csv,\n"
+        "plots/*.png and report.md. An invalid config exits with status 2 before anything\n"
+        "runs. A progress bar is shown on a terminal, log lines otherwise."
+    ),
+)
+add_subcommand(
+    "validate",
+    "check a config (schema, cross-field rules, design) without simulating",
+    _configure_validate,
+    _run_validate,
+    description=(
+        "Validate CONFIG as 'hyperjax sweep' would (YAML syntax, schema, multiples of dt,\n"
+        "design), print the size of the sweep, and exit 0; exit 2 with the key paths and\n"
+        "YAML lines of every problem otherwise."
+    ),
+)
+
+
+
+def _configure_figures(p: argparse.ArgumentParser) -> None:
+    from hyperjax.figures import configure_cli
+
+    configure_cli(p)
+
+
+def _run_figures(args: argparse.Namespace) -> int:
+    from hyperjax.figures import run_cli
+
+    return run_cli(args)
+
+
+def _configure_tune(p: argparse.ArgumentParser) -> None:
+    from hyperjax.tune import configure_cli
+
+    configure_cli(p)
+
+
+def _run_tune(args: argparse.Namespace) -> int:
+    from hyperjax.tune import run_cli
+
+    return run_cli(args)
+
+
+add_subcommand(
+    "figures",
+    "reproduce the paper's Figs. 1-8 and write REPORT.md with measured verdicts",
+    _configure_figures,
+    _run_figures,
+    description=(
+        "Run the paper's experiments with the settings in CONFIG (default configs/paper.yaml:\n"
+        "every setting the paper leaves unstated is a key there), with both V solvers for\n"
+        "Figs. 6-8. Writes one PNG per figure, measurements.csv, claims.csv and REPORT.md\n"
+        "(the paper's claim, the measured numbers and the verdict, per figure) into --out."
+    ),
+)
+add_subcommand(
+    "tune",
+    "tune a certified design for a robustness objective by gradient steps",
+    _configure_tune,
+    _run_tune,
+    description=(
+        "Minimise a smooth robustness metric over CONFIG's scenario set with respect to\n"
+        "gain_scale, mu and/or K, by backtracking gradient steps through the rollouts. A step\n"
+        "is accepted only if it lowers the objective, nothing diverges and hyperjax.certify\n"
+        "passes. Writes history.csv, tune.png, before_after.csv and report.md into --out."
+    ),
+)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,645 @@
+"""Sweep configuration: a typed YAML schema, ``--set`` overrides, and times converted to steps.
+
+A config is read in three passes, each of which stops with a ``ConfigError`` that names the key
+path (``grid.delay[1]``) and its YAML line, before anything is simulated:
+
+1. YAML syntax (the error gives the line and column); duplicate keys are rejected;
+2. the pydantic schema below: unknown keys, wrong types and out-of-range values;
+3. cross-field rules: times that must be multiples of ``simulation.dt`` (within 1e-9
+   relative), the tail window within the horizon, initial states of length ``plant.n``, ...
+
+The schema (every section but ``design`` has defaults)::
+
+    name: default                  # output folder results/<name>/ (default: the file's stem)
+    description: "..."             # one line, copied into the report
+    plant: {n: 3}                  # chain length >= 2
+    design: {preset: paper, mu: 0.2}            # the paper's P, K (n = 3), or an LMI design:
+    #       {lmi: hyperexponential | finite_time | hyperexponential_fixed_time,
+    #        mu: 0.2, rate: 0.3 | gain_bound: 10 | cond_bound: 100, max_rate:, nu: 0.5}
+    controllers: [linear, finite_time, hyperexponential, hyperexponential_fixed_time]
+    solvers:                       # V solvers (static: each entry, each steps_per_update compiles)
+      - {kind: exact, iterations: 64}
+      - {kind: paper, v_min: [1.0e-6, 1.0e-9], steps_per_update: [1, 4]}
+    simulation: {dt: 0.001, horizon: 10.0, integrator: [euler], sampling: [lyapunov, zoh],
+                 precision: float64}
+    grid:                          # dynamic axes (one compiled program serves all of them)
+      x0: [[0.5, 0, 0]]            # initial states, each of length n (default e_1)
+      seeds: 3                     # a count (0, 1, 2) or a list of seeds
+      noise_power: [0, 1.0e-5]     # Simulink band-limited white noise power
+      noise_sample_time: [0.001]   # its sample time t_c [s] (default dt)
+      delay: [0, 0.05]             # input delay [s]
+      sampling_period: [0.001, 0.1]  # V (or control) update period [s] (default dt)
+    metrics: {tail_window: 1.0, eps: [1.0e-2, 1.0e-4, 1.0e-6], divergence_bound: 1.0e6}
+    outputs: {chunk_size: 512, traces: 2, trace_points: 1000}
+
+Scalars are accepted where a list is expected (``integrator: rk4``). Numbers such as ``1e-6``
+are read as floats (plain PyYAML would read them as strings). ``precision: float32`` casts every
+array of the grid to float32 (hyperjax enables float64 at import; with ``HYPERJAX_X64=0`` set
+before the import, float64 is unavailable and rejected).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import jax
+import yaml
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, model_validator
+from pydantic import ValidationError as _ValidationError
+
+from hyperjax import __version__
+from hyperjax.errors import ConfigError
+
+CONTROLLERS = ("linear", "finite_time", "hyperexponential", "hyperexponential_fixed_time")
+LMI_KINDS = ("finite_time", "hyperexponential", "hyperexponential_fixed_time")
+# Times must be integer multiples of dt up to this relative error (float rounding of decimals).
+MULTIPLE_RTOL = 1e-9
+# PRNGKey takes int32 seeds.
+MAX_SEED = 2**31 - 1
+
+
+# ---------------------------------------------------------------- YAML with line numbers
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads 1e-6 (no dot) as a float, as YAML 1.2 does."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+Path_ = tuple[str | int, ...]
+
+
+def _node_lines(node: yaml.Node, path: Path_, lines: dict[Path_, int], source: str) -> None:
+    """Record the 1-based line of every key path below ``node``; reject duplicate keys."""
+    lines[path] = node.start_mark.line + 1
+    if isinstance(node, yaml.MappingNode):
+        seen: dict[Any, int] = {}
+        for key_node, value_node in node.value:
+            key = key_node.value
+            if key in seen:
+                raise ConfigError(
+                    f"{source}:{key_node.start_mark.line + 1}: duplicate key "
+                    f"{format_path((*path, key))!r} (first defined on line {seen[key]})"
+                )
+            seen[key] = key_node.start_mark.line + 1
+            _node_lines(value_node, (*path, key), lines, source)
+            lines[(*path, key)] = key_node.start_mark.line + 1
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            _node_lines(item, (*path, i), lines, source)
+
+
+def parse_yaml(text: str, source: str = "<config>") -> tuple[Any, dict[Path_, int]]:
+    """Parse YAML text; return (data, {key path: line}). Syntax errors raise ConfigError.
+
+    Example:
+        >>> data, lines = parse_yaml("grid:\\n  delay: [0, 1e-2]\\n")
+        >>> data["grid"]["delay"], lines[("grid", "delay")]
+        ([0, 0.01], 2)
+    """
+    loader = _Loader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None, {}
+        data = loader.construct_document(node)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
+        problem = exc.problem or "invalid YAML"
+        context = f" ({exc.context})" if exc.context else ""
+        raise ConfigError(f"{where}: YAML syntax error: {problem}{context}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{source}: YAML error: {exc}") from None
+    finally:
+        loader.dispose()
+    lines: dict[Path_, int] = {}
+    _node_lines(node, (), lines, source)
+    return data, lines
+
+
+def format_path(path: Iterable[str | int]) -> str:
+    """Return a key path as written in messages: ``solvers[1].v_min``."""
+    out = ""
+    for part in path:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out or "<root>"
+
+
+def _split_path(key: str) -> list[str | int]:
+    """Split ``a.b[1].c`` or ``a.b.1.c`` into ['a', 'b', 1, 'c']."""
+    parts: list[str | int] = []
+    for token in key.replace("[", ".").replace("]", "").split("."):
+        if token == "":
+            raise ConfigError(f"--set {key!r}: empty key in the path")
+        parts.append(int(token) if token.isdigit() else token)
+    return parts
+
+
+def apply_overrides(data: dict, overrides: Sequence[str], lines: dict[Path_, int]) -> dict:
+    """Apply ``key.path=value`` overrides in place (value read as YAML: scalar, list or map).
+
+    Missing mapping keys are created (the schema then rejects unknown ones); list indices must
+    exist. Overridden paths are marked in ``lines`` so that messages say '--set'.
+    """
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected key.path=value")
+        key, raw = item.split("=", 1)
+        path = _split_path(key.strip())
+        try:
+            value = yaml.load(raw, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--set {key}: cannot read {raw!r} as YAML ({exc})") from None
+        node: Any = data
+        for depth, part in enumerate(path):
+            last = depth == len(path) - 1
+            where = format_path(path[: depth + 1])
+            if isinstance(node, list):
+                if not isinstance(part, int) or not -len(node) <= part < len(node):
+                    raise ConfigError(
+                        f"--set {key}: {where}: no such list index (length {len(node)})"
+                    )
+            elif isinstance(node, dict):
+                if isinstance(part, int):
+                    raise ConfigError(
+                        f"--set {key}: {format_path(path[:depth])} is a mapping, not a list"
+                    )
+                if not last and part not in node:
+                    node[part] = {}
+            else:
+                raise ConfigError(
+                    f"--set {key}: {format_path(path[:depth])} is a value, not a section"
+                )
+            if last:
+                node[part] = value
+            else:
+                node = node[part]
+        lines[tuple(path)] = -1
+        for sub in [p for p in lines if p[: len(path)] == tuple(path) and len(p) > len(path)]:
+            lines[sub] = -1  # sub-keys now come from the override
+    return data
+
+
+# ---------------------------------------------------------------- schema
+
+
+def _as_list(value: Any) -> Any:
+    """Accept a scalar where a list is expected."""
+    return value if isinstance(value, list) else [value]
+
+
+def _unique(values: list) -> list:
+    seen = []
+    for v in values:
+        if v in seen:
+            raise ValueError(f"duplicate value {v!r}; every level must appear once")
+        seen.append(v)
+    return values
+
+
+def _seeds(value: Any) -> Any:
+    """A seed count N means seeds 0 .. N-1."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        if value < 1:
+            raise ValueError(f"a seed count must be >= 1, got {value}")
+        return list(range(value))
+    return _as_list(value)
+
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+
+
+def _levels(item):
+    """A list axis: scalars accepted, at least one level, no duplicates."""
+    return Annotated[
+        list[item], BeforeValidator(_as_list), Field(min_length=1), AfterValidator(_unique)
+    ]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class PlantConfig(_Section):
+    """plant: the chain of integrators."""
+
+    n: int = Field(3, ge=2, description="chain length (plant order) >= 2")
+
+
+class DesignConfig(_Section):
+    """design: the gains, from a preset or an LMI design (exactly one of ``preset``, ``lmi``)."""
+
+    preset: Literal["paper"] | None = Field(None, description="'paper': Example 1's P, K (n = 3)")
+    lmi: Literal["finite_time", "hyperexponential", "hyperexponential_fixed_time"] | None = None
+    mu: float = Field(gt=0, le=1, allow_inf_nan=False, description="homogeneity degree in (0, 1]")
+    nu: Positive | None = Field(
+        None, description="Corollary 1's nu (fixed-time weights); default 1"
+    )
+    rate: Positive | None = Field(None, description="LMI rate to meet; omit to maximise it")
+    max_rate: Positive | None = None
+    gain_bound: Positive | None = Field(None, description="LMI bound on |K|_2")
+    cond_bound: Annotated[float, Field(gt=1, allow_inf_nan=False)] | None = None
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        if (self.preset is None) == (self.lmi is None):
+            raise ValueError("give exactly one of 'preset: paper' or 'lmi: <kind>'")
+        lmi_only = [
+            k
+            for k in ("rate", "max_rate", "gain_bound", "cond_bound")
+            if getattr(self, k) is not None
+        ]
+        if self.preset is not None and lmi_only:
+            verb = "apply" if len(lmi_only) > 1 else "applies"
+            raise ValueError(f"{', '.join(lmi_only)} {verb} only to an LMI design, not to a preset")
+        if (
+            self.lmi is not None
+            and self.rate is None
+            and self.gain_bound is None
+            and self.cond_bound is None
+        ):
+            raise ValueError(
+                "an LMI design needs 'rate', or 'gain_bound' / 'cond_bound' to maximise it under"
+            )
+        if self.lmi == "hyperexponential_fixed_time" and self.nu is None:
+            raise ValueError("lmi: hyperexponential_fixed_time needs 'nu' (Corollary 1)")
+        return self
+
+
+class SolverSpec(_Section):
+    """One V-solver entry: ``exact`` (method, iterations) or ``paper`` (v_min, steps_per_update)."""
+
+    kind: Literal["exact", "paper"]
+    method: Literal["newton", "bisection"] | None = Field(
+        None, description="exact: safeguarded Newton (default) or plain bisection"
+    )
+    iterations: int | None = Field(
+        None, ge=1, description="exact: iterations (default 8 for newton, 64 for bisection)"
+    )
+    v_min: _levels(Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]) | None = Field(
+        None, description="paper: Remark 1's floor Vmin, a dynamic axis (default [1e-6])"
+    )
+    steps_per_update: _levels(Annotated[int, Field(ge=1)]) | None = Field(
+        None, description="paper: STEPs per V update, a static axis (default [1])"
+    )
+
+    @model_validator(mode="after")
+    def _fill(self):
+        if self.kind == "exact":
+            wrong = [k for k in ("v_min", "steps_per_update") if getattr(self, k) is not None]
+            if wrong:
+                verb = "apply" if len(wrong) > 1 else "applies"
+                raise ValueError(f"{' and '.join(wrong)} {verb} only to kind: paper")
+            self.method = self.method or "newton"
+            if self.iterations is None:
+                self.iterations = 8 if self.method == "newton" else 64
+        else:
+            wrong = [k for k in ("iterations", "method") if getattr(self, k) is not None]
+            if wrong:
+                verb = "apply" if len(wrong) > 1 else "applies"
+                raise ValueError(f"{' and '.join(wrong)} {verb} only to kind: exact")
+            self.v_min = [1e-6] if self.v_min is None else self.v_min
+            self.steps_per_update = [1] if self.steps_per_update is None else self.steps_per_update
+        return self
+
+
+class SimulationConfig(_Section):
+    """simulation: time step, horizon, integration and sampling (static axes), precision."""
+
+    dt: Positive = Field(1e-3, description="integration step [s]")
+    horizon: Positive = Field(10.0, description="simulated time [s], a multiple of dt")
+    integrator: _levels(Literal["euler", "rk4", "exact"]) = ["euler"]
+    sampling: _levels(Literal["lyapunov", "zoh"]) = Field(
+        ["lyapunov"], description="lyapunov: only V is sampled; zoh: the control is held"
+    )
+    precision: Literal["float64", "float32"] = "float64"
+
+
+class GridConfig(_Section):
+    """grid: dynamic axes, crossed into one grid per static combination."""
+
+    x0: (
+        Annotated[list[Annotated[list[Finite], Field(min_length=1)]], Field(min_length=1)] | None
+    ) = Field(None, description="initial states [m, n] (default [[1, 0, ..., 0]])")
+    seeds: Annotated[
+        list[Annotated[int, Field(ge=0, le=MAX_SEED)]],
+        BeforeValidator(_seeds),
+        Field(min_length=1),
+        AfterValidator(_unique),
+    ] = [0]
+    noise_power: _levels(NonNegative) = [0.0]
+    noise_sample_time: _levels(Positive) | None = Field(None, description="[s]; default [dt]")
+    delay: _levels(NonNegative) = [0.0]
+    sampling_period: _levels(Positive) | None = Field(None, description="[s]; default [dt]")
+
+
+class MetricsConfig(_Section):
+    """metrics: tail window [s], first-passage thresholds, divergence bound."""
+
+    tail_window: Positive = 1.0
+    eps: _levels(Positive) = [1e-2, 1e-4, 1e-6]
+    divergence_bound: Positive = 1e6
+
+
+class OutputsConfig(_Section):
+    """outputs: chunking and example traces."""
+
+    chunk_size: int = Field(512, ge=1, description="trajectories per chunk (per result file)")
+    traces: int = Field(2, ge=0, description="example grid points re-run with traces")
+    trace_points: int = Field(1000, ge=2, description="samples per example trace")
+
+
+class SweepConfig(_Section):
+    """A whole sweep; see the module docstring for the YAML layout."""
+
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$")] | None = None
+    description: str = ""
+    plant: PlantConfig = Field(default_factory=PlantConfig)
+    design: DesignConfig
+    controllers: _levels(Literal[CONTROLLERS]) = ["finite_time", "hyperexponential"]
+    solvers: Annotated[list[SolverSpec], BeforeValidator(_as_list), Field(min_length=1)] = Field(
+        default_factory=lambda: [SolverSpec(kind="exact")]
+    )
+    simulation: SimulationConfig = Field(default_factory=SimulationConfig)
+    grid: GridConfig = Field(default_factory=GridConfig)
+    metrics: MetricsConfig = Field(default_factory=MetricsConfig)
+    outputs: OutputsConfig = Field(default_factory=OutputsConfig)
+    provenance: dict[str, Any] | None = Field(
+        None, description="written by the sweep into the resolved config; ignored on input"
+    )
+
+    # ---- derived quantities (valid after validate_cross_fields)
+
+    def steps_of(self, seconds: float) -> int:
+        """Return a time [s] in steps (it was checked to be a multiple of dt)."""
+        return int(round(seconds / self.simulation.dt))
+
+    @property
+    def steps(self) -> int:
+        return self.steps_of(self.simulation.horizon)
+
+    @property
+    def tail_steps(self) -> int:
+        return self.steps_of(self.metrics.tail_window)
+
+    @property
+    def max_delay_steps(self) -> int:
+        return max(self.steps_of(d) for d in self.grid.delay)
+
+    @property
+    def has_noise(self) -> bool:
+        return any(p > 0 for p in self.grid.noise_power)
+
+
+# ---------------------------------------------------------------- validation
+
+
+class _Problems:
+    """Collects (path, message) pairs and raises them together with YAML lines."""
+
+    def __init__(self, source: str, lines: dict[Path_, int]):
+        self.source, self.lines, self.items = source, lines, []
+
+    def add(self, path: Path_, message: str) -> None:
+        self.items.append((tuple(path), message))
+
+    def _where(self, path: Path_) -> str:
+        for cut in range(len(path), -1, -1):
+            line = self.lines.get(tuple(path[:cut]))
+            if line is not None and (cut > 0 or not path):
+                return " (from --set)" if line < 0 else f" (line {line})"
+        return ""
+
+    def raise_if_any(self) -> None:
+        if not self.items:
+            return
+        body = "\n".join(f"  {format_path(p)}{self._where(p)}: {m}" for p, m in self.items)
+        count = len(self.items)
+        raise ConfigError(f"{self.source}: {count} invalid setting{'s' * (count > 1)}:\n{body}")
+
+
+def _loc_path(loc: tuple, data: Any) -> Path_:
+    """Map a pydantic error location onto the data's key path (drop validator tags)."""
+    path: list[str | int] = []
+    node = data
+    for part in loc:
+        if isinstance(node, dict) and part in node:
+            node = node[part]
+        elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
+            node = node[part]
+        elif isinstance(node, dict) and isinstance(part, str):
+            node = None  # a key that is missing from the data
+        else:
+            continue  # a validator tag (unions, wrapped validators)
+        path.append(part)
+    return tuple(path)
+
+
+def _message(err: dict) -> str:
+    msg = err["msg"].removeprefix("Value error, ").removeprefix("Assertion failed, ")
+    if err["type"] == "extra_forbidden":
+        return "unknown key (not part of the schema; check the spelling)"
+    if err["type"] == "missing":
+        return "required key is missing"
+    if (
+        "input" in err
+        and err["type"] not in ("value_error",)
+        and not isinstance(err["input"], dict)
+    ):
+        msg += f" (got {err['input']!r})"
+    return msg
+
+
+def _check_multiple(
+    problems: _Problems, path: Path_, seconds: float, dt: float, *, at_least_dt: bool
+) -> None:
+    ratio = seconds / dt
+    if not is_close_multiple(seconds, dt):
+        problems.add(
+            path,
+            f"{seconds!r} s is not a multiple of simulation.dt = {dt!r} s "
+            f"({seconds!r} / {dt!r} = {ratio:.6g})",
+        )
+    elif at_least_dt and round(ratio) < 1:
+        problems.add(path, f"{seconds!r} s must be at least simulation.dt = {dt!r} s")
+
+
+def validate_cross_fields(cfg: SweepConfig, problems: _Problems) -> None:
+    """Check the rules that involve several keys; fill defaults that depend on dt and n."""
+    lines = problems.lines
+    n, dt, sim, grid = cfg.plant.n, cfg.simulation.dt, cfg.simulation, cfg.grid
+    if cfg.design.preset == "paper" and n != 3:
+        problems.add(("design", "preset"), f"the paper's P, K are for n = 3, but plant.n = {n}")
+    if grid.x0 is None:
+        grid.x0 = [[1.0] + [0.0] * (n - 1)]
+    for i, x0 in enumerate(grid.x0):
+        if len(x0) != n:
+            problems.add(
+                ("grid", "x0", i), f"an initial state needs plant.n = {n} entries, got {len(x0)}"
+            )
+    if grid.noise_sample_time is None:
+        grid.noise_sample_time = [dt]
+    if grid.sampling_period is None:
+        grid.sampling_period = [dt]
+    _check_multiple(problems, ("simulation", "horizon"), sim.horizon, dt, at_least_dt=True)
+    _check_multiple(
+        problems, ("metrics", "tail_window"), cfg.metrics.tail_window, dt, at_least_dt=True
+    )
+    if cfg.metrics.tail_window > sim.horizon * (1 + MULTIPLE_RTOL):
+        where = ("simulation", "horizon") if ("simulation", "horizon") in lines else None
+        problems.add(
+            where or ("metrics", "tail_window"),
+            f"the horizon {sim.horizon!r} s is shorter than the tail window "
+            f"metrics.tail_window = {cfg.metrics.tail_window!r} s",
+        )
+    for axis, at_least_dt in (
+        ("noise_sample_time", True),
+        ("delay", False),
+        ("sampling_period", True),
+    ):
+        for i, t in enumerate(getattr(grid, axis)):
+            _check_multiple(problems, ("grid", axis, i), t, dt, at_least_dt=at_least_dt)
+    for i, d in enumerate(grid.delay):
+        if d >= sim.horizon:
+            problems.add(
+                ("grid", "delay", i),
+                f"delay {d!r} s is not shorter than the horizon {sim.horizon!r} s",
+            )
+    seen = []
+    for i, spec in enumerate(cfg.solvers):
+        key = spec.model_dump(exclude_none=True)
+        if key in seen:
+            problems.add(("solvers", i), f"duplicates solvers[{seen.index(key)}]")
+        seen.append(key)
+    if sim.precision == "float64" and not jax.config.jax_enable_x64:
+        problems.add(
+            ("simulation", "precision"),
+            "float64 needs JAX x64; unset HYPERJAX_X64=0 or use precision: float32",
+        )
+
+
+def validate(
+    data: Any,
+    *,
+    source: str = "<config>",
+    lines: dict[Path_, int] | None = None,
+    name: str | None = None,
+) -> SweepConfig:
+    """Validate parsed YAML data into a SweepConfig; raise ConfigError listing every problem.
+
+    Args:
+        data: the parsed mapping.
+        source: file name used in messages.
+        lines: {key path: YAML line} from parse_yaml (-1 for --set).
+        name: default for ``name`` (the file's stem).
+    Returns:
+        SweepConfig with every default filled in.
+    """
+    lines = lines or {}
+    problems = _Problems(source, lines)
+    if not isinstance(data, dict):
+        raise ConfigError(
+            f"{source}: a config must be a YAML mapping of sections, got "
+            f"{type(data).__name__ if data is not None else 'an empty file'}"
+        )
+    try:
+        cfg = SweepConfig.model_validate(data)
+    except _ValidationError as exc:
+        for err in exc.errors():
+            problems.add(_loc_path(err["loc"], data), _message(err))
+        problems.raise_if_any()
+        raise  # unreachable: a ValidationError has at least one error
+    if cfg.name is None:
+        cfg.name = name or "sweep"
+    validate_cross_fields(cfg, problems)
+    problems.raise_if_any()
+    return cfg
+
+
+def load_config(path: str | Path, overrides: Sequence[str] = ()) -> SweepConfig:
+    """Read, override and validate a sweep config file.
+
+    Args:
+        path: YAML file.
+        overrides: ``key.path=value`` strings (the value is read as YAML).
+    Returns:
+        SweepConfig (defaults filled in; ``name`` defaults to the file's stem).
+    Raises:
+        ConfigError: unreadable file, YAML syntax, schema or cross-field problem.
+
+    Example:
+        >>> cfg = load_config("configs/default.yaml", ["grid.seeds=2"])   # doctest: +SKIP
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the config ({exc.strerror or exc})") from None
+    data, lines = parse_yaml(text, str(path))
+    if overrides:
+        if data is None:
+            data = {}
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: a config must be a YAML mapping of sections")
+        apply_overrides(data, overrides, lines)
+    return validate(data, source=str(path), lines=lines, name=path.stem)
+
+
+def resolved_dict(cfg: SweepConfig) -> dict:
+    """Return the config with defaults filled, as plain YAML-ready data (no provenance)."""
+    return cfg.model_dump(mode="json", exclude_none=True, exclude={"provenance"})
+
+
+def config_hash(cfg: SweepConfig) -> str:
+    """Return a hash of everything that changes a chunk's rows (not names, traces or provenance)."""
+    data = resolved_dict(cfg)
+    for key in ("name", "description"):
+        data.pop(key, None)
+    data["outputs"] = {"chunk_size": cfg.outputs.chunk_size}
+    data["hyperjax_version"] = __version__
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def dump_yaml(data: Any) -> str:
+    """Return data as block-style YAML in the key order given."""
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
+
+
+def is_close_multiple(seconds: float, dt: float) -> bool:
+    """Return whether seconds is a multiple of dt within MULTIPLE_RTOL (relative)."""
+    return abs(seconds - round(seconds / dt) * dt) <= MULTIPLE_RTOL * max(abs(seconds), dt)
+
+
+__all__ = [
+    "CONTROLLERS",
+    "ConfigError",
+    "DesignConfig",
+    "GridConfig",
+    "MetricsConfig",
+    "OutputsConfig",
+    "PlantConfig",
+    "SimulationConfig",
+    "SolverSpec",
+    "SweepConfig",
+    "apply_overrides",
+    "config_hash",
+    "dump_yaml",
+    "format_path",
+    "load_config",
+    "parse_yaml",
+    "resolved_dict",
+    "validate",
+]

@@ -1,0 +1,282 @@
+"""Tests of hyperjax.config: schema, YAML lines, --set overrides, cross-field rules, steps."""
+
+import textwrap
+
+import pytest
+
+from hyperjax.config import (
+    SweepConfig,
+    apply_overrides,
+    config_hash,
+    dump_yaml,
+    load_config,
+    parse_yaml,
+    resolved_dict,
+    validate,
+)
+from hyperjax.errors import ConfigError
+
+BASE = """\
+name: tiny
+design: {preset: paper, mu: 0.2}
+controllers: [finite_time, hyperexponential]
+solvers:
+  - {kind: exact}
+  - {kind: paper, v_min: [1e-6, 1.0e-9], steps_per_update: 2}
+simulation: {dt: 0.001, horizon: 0.2}
+grid:
+  x0: [[0.5, 0, 0]]
+  seeds: 2
+  noise_power: [0, 1e-5]
+  delay: [0, 0.01]
+  sampling_period: [0.001, 0.01]
+metrics: {tail_window: 0.05}
+"""
+
+
+def write(tmp_path, text, name="cfg.yaml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def load_text(tmp_path, text, overrides=()):
+    return load_config(write(tmp_path, text), overrides)
+
+
+def rejection(tmp_path, text, overrides=()) -> str:
+    with pytest.raises(ConfigError) as info:
+        load_text(tmp_path, text, overrides)
+    return str(info.value)
+
+
+def test_valid_config_fills_defaults(tmp_path):
+    cfg = load_text(tmp_path, BASE)
+    assert isinstance(cfg, SweepConfig)
+    assert cfg.name == "tiny"
+    assert cfg.grid.seeds == [0, 1]  # a count means 0 .. N-1
+    assert cfg.grid.noise_power == [0.0, 1e-5]  # 1e-5 without a dot is a float
+    assert cfg.grid.noise_sample_time == [0.001]  # default: dt
+    assert cfg.solvers[0].method == "newton" and cfg.solvers[0].iterations == 8
+    assert cfg.solvers[1].v_min == [1e-6, 1e-9]
+    assert cfg.solvers[1].steps_per_update == [2]  # scalar accepted as a one-level list
+    assert cfg.simulation.integrator == ["euler"]
+    assert (cfg.steps, cfg.tail_steps, cfg.max_delay_steps) == (200, 50, 10)
+    assert cfg.has_noise
+    assert cfg.outputs.chunk_size == 512
+
+
+def test_name_defaults_to_file_stem_and_x0_to_e1(tmp_path):
+    cfg = load_config(write(tmp_path, "design: {preset: paper, mu: 0.5}\n", "my_study.yaml"))
+    assert cfg.name == "my_study"
+    assert cfg.grid.x0 == [[1.0, 0.0, 0.0]]
+    assert cfg.grid.sampling_period == [cfg.simulation.dt]
+    assert not cfg.has_noise
+
+
+def test_multiples_of_dt_within_relative_tolerance(tmp_path):
+    # 0.3 / 0.1 is 2.9999999999999996 in floating point: still a multiple
+    cfg = load_text(
+        tmp_path,
+        BASE,
+        [
+            "simulation.dt=0.1",
+            "simulation.horizon=0.6",
+            "metrics.tail_window=0.1",
+            "grid.delay=[0, 0.3]",
+            "grid.sampling_period=0.2",
+            "grid.noise_sample_time=0.1",
+        ],
+    )
+    assert (cfg.steps, cfg.max_delay_steps, cfg.steps_of(0.2)) == (6, 3, 2)
+
+
+def test_overrides_scalars_lists_and_indices(tmp_path):
+    cfg = load_text(
+        tmp_path,
+        BASE,
+        [
+            "grid.seeds=[3, 5]",
+            "solvers.1.v_min=1e-3",
+            "solvers[1].steps_per_update=[1, 4]",
+            "simulation.sampling=[lyapunov, zoh]",
+            "outputs.traces=0",
+        ],
+    )
+    assert cfg.grid.seeds == [3, 5]
+    assert cfg.solvers[1].v_min == [1e-3]
+    assert cfg.solvers[1].steps_per_update == [1, 4]
+    assert cfg.simulation.sampling == ["lyapunov", "zoh"]
+    assert cfg.outputs.traces == 0
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["grid.dealy=[0]"], "grid.dealy (from --set): unknown key"),
+        (["solvers.5.kind=exact"], "no such list index"),
+        (["grid.seeds"], "expected key.path=value"),
+        (["design.mu=[unclosed"], "cannot read"),
+        (["design.mu.x=1"], "is a value, not a section"),
+    ],
+)
+def test_override_errors(tmp_path, overrides, message):
+    assert message in rejection(tmp_path, BASE, overrides)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        # unknown keys, with key path and line
+        ("grid:\n  x0: [[0.5, 0, 0]]\n  delays: [0]\n", "grid.delays (line 4): unknown key"),
+        ("extra_section: 1\n", "extra_section (line 2): unknown key"),
+        # wrong types
+        ("simulation: {dt: fast}\n", "simulation.dt (line 2): Input should be a valid number"),
+        ("plant: {n: 3.5}\n", "plant.n (line 2): Input should be a valid integer"),
+        ("grid: {seeds: true}\n", "grid.seeds (line 2): Input should be a valid integer"),
+        ("controllers: [finite_time, sliding]\n", "controllers[1] (line 2): Input should be"),
+        # impossible values
+        (
+            "grid: {delay: [0, -0.01]}\n",
+            "grid.delay[1] (line 2): Input should be greater than or equal to 0",
+        ),
+        (
+            "grid: {delay: [0, 0.0105]}\n",
+            "grid.delay[1] (line 2): 0.0105 s is not a multiple of simulation.dt",
+        ),
+        (
+            "grid: {sampling_period: [0.0025]}\n",
+            "grid.sampling_period[0] (line 2): 0.0025 s is not a multiple",
+        ),
+        (
+            "grid: {noise_sample_time: 0.0015}\n",
+            "grid.noise_sample_time[0] (line 2): 0.0015 s is not a multiple",
+        ),
+        (
+            "simulation: {horizon: 0.2}\nmetrics: {tail_window: 0.5}\n",
+            "simulation.horizon (line 2): the horizon 0.2 s is shorter than the tail window",
+        ),
+        (
+            "simulation: {horizon: 0.2005}\n",
+            "simulation.horizon (line 2): 0.2005 s is not a multiple",
+        ),
+        ("grid: {delay: [0, 20.0]}\n", "is not shorter than the horizon"),
+        (
+            "grid: {noise_power: [0, -1.0e-5]}\n",
+            "grid.noise_power[1] (line 2): Input should be greater",
+        ),
+        ("grid: {seeds: [1, 1]}\n", "grid.seeds (line 2): duplicate value 1"),
+        (
+            "grid: {x0: [[0.5, 0]]}\n",
+            "grid.x0[0] (line 2): an initial state needs plant.n = 3 entries",
+        ),
+        ("plant: {n: 1}\n", "plant.n (line 2): Input should be greater than or equal to 2"),
+        (
+            "solvers: [{kind: exact, v_min: [1e-6]}]\n",
+            "solvers[0] (line 2): v_min applies only to kind: paper",
+        ),
+        (
+            "solvers: [{kind: paper, v_min: [2.0]}]\n",
+            "solvers[0].v_min[0] (line 2): Input should be less than 1",
+        ),
+        (
+            "solvers: [{kind: paper, steps_per_update: 0}]\n",
+            "Input should be greater than or equal to 1",
+        ),
+        ("solvers: [{kind: exact}, {kind: exact}]\n", "solvers[1] (line 2): duplicates solvers[0]"),
+        ("metrics: {eps: []}\n", "metrics.eps (line 2): Value should have at least 1 item"),
+        (
+            "simulation: {integrator: leapfrog}\n",
+            "simulation.integrator (line 2): Input should be 'euler', 'rk4' or 'exact'",
+        ),
+    ],
+)
+def test_rejections_name_key_path_and_line(tmp_path, change, message):
+    text = "design: {preset: paper, mu: 0.2}\n" + change
+    msg = rejection(tmp_path, text).replace("(line 2)", "(line 2)").replace("(line 3)", "(line 3)")
+    assert message in msg, msg
+
+
+@pytest.mark.parametrize("mu", ["0", "1.5", "-0.2"])
+def test_mu_out_of_range(tmp_path, mu):
+    msg = rejection(tmp_path, f"design: {{preset: paper, mu: {mu}}}\n")
+    assert "design.mu (line 1)" in msg
+    assert "Input should be" in msg
+
+
+@pytest.mark.parametrize(
+    ("design", "message"),
+    [
+        ("{mu: 0.2}", "design (line 1): give exactly one of 'preset: paper' or 'lmi: <kind>'"),
+        ("{preset: paper, lmi: finite_time, mu: 0.2}", "give exactly one of"),
+        ("{preset: paper, mu: 0.2, rate: 1.0}", "rate applies only to an LMI design"),
+        ("{lmi: hyperexponential, mu: 0.2}", "needs 'rate', or 'gain_bound'"),
+        ("{lmi: hyperexponential_fixed_time, mu: 0.2, rate: 0.1}", "needs 'nu'"),
+        ("{lmi: quadratic, mu: 0.2, rate: 0.1}", "design.lmi (line 1): Input should be"),
+    ],
+)
+def test_design_rules(tmp_path, design, message):
+    assert message in rejection(tmp_path, f"design: {design}\n")
+
+
+def test_preset_needs_n3(tmp_path):
+    msg = rejection(tmp_path, "plant: {n: 4}\ndesign: {preset: paper, mu: 0.2}\n")
+    assert "design.preset (line 2): the paper's P, K are for n = 3" in msg
+
+
+def test_missing_design_and_several_problems_at_once(tmp_path):
+    msg = rejection(tmp_path, "grid: {delay: [-1], bogus: 2}\n")
+    assert "3 invalid settings" in msg
+    assert "design: required key is missing" in msg
+    assert "grid.bogus (line 1): unknown key" in msg
+    assert "grid.delay[0] (line 1)" in msg
+
+
+def test_yaml_syntax_error_gives_line(tmp_path):
+    msg = rejection(tmp_path, "design: {preset: paper, mu: 0.2}\ngrid:\n  delay: [0, 0.01\n")
+    assert "cfg.yaml:4:1: YAML syntax error" in msg or "cfg.yaml:3:" in msg, msg
+    msg = rejection(tmp_path, "design: {preset: paper\n  mu: 0.2}\nx: [\n")
+    assert "YAML syntax error" in msg and ":2:" in msg
+
+
+def test_duplicate_keys_and_non_mappings(tmp_path):
+    msg = rejection(tmp_path, "design: {preset: paper, mu: 0.2}\ngrid: {}\ngrid: {seeds: 2}\n")
+    assert "cfg.yaml:3: duplicate key 'grid' (first defined on line 2)" in msg
+    assert "got an empty file" in rejection(tmp_path, "")
+    assert "got list" in rejection(tmp_path, "- 1\n- 2\n")
+    assert "cannot read the config" in str(
+        pytest.raises(ConfigError, load_config, tmp_path / "nope.yaml").value
+    )
+
+
+def test_parse_yaml_lines():
+    data, lines = parse_yaml("a:\n  b: [1, 2]\n  c:\n    - {d: 1e-3}\n")
+    assert data == {"a": {"b": [1, 2], "c": [{"d": 0.001}]}}
+    assert lines[("a", "b")] == 2
+    assert lines[("a", "c", 0, "d")] == 4
+
+
+def test_apply_overrides_marks_paths():
+    data, lines = parse_yaml("grid: {delay: [0]}\n")
+    apply_overrides(data, ["grid.delay=[0, 0.1]", "new.key=x"], lines)
+    assert data == {"grid": {"delay": [0, 0.1]}, "new": {"key": "x"}}
+    assert lines[("grid", "delay")] == -1
+
+
+def test_resolved_config_round_trips_and_hash(tmp_path):
+    cfg = load_text(tmp_path, BASE)
+    text = dump_yaml({**resolved_dict(cfg), "provenance": {"date": "today"}})
+    data, lines = parse_yaml(text)
+    again = validate(data, lines=lines)
+    assert resolved_dict(again) == resolved_dict(cfg)
+    assert config_hash(again) == config_hash(cfg)
+    renamed = load_text(tmp_path, BASE, ["name=other", "outputs.traces=5"])
+    assert config_hash(renamed) == config_hash(cfg)  # names and traces do not change chunks
+    assert config_hash(load_text(tmp_path, BASE, ["grid.seeds=3"])) != config_hash(cfg)
+    assert config_hash(load_text(tmp_path, BASE, ["outputs.chunk_size=7"])) != config_hash(cfg)
+
+
+def test_float32_precision_accepted(tmp_path):
+    cfg = load_text(tmp_path, BASE, ["simulation.precision=float32"])
+    assert cfg.simulation.precision == "float32"
+    assert "precision" in rejection(tmp_path, BASE, ["simulation.precision=float16"])
