@@ -5,6 +5,7 @@ name: paper
 solvers:
   - {kind: exact}
   - {kind: paper, v_min: 1.0e-6, steps_per_update: 1}   # Remark 1, one STEP per control step
+  - {kind: paper, v_min: 1.0e-12, steps_per_update: 1}  # the same with a lower floor
 fig1_horizon: 2.0
 example1:          # Figs. 2-3: FT control, V sampled with period 1, x continuous
   mu: 0.5

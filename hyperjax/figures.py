@@ -323,13 +323,21 @@ def compare_figure(
     return pd.DataFrame(rows)
 
 
+def he_over_ft(he, ft) -> np.ndarray:
+    """HE/FT ratios; both exactly zero (both converged to 0 in float64) counts as a tie (1)."""
+    he, ft = np.asarray(he, dtype=float), np.asarray(ft, dtype=float)
+    both_zero = (he == 0) & (ft == 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(both_zero, 1.0, he / ft)
+
+
 def ratio_table(df: pd.DataFrame, metric: str) -> pd.DataFrame:
     """Per solver: median and spread over seeds of HE/FT ratios of a metric (paired by seed)."""
     out = []
     for solver, part in df.groupby("solver", sort=False):
         he = part[part.controller == "hyperexponential"].set_index("seed")[metric]
         ft = part[part.controller == "finite_time"].set_index("seed")[metric]
-        r = (he / ft).to_numpy()
+        r = he_over_ft(he.to_numpy(), ft.loc[he.index].to_numpy())
         out.append(
             {
                 "solver": solver,
@@ -382,7 +390,7 @@ def claims_study(run: Run, claims: Claims, solvers: list[SolverChoice]) -> pd.Da
                     metrics, _, _ = simulate_run(trial, controller, solver, max_delay=longest)
                     res[controller] = metrics
                 he, ft = res["hyperexponential"], res["finite_time"]
-                ratio = np.asarray(he.tail_rms_norm) / np.asarray(ft.tail_rms_norm)
+                ratio = he_over_ft(he.tail_rms_norm, ft.tail_rms_norm)
                 rows.append(
                     {
                         "axis": axis,
@@ -399,6 +407,10 @@ def claims_study(run: Run, claims: Claims, solvers: list[SolverChoice]) -> pd.Da
                     }
                 )
     return pd.DataFrame(rows)
+
+
+def _when(t: float) -> str:
+    return f"at t = {t:.4g} s" if np.isfinite(t) else "not within the horizon"
 
 
 def frame_markdown(df: pd.DataFrame, floatfmt: str = ".3g") -> str:
@@ -540,12 +552,12 @@ def write_report(
             ft = sub[sub.controller == "finite_time"].set_index("seed")[metric]
             if tag == "fig6":
                 L.append(
-                    f"- {row.solver}: HE reaches |x| <= 1e-6 at {row.he_median:.4g} s, FT at "
-                    f"{row.ft_median:.4g} s (ratio {row.ratio_median:.3g})."
+                    f"- {row.solver}: HE reaches |x| <= 1e-6 {_when(row.he_median)}, FT "
+                    f"{_when(row.ft_median)}."
                 )
             else:
                 L.append(
-                    f"- {row.solver}: {verdict(he / ft)} (median ratio "
+                    f"- {row.solver}: {verdict(he_over_ft(he, ft.loc[he.index]))} (median ratio "
                     f"{row.ratio_median:.3g}, range {row.ratio_min:.3g}-{row.ratio_max:.3g})."
                 )
         L += [

@@ -446,7 +446,8 @@ def _setup(result: SweepResult) -> str:
     solvers = []
     for spec in cfg.solvers:
         if spec.kind == "exact":
-            solvers.append(f"exact ({spec.iterations} bisection steps on ln l, every update)")
+            what = "safeguarded Newton" if spec.method == "newton" else "bisection"
+            solvers.append(f"exact ({spec.iterations} {what} steps on ln l, every update)")
         else:
             solvers.append(
                 f"paper (Remark 1's recurrent bisection; Vmin in "

@@ -1,4 +1,4 @@
-"""Solvers for the implicit Lyapunov function V(x): exact (log-space bisection) and Remark 1's.
+"""Solvers for the implicit Lyapunov function V(x): exact (in log space) and Remark 1's.
 
 Both share one interface so a rollout switches between them by configuration:
 
@@ -6,8 +6,9 @@ Both share one interface so a rollout switches between them by configuration:
     state, log_v, outer = solver.update(state, family, y, gains, v_min)
 
 ``exact`` solves ``x' D_w(l) P D_w(l) x = 1`` for ``s = ln l`` by a fixed number of branch-free
-bisection steps inside the (normus) bracket, polished by one Newton step, and is differentiated
-by the implicit function theorem. ``paper`` is Remark 1's recurrent bisection exactly as printed:
+steps inside the (normus) bracket: safeguarded Newton warm-started from the previous update
+(default), or bisection polished by one Newton step. It is differentiated by the implicit
+function theorem. ``paper`` is Remark 1's recurrent bisection exactly as printed:
 a state machine in V-space whose bracket (a, b) persists between control updates.
 """
 

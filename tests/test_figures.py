@@ -13,6 +13,7 @@ from hyperjax.figures import load_paper_config, run_figures
 def small_config(tmp_path):
     data = yaml.safe_load(open("configs/paper.yaml"))
     data["claims"].update(noise_power=[1e-5], delay=[0.02], sampling_period=[0.05])
+    data["solvers"] = data["solvers"][:2]  # exact and one paper setting
     for key in ("fig7", "claims"):
         section = data[key] if key != "claims" else data[key]["base"]
         section["seeds"] = [0, 1]
