@@ -1,12 +1,22 @@
-"""The ``hyperjax`` command line: ``hyperjax sweep`` and ``hyperjax validate`` (and more later).
+"""The ``hyperjax`` command line: ``sweep``, ``validate``, ``figures``, ``tune`` and ``bench``.
 
 Subcommands are registered with ``add_subcommand(name, help, configure, run)``: ``configure``
 adds the arguments to its argparse sub-parser, ``run(args) -> int`` does the work and returns
-the exit status. To add one (figures, tune, bench, ...), write those two functions in your
-module and register them at the bottom of this file, next to ``sweep`` and ``validate``::
+the exit status. To add one, write those two functions in your module and register them at the
+bottom of this file, importing your module inside them (as figures, tune and bench do) so
+that ``hyperjax --help`` stays fast::
 
-    from hyperjax import bench
-    add_subcommand("bench", "time rollouts", bench.configure_cli, bench.run_cli)
+    def _configure_mine(p):
+        from hyperjax.mine import configure_parser
+
+        configure_parser(p)
+
+    def _run_mine(args):
+        from hyperjax.mine import run
+
+        return run(args)
+
+    add_subcommand("mine", "one line of help", _configure_mine, _run_mine)
 
 Exit status: 0 success, 2 invalid config or arguments (message on stderr, no traceback),
 130 interrupted (finished chunks are kept; rerun with --resume).
@@ -141,6 +151,36 @@ def _configure_sweep(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--no-report", action="store_true", help="write the CSV files only (no plots, no report.md)"
     )
+    ex = p.add_argument_group(
+        "executor", "where the chunks are computed; the files are the same (docs/cluster.md)"
+    )
+    ex.add_argument(
+        "--executor",
+        choices=("local", "dask"),
+        default="local",
+        help="local: in this process, each batch sharded over its devices (default); "
+        "dask: chunks sent to Dask distributed workers, written here as they come back",
+    )
+    ex.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="Dask scheduler to use, e.g. tcp://10.0.0.5:8786 (default: start a LocalCluster)",
+    )
+    ex.add_argument(
+        "--workers",
+        metavar="N",
+        type=int,
+        default=None,
+        help="worker processes of that LocalCluster, one JAX CPU device each (default 2)",
+    )
+    ex.add_argument(
+        "--connect-timeout",
+        metavar="S",
+        type=float,
+        default=10.0,
+        help="seconds to wait for --scheduler before exiting with status 2 (%(default)s)",
+    )
 
 
 def _load(args: argparse.Namespace):
@@ -153,12 +193,20 @@ def _load(args: argparse.Namespace):
 
 
 def _run_sweep(args: argparse.Namespace) -> int:
+    from hyperjax.executors import make_executor
     from hyperjax.report import write_report
     from hyperjax.sweep import run_sweep
 
+    executor = make_executor(
+        args.executor,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        connect_timeout=args.connect_timeout,
+    )
     cfg = _load(args)
     out = Path(args.out) if args.out else Path("results") / cfg.name
-    result = run_sweep(cfg, out, resume=args.resume, source=str(args.config))
+    with executor:  # connects (or starts the cluster) before any file is touched
+        result = run_sweep(cfg, out, resume=args.resume, source=str(args.config), executor=executor)
     if not args.no_report:
         write_report(result)
     print(f"{out / 'report.md' if not args.no_report else out / 'results.csv'}")
@@ -213,7 +261,6 @@ add_subcommand(
 )
 
 
-
 def _configure_figures(p: argparse.ArgumentParser) -> None:
     from hyperjax.figures import configure_cli
 
@@ -238,6 +285,18 @@ def _run_tune(args: argparse.Namespace) -> int:
     return run_cli(args)
 
 
+def _configure_bench(p: argparse.ArgumentParser) -> None:
+    from hyperjax.bench import configure_parser
+
+    configure_parser(p)
+
+
+def _run_bench(args: argparse.Namespace) -> int:
+    from hyperjax.bench import run
+
+    return run(args)
+
+
 add_subcommand(
     "figures",
     "reproduce the paper's Figs. 1-8 and write REPORT.md with measured verdicts",
@@ -260,6 +319,18 @@ add_subcommand(
         "gain_scale, mu and/or K, by backtracking gradient steps through the rollouts. A step\n"
         "is accepted only if it lowers the objective, nothing diverges and hyperjax.certify\n"
         "passes. Writes history.csv, tune.png, before_after.csv and report.md into --out."
+    ),
+)
+add_subcommand(
+    "bench",
+    "time the standard rollout cases against numpy and naive-JAX baselines",
+    _configure_bench,
+    _run_bench,
+    description=(
+        "Measure throughput (trajectory-steps per second), compile time and peak memory of\n"
+        "standard rollout cases, each as a ratio to a per-trajectory numpy reference and a\n"
+        "straightforward jitted baseline timed in the same run (see hyperjax.bench). Prints\n"
+        "a table and writes --out; --quick runs every case at CI size."
     ),
 )
 

@@ -10,7 +10,8 @@ Pipeline of one sweep (``run_sweep``):
    crossed into one grid per combination. ``max_delay_steps`` is the largest delay in steps and
    noise is generated iff some noise power is > 0, for every combination alike.
 2. chunks: each grid is cut into chunks of ``outputs.chunk_size`` trajectories (the last one
-   padded, so no chunk recompiles); each finished chunk is written atomically to
+   padded, so no chunk recompiles); an executor (hyperjax.executors: this process, or Dask
+   workers) computes them, and each finished chunk is written here, atomically, to
    ``DIR/chunks/cCCC-KKKKK.csv`` with the config hash on its first line. ``resume=True``
    reuses every chunk file whose hash matches and recomputes the rest.
 3. assembly: ``results.csv`` (one row per trajectory) is read back from the chunk files, so a
@@ -23,6 +24,7 @@ excluded from the medians, percentiles and maxima.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import io
 import itertools
@@ -35,7 +37,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -49,6 +51,9 @@ from hyperjax.errors import ConfigError, HyperjaxError
 from hyperjax.ilf import Gains, make_gains
 from hyperjax.rollout import RolloutConfig, Scenario
 from hyperjax.solvers import ExactSolver, VSolver, make_solver
+
+if TYPE_CHECKING:
+    from hyperjax.executors import Executor
 
 # Perturbation axes of the degradation table; the unperturbed level is the minimum, except for
 # steps_per_update, where more STEPs per update is closer to the exact V (so the maximum).
@@ -742,6 +747,7 @@ def run_sweep(
     log: Callable[[str], None] | None = None,
     source: str | None = None,
     design=None,
+    executor: Executor | None = None,
 ) -> SweepResult:
     """Run a sweep into ``out_dir``: chunks, results.csv, summary.csv, degradation.csv, traces.
 
@@ -753,6 +759,8 @@ def run_sweep(
         log: where log lines go (default: stderr).
         source: the config's path, recorded in the resolved config.
         design: a Design to use instead of building cfg.design.
+        executor: computes the chunks (hyperjax.executors; default: LocalExecutor, this
+            process). The chunk files are written here either way.
     Returns:
         SweepResult (the plots and report are written by hyperjax.report).
 
@@ -762,6 +770,10 @@ def run_sweep(
     """
     t0 = time.perf_counter()
     log = log or _default_log
+    if executor is None:
+        from hyperjax.executors import LocalExecutor  # imported here: it imports this module
+
+        executor = LocalExecutor()
     out = Path(out_dir)
     p = plan(cfg, design)
     chunk_dir = out / "chunks"
@@ -780,18 +792,23 @@ def run_sweep(
     bar = sys.stderr.isatty() if progress is None else progress
     prog = _Progress(p.trajectories, cfg.name, bar, log)
     computed = reused = 0
+    todo = []
     try:
-        for i, (c, k, start, stop) in enumerate(p.chunks, start=1):
-            path = chunk_path(out, c, k)
+        for c, k, start, stop in p.chunks:
             header = _chunk_header(p, c, k, stop - start)
-            if resume and _read_chunk(path, header) is not None:
+            if resume and _read_chunk(chunk_path(out, c, k), header) is not None:
                 reused += 1
-                prog.advance(stop - start, p.combos[c].label, True, i, len(p.chunks))
-                continue
-            rows = _run_chunk(p, c, start, stop)
-            write_atomic(path, header + to_csv(rows))
-            computed += 1
-            prog.advance(stop - start, p.combos[c].label, False, i, len(p.chunks))
+                prog.advance(stop - start, p.combos[c].label, True, reused, len(p.chunks))
+            else:
+                todo.append((c, k, start, stop))
+        # chunks may finish in any order (Dask); each is written as soon as it is back
+        with contextlib.closing(executor.map_chunks(p, todo, log)) as finished:
+            for (c, k, start, stop), rows in finished:
+                header = _chunk_header(p, c, k, stop - start)
+                write_atomic(chunk_path(out, c, k), header + to_csv(rows))
+                computed += 1
+                done = reused + computed
+                prog.advance(stop - start, p.combos[c].label, False, done, len(p.chunks))
     finally:
         prog.close()
     results = pd.concat(
