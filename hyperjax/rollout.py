@@ -407,7 +407,12 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         elif config.integrator == "rk4":
             x_next = _rk4(lambda xx: _plant_rhs(xx, apply_level(level, xx + noise, gains)), x, dt)
         else:
-            x_next = _frozen_loop_step(x, noise, level, gains, eig, dt)
+            # ln V = -inf (measured y = 0) means u = 0: the plant alone, as in apply_level
+            x_next = jnp.where(
+                jnp.isneginf(level.log_v),
+                phi_held @ x,
+                _frozen_loop_step(x, noise, level, gains, eig, dt),
+            )
 
         norm_next = _norm(x_next)
         bad = ~jnp.all(jnp.isfinite(x_next)) | (norm_next > config.divergence_bound)

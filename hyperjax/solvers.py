@@ -54,9 +54,32 @@ class SolverState(NamedTuple):
     b: jnp.ndarray
 
 
+def spectral_bounds(P: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Return (lower bound of lambda_min, upper bound of lambda_max) of an SPD P [n, n].
+
+    trace(P) >= lambda_max and det(P) = prod lambda_i <= lambda_min lambda_max^(n-1) give
+    lambda_min >= det(P) / trace(P)^(n-1); det(P) comes from an unrolled Cholesky. No LAPACK
+    call: an eigvalsh custom call inside the scan hung sharded CPU runs (2 host devices), and
+    these elementwise bounds fuse into the loop.
+    """
+    n = P.shape[0]
+    L = [[None] * n for _ in range(n)]
+    log_det = jnp.zeros((), dtype=P.dtype)
+    for j in range(n):
+        d = P[j, j] - sum((L[j][k] * L[j][k] for k in range(j)), jnp.zeros((), dtype=P.dtype))
+        d = jnp.maximum(d, jnp.finfo(P.dtype).tiny)  # P > 0 is a precondition (certified)
+        L[j][j] = jnp.sqrt(d)
+        log_det = log_det + jnp.log(d)
+        for i in range(j + 1, n):
+            acc = P[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), jnp.zeros((), dtype=P.dtype))
+            L[i][j] = acc / L[j][j]
+    trace = fold_sum(jnp.diagonal(P))
+    return jnp.exp(log_det - (n - 1) * jnp.log(trace)), trace
+
+
 def _bracket(x: jnp.ndarray, P: jnp.ndarray, w: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
     """Return (s_lo, s_hi) enclosing the root of x' D_w(e^s) P D_w(e^s) x = 1 (from normus)."""
-    eig = jax.lax.stop_gradient(jnp.linalg.eigvalsh(P))
+    eig = jax.lax.stop_gradient(jnp.stack(spectral_bounds(P)))
     # ln |x|^2 by scaling with max|x_i|: x_i^2 underflows already at |x| ~ 1e-160
     x_max = jnp.max(jnp.abs(x))
     log_x2 = 2.0 * jnp.log(x_max) + jnp.log(fold_sum((x / x_max) ** 2))
@@ -77,16 +100,29 @@ def _residual(s, x, P, w):
     return quadratic_form(z, P) - 1.0
 
 
+class _LogState(NamedTuple):
+    """Loop invariants of a root solve: ln|x_i| (-inf where x_i = 0) and sign(x_i)."""
+
+    log_abs: jnp.ndarray
+    sign: jnp.ndarray
+
+
+def _log_state(x) -> _LogState:
+    log_abs = jnp.log(jnp.where(x == 0.0, 1.0, jnp.abs(x)))
+    return _LogState(jnp.where(x == 0.0, -jnp.inf, log_abs), jnp.sign(x))
+
+
 def _log_form(s, x, P, w):
     """Return (ln F, d ln F / ds) of F(s) = x' D_w(e^s) P D_w(e^s) x, overflow-free.
 
     z is scaled by its largest entry before the form is taken: far from the root z_i l^w_i
-    overflows, and terms of both signs would give inf - inf.
+    overflows, and terms of both signs would give inf - inf. ``x`` may be given as its
+    _LogState, computed once per solve.
     """
-    log_abs = jnp.log(jnp.where(x == 0.0, 1.0, jnp.abs(x)))
-    expo = jnp.where(x == 0.0, -jnp.inf, log_abs + w * s)
+    ls = x if isinstance(x, _LogState) else _log_state(x)
+    expo = ls.log_abs + w * s
     top = jnp.max(expo)
-    z_hat = jnp.where(x == 0.0, 0.0, jnp.sign(x) * jnp.exp(expo - top))
+    z_hat = ls.sign * jnp.exp(expo - top)
     terms = P * z_hat[:, None] * z_hat[None, :]
     form = fold_sum(fold_sum(terms))
     slope = fold_sum(fold_sum(terms * (w[:, None] + w[None, :]))) / form
@@ -167,10 +203,11 @@ def log_dilation_root(
     is_zero = jnp.all(x == 0.0)
     x_safe = jnp.where(is_zero, jnp.ones_like(x), x)
     lo, hi = _bracket(x_safe, P, w)
+    logs = _log_state(x_safe)
     if method == "bisection":
-        s = _bisection(x_safe, P, w, lo, hi, iterations)
+        s = _bisection(logs, P, w, lo, hi, iterations)
     elif method == "newton":
-        s = _safeguarded_newton(x_safe, P, w, lo, hi, iterations, jax.lax.stop_gradient(warm))
+        s = _safeguarded_newton(logs, P, w, lo, hi, iterations, jax.lax.stop_gradient(warm))
     else:
         raise InvalidParameterError(f"root method must be one of {METHODS}, got {method!r}")
     return jnp.where(is_zero, 0.0, s)
