@@ -369,7 +369,9 @@ def verdict(ratios: pd.Series) -> str:
         return "holds on the median only"
     if np.all(r > 1 + TIE):
         return "fails (FT smaller for every seed)"
-    return "fails (median HE/FT >= 0.99)"
+    if np.median(r) > 1 + TIE:
+        return "fails (FT smaller on the median)"
+    return f"undecided (median HE/FT within {TIE:.0%} of 1)"
 
 
 def claims_study(run: Run, claims: Claims, solvers: list[SolverChoice]) -> pd.DataFrame:
