@@ -54,6 +54,7 @@ from pydantic import ValidationError as _ValidationError
 
 from hyperjax import __version__
 from hyperjax.errors import ConfigError
+from hyperjax.solvers import DEFAULT_NEWTON_ITERATIONS
 
 CONTROLLERS = ("linear", "finite_time", "hyperexponential", "hyperexponential_fixed_time")
 LMI_KINDS = ("finite_time", "hyperexponential", "hyperexponential_fixed_time")
@@ -287,7 +288,9 @@ class SolverSpec(_Section):
         None, description="exact: safeguarded Newton (default) or plain bisection"
     )
     iterations: int | None = Field(
-        None, ge=1, description="exact: iterations (default 8 for newton, 64 for bisection)"
+        None,
+        ge=1,
+        description="exact: iterations per update (default 4 for newton, 64 for bisection)",
     )
     v_min: _levels(Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]) | None = Field(
         None, description="paper: Remark 1's floor Vmin, a dynamic axis (default [1e-6])"
@@ -305,7 +308,7 @@ class SolverSpec(_Section):
                 raise ValueError(f"{' and '.join(wrong)} {verb} only to kind: paper")
             self.method = self.method or "newton"
             if self.iterations is None:
-                self.iterations = 8 if self.method == "newton" else 64
+                self.iterations = DEFAULT_NEWTON_ITERATIONS if self.method == "newton" else 64
         else:
             wrong = [k for k in ("iterations", "method") if getattr(self, k) is not None]
             if wrong:

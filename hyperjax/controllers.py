@@ -90,7 +90,9 @@ def feedback(
     Example:
         >>> from hyperjax.solvers import ExactSolver
         >>> fam = Family.HYPEREXPONENTIAL
-        >>> st, log_v, outer = ExactSolver().update(st0, fam, y, g, 0.0)  # doctest: +SKIP
+        >>> solver = ExactSolver()
+        >>> st0 = solver.warm_start(solver.init(), fam, y, g)  # doctest: +SKIP
+        >>> st, log_v, outer = solver.update(st0, fam, y, g, 0.0)  # doctest: +SKIP
         >>> u = feedback(Family.HYPEREXPONENTIAL, log_v, outer, y, g)  # doctest: +SKIP
     """
     return apply_level(gain_level(family, log_v, outer, gains), y, gains)

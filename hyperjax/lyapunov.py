@@ -31,7 +31,8 @@ from hyperjax.solvers import ExactSolver
 
 def _closed_loop_field(family: Family, x: jnp.ndarray, gains: Gains):
     solver = ExactSolver()
-    _, log_v, outer = solver.update(solver.init(x.dtype), family, x, gains, 0.0)
+    state = solver.warm_start(solver.init(x.dtype), family, x, gains)
+    _, log_v, outer = solver.update(state, family, x, gains, 0.0)
     u = feedback(family, log_v, outer, x, gains)
     return jnp.concatenate([x[1:], u[None]]), log_v
 

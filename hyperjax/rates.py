@@ -275,9 +275,7 @@ class RateFit:
         """
         if self.kind == "insufficient_data":
             return f"insufficient data ({self.n_used} usable points, need at least {MIN_POINTS})"
-        nested = (
-            f"degree {self.degree}, alpha = {_fmt_tuple(self.alpha)}, rmse {self.rmse:.3g}"
-        )
+        nested = f"degree {self.degree}, alpha = {_fmt_tuple(self.alpha)}, rmse {self.rmse:.3g}"
         if self.kind == "finite_time":
             text = (
                 f"finite_time with T = {self.ft_T:.4g}, p = {self.ft_p:.3g}, "
@@ -383,8 +381,16 @@ def _fit_nested(tau: NDArray[np.float64], y: NDArray[np.float64], r: int) -> _Fi
     for x0 in starts:
         x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
         res = least_squares(
-            fun, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac",
-            xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=_MAX_NFEV,
+            fun,
+            x0,
+            jac=jac,
+            bounds=(lo, hi),
+            method="trf",
+            x_scale="jac",
+            xtol=1e-15,
+            ftol=1e-15,
+            gtol=1e-15,
+            max_nfev=_MAX_NFEV,
         )
         rmse = float(np.sqrt(np.mean(res.fun**2)))
         if best is None or rmse < best.rmse:
@@ -428,8 +434,16 @@ def _fit_ft(tau: NDArray[np.float64], y: NDArray[np.float64]) -> _Fit:
     for k in np.argsort(sse)[:3]:
         x0 = np.clip(np.array([math.log(gaps[k]), math.log(a[k]), c[k]]), lo + 1e-9, hi - 1e-9)
         res = least_squares(
-            fun, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac",
-            xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=_MAX_NFEV,
+            fun,
+            x0,
+            jac=jac,
+            bounds=(lo, hi),
+            method="trf",
+            x_scale="jac",
+            xtol=1e-15,
+            ftol=1e-15,
+            gtol=1e-15,
+            max_nfev=_MAX_NFEV,
         )
         rmse = float(np.sqrt(np.mean(res.fun**2)))
         if best is None or rmse < best.rmse:
@@ -573,9 +587,19 @@ def fit_rate(
     nan = float("nan")
     if idx.size < MIN_POINTS or ref_idx is None:
         return RateFit(
-            kind="insufficient_data", degree=None, alpha=(), offset=nan, rmse=nan, r2=nan,
-            per_degree={}, settling_time=settling_time, ft_T=nan, ft_p=nan, ft_rmse=nan,
-            ft_offset=nan, n_used=int(idx.size),
+            kind="insufficient_data",
+            degree=None,
+            alpha=(),
+            offset=nan,
+            rmse=nan,
+            r2=nan,
+            per_degree={},
+            settling_time=settling_time,
+            ft_T=nan,
+            ft_p=nan,
+            ft_rmse=nan,
+            ft_offset=nan,
+            n_used=int(idx.size),
         )
 
     t0 = float(tt[0])
@@ -621,7 +645,17 @@ def fit_rate(
     else:
         kind = "exponential"
     return RateFit(
-        kind=kind, degree=degree, alpha=alpha, offset=offset, rmse=rmse, r2=r2,
-        per_degree=per_degree, settling_time=settling_time, ft_T=float(ft_T), ft_p=float(ft_p),
-        ft_rmse=ft.rmse, ft_offset=float(ft.params[2]), n_used=int(idx.size),
+        kind=kind,
+        degree=degree,
+        alpha=alpha,
+        offset=offset,
+        rmse=rmse,
+        r2=r2,
+        per_degree=per_degree,
+        settling_time=settling_time,
+        ft_T=float(ft_T),
+        ft_p=float(ft_p),
+        ft_rmse=ft.rmse,
+        ft_offset=float(ft.params[2]),
+        n_used=int(idx.size),
     )

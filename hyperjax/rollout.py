@@ -470,7 +470,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
     norm0 = _norm(x0)
     zero = jnp.zeros((), dtype=f)
     inf = jnp.full((), jnp.inf, dtype=f)
-    init_state = solver.init(f)
+    init_state = solver.warm_start(solver.init(f), family, scenario.x0, gains)
     init_level = gain_level(family, zero, jnp.zeros((), dtype=bool), gains)
     metrics0 = Metrics(
         final_norm=norm0,

@@ -3,6 +3,7 @@
 Both share one interface so a rollout switches between them by configuration:
 
     state = solver.init(dtype)                      # SolverState(a, b)
+    state = solver.warm_start(state, family, x0, gains)   # exact: a cold solve at x0
     state, log_v, outer = solver.update(state, family, y, gains, v_min)
 
 ``exact`` solves ``x' D_w(l) P D_w(l) x = 1`` for ``s = ln l`` by a fixed number of branch-free
@@ -38,8 +39,11 @@ from hyperjax.ilf import (
 # for moderate |x| and a few hundred wide at |x| ~ 1e-300; 2^-64 of that is below ulp(s).
 DEFAULT_EXACT_ITERATIONS = 64
 # Safeguarded Newton: ln F is nearly linear in s; 6 steps reached the root from the middle of
-# the widest bracket (|x| from 1e-300 to 1e300) to 1e-14 in l; 8 leave a margin.
-DEFAULT_NEWTON_ITERATIONS = 8
+# the widest bracket (|x| from 1e-300 to 1e300) to 1e-14 in l, so a cold start gets 12. In a
+# rollout every update is warm-started from the previous one (quadratic convergence from a
+# nearby s; at x'Px = 1 both HE branches have s = 0), and 4 steps per update suffice.
+COLD_NEWTON_ITERATIONS = 12
+DEFAULT_NEWTON_ITERATIONS = 4
 # Relative margin on the (normus) bracket so that rounding never excludes the root.
 _BRACKET_MARGIN = 1e-6
 
@@ -233,8 +237,9 @@ class ExactSolver:
 
     method: 'bisection' (a fixed count of halvings of the (normus) bracket, then one Newton
         step; 64 resolve s over any float64 state) or 'newton' (safeguarded Newton inside the
-        same bracket, warm-started from the previous update's s; 8 iterations by default).
-    iterations: static iteration count (default: 64 for bisection, 12 for newton).
+        same bracket, warm-started from the previous update's s).
+    iterations: static iteration count per update (default: 64 for bisection, 4 for newton;
+        ``warm_start`` primes the first update with a 12-step cold solve).
     The state carries the previous s in ``a`` (the warm start) and V in ``b``.
     """
 
@@ -264,6 +269,15 @@ class ExactSolver:
         """Return SolverState(a=NaN: no warm start yet, b=1)."""
         one = jnp.ones((), dtype=dtype or jnp.result_type(float))
         return SolverState(jnp.full_like(one, jnp.nan), one)
+
+    def warm_start(self, state: SolverState, family: Family, x: jnp.ndarray, gains: Gains):
+        """Return ``state`` primed with a cold solve at x (rollouts call it once, on x0)."""
+        if family == Family.LINEAR or self.method != "newton":
+            return state
+        outer = outer_region(family, x, gains)
+        w = branch_weights(family, outer, gains)
+        s = log_dilation_root(x, gains.P, w, COLD_NEWTON_ITERATIONS, "newton", state.a)
+        return state._replace(a=jax.lax.stop_gradient(s))
 
     def update(self, state: SolverState, family: Family, y: jnp.ndarray, gains: Gains, v_min):
         """Return (state, ln V [], outer []) for measurement y [n]; ln V = -inf at y = 0."""
@@ -306,6 +320,11 @@ class PaperSolver:
         """Return Remark 1's INITIALIZATION: b = V_0 = 1 (a is set to Vmin on the first STEP)."""
         one = jnp.ones((), dtype=dtype or jnp.result_type(float))
         return SolverState(jnp.zeros_like(one), one)
+
+    def warm_start(self, state: SolverState, family: Family, x: jnp.ndarray, gains: Gains):
+        """Return ``state`` unchanged: Remark 1 starts from V_0 = 1 as printed."""
+        del family, x, gains
+        return state
 
     def step(self, state: SolverState, family: Family, y: jnp.ndarray, gains: Gains, v_min):
         """Apply one STEP of Remark 1 to the bracket for the measurement y [n]."""

@@ -273,7 +273,7 @@ def test_sweep_end_to_end(tiny, tmp_path, capsys):
     resolved = yaml.safe_load((out / "config.resolved.yaml").read_text())
     prov = resolved["provenance"]
     assert {"hyperjax_version", "jax_version", "device", "date", "config_hash"} <= set(prov)
-    assert resolved["grid"]["seeds"] == [0, 1] and resolved["solvers"][0]["iterations"] == 8
+    assert resolved["grid"]["seeds"] == [0, 1] and resolved["solvers"][0]["iterations"] == 4
     # the resolved config is itself a valid config and reproduces the same CSV bytes
     again = tmp_path / "again"
     resolved_path = str(out / "config.resolved.yaml")

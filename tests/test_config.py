@@ -57,7 +57,7 @@ def test_valid_config_fills_defaults(tmp_path):
     assert cfg.grid.seeds == [0, 1]  # a count means 0 .. N-1
     assert cfg.grid.noise_power == [0.0, 1e-5]  # 1e-5 without a dot is a float
     assert cfg.grid.noise_sample_time == [0.001]  # default: dt
-    assert cfg.solvers[0].method == "newton" and cfg.solvers[0].iterations == 8
+    assert cfg.solvers[0].method == "newton" and cfg.solvers[0].iterations == 4
     assert cfg.solvers[1].v_min == [1e-6, 1e-9]
     assert cfg.solvers[1].steps_per_update == [2]  # scalar accepted as a one-level list
     assert cfg.simulation.integrator == ["euler"]

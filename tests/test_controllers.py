@@ -17,7 +17,9 @@ from hyperjax.solvers import ExactSolver, exact_log_v
 
 @partial(jax.jit, static_argnums=0)
 def control(fam, x, g):
-    st, log_v, outer = ExactSolver().update(ExactSolver().init(), fam, x, g, 0.0)
+    solver = ExactSolver()
+    st = solver.warm_start(solver.init(), fam, x, g)
+    st, log_v, outer = solver.update(st, fam, x, g, 0.0)
     return feedback(fam, log_v, outer, x, g), log_v
 
 

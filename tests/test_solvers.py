@@ -239,3 +239,42 @@ def test_newton_solver_in_rollouts_matches_bisection(paper_gains):
         np.testing.assert_allclose(
             getattr(runs["newton"], name), getattr(runs["bisection"], name), rtol=1e-12
         )
+
+
+@pytest.mark.parametrize("fam", [Family.FINITE_TIME, Family.HYPEREXPONENTIAL])
+def test_warm_newton_every_update_matches_bisection(fam, paper_gains):
+    """4 warm Newton steps per update give each update's l to 1e-12 of 64 bisection steps.
+
+    Noisy measurements, V sampled every step and every 25 steps, a start outside x'Px < 1
+    (HE crosses the branch boundary), 3 s of Euler.
+    """
+    from hyperjax.batch import grid, simulate
+    from hyperjax.ilf import log_rho
+    from hyperjax.rollout import RolloutConfig
+
+    sc, _ = grid(
+        x0=[[1.5, 0.0, 0.0], [0.2, -0.1, 0.05]],
+        gains=paper_gains(0.2),
+        noise_power=[1e-6],
+        sample_steps=[1, 25],
+    )
+    traces = {}
+    for method in ("newton", "bisection"):
+        cfg = RolloutConfig(
+            controller=fam,
+            steps=3000,
+            tail_steps=10,
+            noise=True,
+            trace_every=1,
+            solver=ExactSolver(method=method),
+        )
+        traces[method] = simulate(cfg, sc)[1].log_v
+
+    def log_l(log_v):
+        log_v = jnp.asarray(log_v)
+        if fam == Family.FINITE_TIME:
+            return -log_v
+        return jnp.where(log_v > 0, -log_v, log_rho(jnp.minimum(log_v, 0.0)))
+
+    ds = np.abs(np.asarray(log_l(traces["newton"]) - log_l(traces["bisection"])))
+    assert ds.max() < 1e-12, ds.max()

@@ -130,7 +130,7 @@ def synthetic_results():
                                 "controller": ctrl,
                                 "solver_spec": 0 if solver == "exact" else 1,
                                 "solver": solver,
-                                "iterations": 8 if solver == "exact" else pd.NA,
+                                "iterations": 4 if solver == "exact" else pd.NA,
                                 "steps_per_update": 1 if solver == "paper" else pd.NA,
                                 "v_min": v_min,
                                 "sampling": "lyapunov",
