@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from sweep_fixtures import CSVS
 
 from hyperjax import cli
 from hyperjax.config import load_config, resolved_dict
@@ -42,7 +43,6 @@ grid:
 metrics: {tail_window: 0.05}
 outputs: {chunk_size: 6, traces: 1, trace_points: 20}
 """
-CSVS = ("results.csv", "summary.csv", "degradation.csv", "traces.csv")
 
 
 def quiet(_msg):

@@ -7,32 +7,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from sweep_fixtures import CSVS, TINY
 
 import hyperjax.sweep as sweep
 from hyperjax.config import load_config
 from hyperjax.sweep import degradation, plan, run_sweep, summarize, write_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
-
-# Tiny sweep: 0.2 s horizon, 5 static combinations, 16 or 32 trajectories each.
-TINY = """\
-name: tiny
-design: {preset: paper, mu: 0.2}
-controllers: [linear, finite_time, hyperexponential]
-solvers:
-  - {kind: exact}
-  - {kind: paper, v_min: [1.0e-6, 1.0e-9], steps_per_update: 1}
-simulation: {dt: 0.001, horizon: 0.2}
-grid:
-  x0: [[0.5, 0, 0], [1.0, 0, 0]]
-  seeds: 2
-  noise_power: [0, 1.0e-5]
-  delay: [0, 0.01]
-  sampling_period: [0.001, 0.01]
-metrics: {tail_window: 0.05}
-outputs: {chunk_size: 16, traces: 2, trace_points: 40}
-"""
-CSVS = ("results.csv", "summary.csv", "degradation.csv", "traces.csv")
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ plant: {n: 3}
 design: {preset: paper, mu: 0.2}
 controllers: [linear, finite_time, hyperexponential]
 solvers:
-- {kind: exact, method: newton, iterations: 8}
+- {kind: exact, method: newton, iterations: 4}
 - kind: paper
   v_min: [1.0e-06]
   steps_per_update: [1]
@@ -31,5 +31,5 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 180, traces: 3, trace_points: 300}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x2)', x64: true, date: '2026-12-12T07:09:54+00:00',
-  config_hash: 29d540345f5dbe55, source: /work/main/configs/default.yaml}
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x2)', x64: true, date: '2026-12-12T07:28:32+00:00',
+  config_hash: 238e3cf328a23232, source: /work/main/configs/default.yaml}

@@ -6,7 +6,7 @@ plant: {n: 3}
 design: {preset: paper, mu: 0.2}
 controllers: [linear, finite_time, hyperexponential]
 solvers:
-- {kind: exact, method: newton, iterations: 8}
+- {kind: exact, method: newton, iterations: 4}
 - kind: paper
   v_min: [1.0e-06]
   steps_per_update: [1]
@@ -33,5 +33,5 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 512, traces: 2, trace_points: 500}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x2)', x64: true, date: '2026-12-12T07:11:02+00:00',
-  config_hash: 469d93509e239304, source: /work/main/configs/sampling.yaml}
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x2)', x64: true, date: '2026-12-12T07:29:36+00:00',
+  config_hash: 9a9628780c98910e, source: /work/main/configs/sampling.yaml}

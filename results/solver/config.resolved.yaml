@@ -6,7 +6,7 @@ plant: {n: 3}
 design: {preset: paper, mu: 0.2}
 controllers: [finite_time, hyperexponential]
 solvers:
-- {kind: exact, method: newton, iterations: 8}
+- {kind: exact, method: newton, iterations: 4}
 - kind: paper
   v_min: [0.001, 0.0001, 1.0e-06, 1.0e-09, 1.0e-12]
   steps_per_update: [1, 2, 4, 8]
@@ -30,5 +30,5 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 512, traces: 2, trace_points: 500}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x2)', x64: true, date: '2026-12-12T07:11:21+00:00',
-  config_hash: 5ccac95f755606a6, source: /work/main/configs/solver.yaml}
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x2)', x64: true, date: '2026-12-12T07:29:54+00:00',
+  config_hash: d16033a619a80d6b, source: /work/main/configs/solver.yaml}
