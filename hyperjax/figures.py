@@ -424,6 +424,20 @@ def frame_markdown(df: pd.DataFrame, floatfmt: str = ".3g") -> str:
     return markdown_table(list(map(str, df.columns)), rows)
 
 
+def _figure_head(tag: str, title: str, run: Run, claim: str) -> list[str]:
+    """Report lines shared by every figure section: heading, settings, image, the claim."""
+    return [
+        f"## {title}",
+        "",
+        f"Settings: {_run_line(run)}.",
+        "",
+        f"![{tag}]({tag}.png)",
+        "",
+        f"Paper: {claim}",
+        "",
+    ]
+
+
 def _run_line(run: Run) -> str:
     parts = [
         f"mu = {run.mu}",
@@ -485,15 +499,8 @@ def write_report(
             "the HE control (hypcon) is hyperexponentially stable of degree 1 (Theorem 5).",
         ),
     ):
+        L += _figure_head(tag, title, run, claim)
         L += [
-            f"## {title}",
-            "",
-            f"Settings: {_run_line(run)}.",
-            "",
-            f"![{tag}]({tag}.png)",
-            "",
-            f"Paper: {claim}",
-            "",
             f"Measured: |x(t)| fitted as {m[f'{tag}_fit']}; |x| <= 1e-12 at t = "
             f"{m[f'{tag}_time_to_1e-12']:.4g} s; smallest log10 V = {m[f'{tag}_min_log10_v']:.4g}; "
             f"worst relative Lyapunov decrease margin along the trajectory "
@@ -534,15 +541,8 @@ def write_report(
     ):
         part = comp[comp.figure == tag]
         table = ratio_table(part, metric)
+        L += _figure_head(tag, title, run, claim)
         L += [
-            f"## {title}",
-            "",
-            f"Settings: {_run_line(run)}.",
-            "",
-            f"![{tag}]({tag}.png)",
-            "",
-            f"Paper: {claim}",
-            "",
             f"Measured HE/FT ratio of {metric} (paired by noise seed):",
             "",
             frame_markdown(table),

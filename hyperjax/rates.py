@@ -59,6 +59,22 @@ _FIT_POINTS = 5000  # at most this many evenly spaced samples enter the least-sq
 # --------------------------------------------------------------------------------------------
 
 
+def _bounded_least_squares(fun, jac, x0, lo, hi):
+    """Trust-region reflective least squares within bounds, to the last digits."""
+    return least_squares(
+        fun,
+        x0,
+        jac=jac,
+        bounds=(lo, hi),
+        method="trf",
+        x_scale="jac",
+        xtol=1e-15,
+        ftol=1e-15,
+        gtol=1e-15,
+        max_nfev=_MAX_NFEV,
+    )
+
+
 def _check_degree(r: int) -> int:
     if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
         raise InvalidParameterError(f"r must be an integer >= 0 (degree), got {r!r}")
@@ -380,18 +396,7 @@ def _fit_nested(tau: NDArray[np.float64], y: NDArray[np.float64], r: int) -> _Fi
     best: _Fit | None = None
     for x0 in starts:
         x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
-        res = least_squares(
-            fun,
-            x0,
-            jac=jac,
-            bounds=(lo, hi),
-            method="trf",
-            x_scale="jac",
-            xtol=1e-15,
-            ftol=1e-15,
-            gtol=1e-15,
-            max_nfev=_MAX_NFEV,
-        )
+        res = _bounded_least_squares(fun, jac, x0, lo, hi)
         rmse = float(np.sqrt(np.mean(res.fun**2)))
         if best is None or rmse < best.rmse:
             best = _Fit(res.x, rmse)
@@ -433,18 +438,7 @@ def _fit_ft(tau: NDArray[np.float64], y: NDArray[np.float64]) -> _Fit:
     best: _Fit | None = None
     for k in np.argsort(sse)[:3]:
         x0 = np.clip(np.array([math.log(gaps[k]), math.log(a[k]), c[k]]), lo + 1e-9, hi - 1e-9)
-        res = least_squares(
-            fun,
-            x0,
-            jac=jac,
-            bounds=(lo, hi),
-            method="trf",
-            x_scale="jac",
-            xtol=1e-15,
-            ftol=1e-15,
-            gtol=1e-15,
-            max_nfev=_MAX_NFEV,
-        )
+        res = _bounded_least_squares(fun, jac, x0, lo, hi)
         rmse = float(np.sqrt(np.mean(res.fun**2)))
         if best is None or rmse < best.rmse:
             best = _Fit(res.x, rmse)
