@@ -135,6 +135,27 @@ def _objective_with_divergence(config, scenarios, metric, reduce, eps_index):
 
 
 @partial(jax.jit, static_argnums=(0, 2, 3, 4))
+def _value(config, scenarios, metric, reduce, eps_index, params):
+    return _objective_with_divergence(config, scenarios, metric, reduce, eps_index)(params)
+
+
+def objective_value(
+    config: RolloutConfig,
+    scenarios: Scenario,
+    params: Mapping[str, jnp.ndarray],
+    metric: str = "integral_norm2",
+    *,
+    reduce: str = "mean",
+    eps_index: int = 0,
+) -> tuple[float, int]:
+    """Return (objective, number of diverged trajectories) without a gradient (line searches)."""
+    _check(config, metric, reduce, params)
+    params = {k: jnp.asarray(v, dtype=jnp.result_type(float)) for k, v in params.items()}
+    value, diverged = _value(config, scenarios, metric, reduce, eps_index, params)
+    return float(value), int(diverged)
+
+
+@partial(jax.jit, static_argnums=(0, 2, 3, 4))
 def _value_and_grad(config, scenarios, metric, reduce, eps_index, params):
     f = _objective_with_divergence(config, scenarios, metric, reduce, eps_index)
     (value, diverged), grads = jax.value_and_grad(f, has_aux=True)(params)
@@ -165,6 +186,7 @@ def value_and_grad(
 __all__ = [
     "KINKED_METRICS",
     "PARAMETERS",
+    "objective_value",
     "SMOOTH_METRICS",
     "robustness_objective",
     "value_and_grad",

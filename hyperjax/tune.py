@@ -12,10 +12,8 @@ finite-time and hyperexponential rates); so every design it reports is certified
 from __future__ import annotations
 
 import argparse
-from functools import partial
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import matplotlib
 
@@ -30,10 +28,10 @@ from hyperjax.batch import grid, metrics_frame, simulate  # noqa: E402
 from hyperjax.certify import certify  # noqa: E402
 from hyperjax.errors import ConfigError  # noqa: E402
 from hyperjax.figures import frame_markdown  # noqa: E402
-from hyperjax.gradients import SMOOTH_METRICS, value_and_grad, with_parameters  # noqa: E402
+from hyperjax.gradients import SMOOTH_METRICS, objective_value, value_and_grad, with_parameters  # noqa: E402
 from hyperjax.ilf import make_gains  # noqa: E402
 from hyperjax.presets import PAPER_K, PAPER_P  # noqa: E402
-from hyperjax.rollout import RolloutConfig, rollout  # noqa: E402
+from hyperjax.rollout import RolloutConfig  # noqa: E402
 from hyperjax.sweep import write_atomic  # noqa: E402
 
 TUNABLE = ("gain_scale", "mu", "K")
@@ -156,19 +154,6 @@ def _certified(params: dict, cfg: TuneConfig):
     return cert if cert.valid else None
 
 
-@partial(jax.jit, static_argnums=(0, 2, 3))
-def _objective_value(rc, sc, metric, reduce, params):
-    metrics, _ = jax.vmap(lambda s: rollout(rc, s))(with_parameters(sc, params))
-    values = getattr(metrics, metric)
-    values = values[:, 0] if values.ndim == 2 else values
-    value = (
-        jnp.mean(values)
-        if reduce == "mean"
-        else (jnp.max(values) if reduce == "max" else jnp.log(jnp.mean(values)))
-    )
-    return value, jnp.sum(metrics.diverged)
-
-
 def tune(cfg: TuneConfig, log=print) -> tuple[pd.DataFrame, dict, dict]:
     """Run the optimisation; return (history, initial params, final params), all certified."""
     rc, sc, _ = build_problem(cfg)
@@ -212,7 +197,7 @@ def tune(cfg: TuneConfig, log=print) -> tuple[pd.DataFrame, dict, dict]:
                     np.asarray(v) - step * scale * g / (np.max(np.abs(g)) + 1e-300)
                 )
             if _certified(trial, cfg) is not None:
-                t_value, t_div = (float(a) for a in _objective_value(rc, sc, metric, reduce, trial))
+                t_value, t_div = objective_value(rc, sc, trial, metric, reduce=reduce)
                 if t_div == 0 and t_value < value:
                     accepted = True
                     break
