@@ -11,8 +11,9 @@ For the finite-time control (contrmimo): ``dQ/dx f <= -a l^mu`` with l = 1/V (th
 a in P coordinates, at the root z'Pz = 1).
 
 Each is returned as a relative margin ``(rhs - lhs) / |rhs|``: >= 0 where the inequality
-holds, negative where it fails. Both sides are multiplied by V (V dQ/dV = dQ/d ln V), so states
-whose V underflows are still evaluated.
+holds, negative where it fails, NaN where it cannot be evaluated (a non-finite value anywhere,
+e.g. NaN gains), +inf only at x = 0. The right-hand sides' factor V dQ/dV is evaluated as
+dQ/d ln V, so states whose V underflows are still evaluated.
 """
 
 from __future__ import annotations
@@ -57,7 +58,10 @@ def _margins(family: Family, xs: jnp.ndarray, gains: Gains, rate: jnp.ndarray, c
             inner = rate * (v + math.e - 1.0) / (math.e - 1.0) * rho ** (1.0 + gains.mu) * v_dq_dv
             rhs = jnp.where(log_v < 0.0, inner, c2 * v_dq_dv)
         margin = (rhs - lhs) / jnp.abs(rhs)
-        return jnp.where(jnp.all(x == 0.0) | ~jnp.isfinite(margin), jnp.inf, margin)
+        # a margin that cannot be evaluated (NaN/inf from non-finite gains or an overflow) is
+        # reported as NaN, never as +inf: it must not pass a ">= 0" check
+        margin = jnp.where(jnp.isfinite(margin), margin, jnp.nan)
+        return jnp.where(jnp.all(x == 0.0), jnp.inf, margin)
 
     return jax.vmap(one)(xs)
 
@@ -75,7 +79,7 @@ def decrease_margins(
         c2: C7's constant outside the ellipsoid (hyperexponential only; required there):
             certificate.finite_time_rate / 2.
     Returns:
-        [m] margins (>= 0: holds).
+        [m] margins (>= 0: holds; NaN: not evaluable, which fails every ">= 0" check).
 
     Example:
         >>> cert = certify(P, K, 0.2)                                          # doctest: +SKIP
@@ -92,7 +96,8 @@ def decrease_margins(
 
 
 def worst_margin(family: str | Family, xs, gains: Gains, *, rate: float, c2: float | None = None):
-    """Return (smallest margin, index of that state) over xs [m, n]."""
+    """Return (smallest margin, index of that state) over xs [m, n]; NaN (and the index of the
+    first NaN) if any margin is NaN, so that a state that cannot be evaluated is never hidden."""
     margins = decrease_margins(family, xs, gains, rate=rate, c2=c2)
     i = int(np.argmin(margins))
     return float(margins[i]), i

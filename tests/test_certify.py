@@ -17,22 +17,54 @@ def _lie(P: np.ndarray, K: np.ndarray) -> np.ndarray:
     return P @ A_cl + A_cl.T @ P
 
 
+def _chain(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of the chain of n integrators, written out here (not hyperjax.plant's)."""
+    A = np.zeros((n, n))
+    for i in range(n - 1):
+        A[i, i + 1] = 1.0
+    B = np.zeros((n, 1))
+    B[n - 1, 0] = 1.0
+    return A, B
+
+
+def independent_rates(P, K, mu: float) -> tuple[float, float]:
+    """(largest a, largest gamma) of the FT and HE LMIs in P coordinates, by scipy alone.
+
+    P A_cl + A_cl' P + a P <= 0 and P A_cl + A_cl' P + gamma (HP + PH) <= 0 hold exactly up to
+    the smallest generalised eigenvalue of S = -(P A_cl + A_cl' P) relative to P (to HP + PH),
+    H = diag(1 + (n - i) mu), i = 1..n.
+    """
+    P = np.asarray(P, dtype=float)
+    n = P.shape[0]
+    A, B = _chain(n)
+    A_cl = A + B @ np.asarray(K, dtype=float).reshape(1, n)
+    S = -(P @ A_cl + A_cl.T @ P)
+    H = np.diag([1.0 + (n - i) * mu for i in range(1, n + 1)])
+    a = scipy.linalg.eigh(S, P, eigvals_only=True)[0]
+    gamma = scipy.linalg.eigh(S, H @ P + P @ H, eigvals_only=True)[0]
+    return float(a), float(gamma)
+
+
 @pytest.mark.parametrize("mu", [0.5, 0.2])
 def test_paper_gains_certified(mu: float) -> None:
+    """Example 1's P, K satisfy both LMIs (the paper's claim); the rates are scipy's."""
     cert = certify(PAPER_P, PAPER_K, mu)
+    a, gamma = independent_rates(PAPER_P, PAPER_K, mu)
     print(
-        f"mu={mu}: P_min_eig={cert.P_min_eig:.6g} HP_min_eig={cert.HP_min_eig:.6g} "
-        f"finite_time_rate={cert.finite_time_rate:.6g} "
-        f"hyperexponential_rate={cert.hyperexponential_rate:.6g}"
+        f"mu={mu}: scipy a={a:.6g} gamma={gamma:.6g}; certify {cert.finite_time_rate:.6g} "
+        f"{cert.hyperexponential_rate:.6g}"
     )
-    assert cert.valid
-    assert cert.finite_time_rate > 0 and cert.hyperexponential_rate > 0
-    assert cert.fixed_time_min_eig is None
-    assert cert.require() is cert
-    # Values measured once; the FT rate does not depend on mu, the HE rate does.
-    assert cert.finite_time_rate == pytest.approx(1.27622, rel=1e-4)
-    expected_he = {0.5: 0.306315, 0.2: 0.446223}[mu]
-    assert cert.hyperexponential_rate == pytest.approx(expected_he, rel=1e-4)
+    assert a > 0 and gamma > 0  # the paper: P, K satisfy both LMIs for mu = 0.5 and 0.2
+    assert cert.finite_time_rate == pytest.approx(a, rel=1e-10)
+    assert cert.hyperexponential_rate == pytest.approx(gamma, rel=1e-10)
+    H = np.diag([1.0 + (3 - i) * mu for i in range(1, 4)])
+    assert cert.P_min_eig == pytest.approx(scipy.linalg.eigh(PAPER_P, eigvals_only=True)[0])
+    assert cert.P_max_eig == pytest.approx(scipy.linalg.eigh(PAPER_P, eigvals_only=True)[-1])
+    assert cert.HP_min_eig == pytest.approx(
+        scipy.linalg.eigh(H @ PAPER_P + PAPER_P @ H, eigvals_only=True)[0]
+    )
+    assert cert.mu == mu and cert.nu is None and cert.fixed_time_min_eig is None
+    assert cert.valid and cert.require() is cert
 
 
 def test_paper_design_preset() -> None:

@@ -39,11 +39,25 @@ def test_fixed_rate_design_is_certified(kind, design, n: int) -> None:
     assert d.P.shape == (n, n) and d.K.shape == (n,)
     assert d.certificate.valid
     assert _certified_rate(d) >= 0.3 * (1 - 1e-6)
-    # The attached certificate is the one an independent call gives.
-    again = certify(d.P, d.K, d.mu, nu=d.nu)
-    assert again == d.certificate
+    # Second formula, in the LMIs' own coordinates: X = P^-1, Y = K X (no certify, no plant).
+    assert d.mu == 0.5
+    X = np.linalg.inv(d.P)
+    X = 0.5 * (X + X.T)
+    Y = d.K.reshape(1, n) @ X
+    A = np.diag(np.ones(n - 1), k=1)
+    B = np.eye(n)[:, -1:]
+    H = np.diag([1.0 + (n - i) * 0.5 for i in range(1, n + 1)])
+    XH = X @ H + H @ X
+    lie = A @ X + X @ A.T + B @ Y + Y.T @ B.T
+    decay = lie + 0.3 * (X if kind == "finite_time" else XH)
+    tol = 1e-8 * (np.linalg.norm(lie, 2) + np.linalg.norm(XH, 2))
+    assert np.linalg.eigvalsh(0.5 * (decay + decay.T))[-1] <= tol
+    assert np.linalg.eigvalsh(X)[0] > 0 and np.linalg.eigvalsh(XH)[0] > tol
     if kind == "hyperexponential_fixed_time":
-        assert d.nu == 0.5 and d.certificate.fixed_time_min_eig > 0
+        Hbar = np.diag([1.0 + (i - 1) * 0.5 for i in range(1, n + 1)])
+        assert d.nu == 0.5 and np.linalg.eigvalsh(X @ Hbar + Hbar @ X)[0] > tol
+    # and the attached certificate belongs to the returned (P, K), not to another iterate
+    assert d.certificate == certify(d.P, d.K, d.mu, nu=d.nu)
     assert d.solver_status.startswith("CLARABEL:")
 
 

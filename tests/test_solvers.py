@@ -6,6 +6,7 @@ import mpmath as mp
 import numpy as np
 import pytest
 
+from hyperjax.controllers import feedback, gain_level
 from hyperjax.ilf import Family, ilf_value, make_gains, quadratic_form
 from hyperjax.plant import weights
 from hyperjax.presets import PAPER_K, PAPER_P
@@ -177,11 +178,34 @@ def test_paper_solver_follows_remark_1_as_printed(paper_gains):
 def test_paper_solver_caps_gain_by_vmin(paper_gains):
     """Vmin caps the HE gain at l = rho(Vmin) ~ ln(1/Vmin) but the FT gain at 1/Vmin."""
     g = paper_gains(0.5)
+    v_min = 1e-6
     tiny = jnp.asarray([1e-30, 0.0, 0.0])
-    _, log_v, _ = PaperSolver(steps_per_update=200).update(
-        PaperSolver().init(), Family.FINITE_TIME, tiny, g, 1e-6
-    )
-    assert abs(float(log_v) - np.log(1e-6)) < 1e-12
+    solver = PaperSolver(steps_per_update=200)
+    level = {}
+    for fam in (Family.FINITE_TIME, Family.HYPEREXPONENTIAL):
+
+        @jax.jit
+        def capped(x, g, fam=fam):
+            _, log_v, outer = solver.update(solver.init(), fam, x, g, v_min)
+            return (
+                log_v,
+                outer,
+                gain_level(fam, log_v, outer, g).s,
+                feedback(fam, log_v, outer, x, g),
+            )
+
+        log_v, outer, s, u = capped(tiny, g)
+        assert abs(float(log_v) - np.log(v_min)) < 1e-12  # V_i = b sticks at the floor
+        assert not bool(outer)
+        level[fam] = float(np.exp(s))
+        # the law is l^(mu-1) K D(l) x = K_1 x_1 l^(mu - 1 + q_1), q_1 = 1 + 2 mu: 3 mu here
+        assert float(u) == pytest.approx(PAPER_K[0] * 1e-30 * level[fam] ** 1.5, rel=1e-12)
+    assert level[Family.FINITE_TIME] == pytest.approx(1.0 / v_min, rel=1e-12)
+    # rho(Vmin) = ln(1 + (e - 1)/Vmin) = 14.357 ~ ln(1/Vmin) = 13.8
+    assert level[Family.HYPEREXPONENTIAL] == pytest.approx(np.log1p((np.e - 1) / v_min), rel=1e-12)
+    # the cap is active: with V exact, l solves P_11 x_1^2 l^(2 q_1) = 1, l ~ 7e14 here
+    exact = (PAPER_P[0, 0] * 1e-60) ** (-1.0 / (2.0 * 2.0))
+    assert exact > 1e3 * level[Family.HYPEREXPONENTIAL]
 
 
 def test_make_solver_rejects_unknown():
