@@ -1,4 +1,8 @@
-"""Tests of hyperjax.rates: rho (rhodef), sigma and the comparison equation (comlem), fit_rate."""
+"""Tests of hyperjax.rates: rho (rhodef), sigma and the comparison equation (comlem), fit_rate.
+
+The classifier's calibration (confusion matrix, regressions, refusals) is in
+tests/test_rate_classifier.py; here: the fits, floors, inputs and result format.
+"""
 
 from __future__ import annotations
 
@@ -237,13 +241,13 @@ def test_selected_degree_subset_and_time_offset():
     np.testing.assert_allclose(fit.alpha, (1.0, 2.0), rtol=1e-3)
 
 
-def test_selection_rule_prefers_lowest_degree_within_factor():
+def test_noisy_exponential_is_not_promoted_to_a_higher_degree():
     t, x = _curve(0, (1.0,), 10.0)
     x = x * np.exp(0.01 * np.random.default_rng(0).standard_normal(t.size))
     fit = fit_rate(t, x)
     rmses = {d: v[2] for d, v in fit.per_degree.items()}
     assert rmses[1] <= rmses[0] * 1.01  # degree 1 nests degree 0: no worse, barely better
-    assert fit.degree == 0 and fit.kind == "exponential"
+    assert fit.degree == 0 and fit.kind == "exponential" and fit.rule == "straight_line"
 
 
 @pytest.mark.parametrize(
@@ -304,11 +308,11 @@ def test_no_warnings_on_messy_data():
     x[10:15] = [np.nan, np.inf, 0.5, np.nan, -1.0]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        messy = fit_rate(t, x)  # noisy, non-monotone; the -1 entry counts as a floor hit
-        assert messy.kind in ("exponential", "hyperexponential") and messy.n_used == 11
-        fit = fit_rate(t, np.exp(t))  # growing curve
-        assert fit.kind == "exponential" and fit.alpha[0] < 1e-6
-        fit_rate(t, np.ones_like(t))  # flat curve
+        messy = fit_rate(t, x)  # noisy, non-monotone; the -1 entry ends the window
+        assert messy.n_used == 11 and messy.hit_time == t[14] and not messy.zero_event
+        assert messy.kind in rates.OUTCOMES and not messy.definite  # 11 points, noise 0.3
+        assert fit_rate(t, np.exp(t)).kind == "not_decaying"  # growing curve
+        assert fit_rate(t, np.ones_like(t)).kind == "not_decaying"  # flat curve
         fit_rate(np.linspace(0.0, 1.0, 50), np.r_[np.exp(-np.linspace(0, 1, 25)), [np.nan] * 25])
 
 
