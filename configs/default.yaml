@@ -12,7 +12,7 @@ design: {preset: paper, mu: 0.2}
 controllers: [linear, finite_time, hyperexponential]
 solvers:
   - {kind: exact}
-  - {kind: paper, v_min: [1.0e-6], steps_per_update: [1]}
+  - {kind: paper, steps_per_update: [1]}
 simulation:
   dt: 0.001
   horizon: 10.0
@@ -20,6 +20,7 @@ simulation:
   sampling: lyapunov
   precision: float64
 grid:
+  v_min: [1.0e-6]   # Remark 1's floor (paper solver rows only)
   x0: [[1.0, 0.0, 0.0], [0.5, 0.0, 0.0]]   # the paper's Figs. 6 and 7-8
   seeds: 5
   noise_power: [0, 1.0e-6, 1.0e-5, 1.0e-4]

@@ -12,9 +12,10 @@ design: {preset: paper, mu: 0.2}
 controllers: [linear, finite_time, hyperexponential]
 solvers:
   - {kind: exact}
-  - {kind: paper, v_min: [1.0e-6], steps_per_update: [1]}
+  - {kind: paper, steps_per_update: [1]}
 simulation: {dt: 0.001, horizon: 10.0, integrator: euler, sampling: [lyapunov, zoh]}
 grid:
+  v_min: [1.0e-6]   # Remark 1's floor (paper solver rows only)
   x0: [[1.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-0.5, 0.5, 0.0]]
   seeds: 1
   sampling_period: [0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5]

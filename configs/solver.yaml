@@ -12,9 +12,10 @@ design: {preset: paper, mu: 0.2}
 controllers: [finite_time, hyperexponential]
 solvers:
   - {kind: exact}
-  - {kind: paper, v_min: [1.0e-3, 1.0e-4, 1.0e-6, 1.0e-9, 1.0e-12], steps_per_update: [1, 2, 4, 8]}
+  - {kind: paper, steps_per_update: [1, 2, 4, 8]}
 simulation: {dt: 0.001, horizon: 10.0, integrator: euler, sampling: lyapunov}
 grid:
+  v_min: [1.0e-3, 1.0e-4, 1.0e-6, 1.0e-9, 1.0e-12]   # Remark 1's floor (paper solver rows only)
   x0: [[1.0, 0.0, 0.0], [0.5, 0.0, 0.0]]
   seeds: 5
   noise_power: [0, 1.0e-5]

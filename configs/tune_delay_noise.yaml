@@ -3,7 +3,7 @@
 # Run: hyperjax tune configs/tune_delay_noise.yaml --out results/tune_delay_noise
 name: tune_delay_noise
 controller: hyperexponential
-mu: 0.2
+design: {preset: paper, mu: 0.2}
 parameters: [gain_scale, mu]
 scenarios:
   x0: [[0.5, 0.0, 0.0], [0.0, 0.5, 0.0]]

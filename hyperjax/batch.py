@@ -16,9 +16,11 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+from hyperjax.axes import AXES, AXES_BY_LEAF, leaf_defaults
 from hyperjax.errors import InvalidParameterError
 from hyperjax.ilf import Gains
-from hyperjax.rollout import Metrics, RolloutConfig, Scenario, Trace, rollout
+from hyperjax.metrics import Metrics, metrics_frame
+from hyperjax.rollout import RolloutConfig, Scenario, Trace, as_leaf, rollout
 
 
 @partial(jax.jit, static_argnums=0)
@@ -37,29 +39,64 @@ def _validate(config: RolloutConfig, scenarios: Scenario) -> None:
             f"x0 must have shape [batch, n={config.n}], got {tuple(scenarios.x0.shape)}"
         )
     b = scenarios.x0.shape[0]
-    for name, leaf in zip(Scenario._fields, scenarios, strict=True):
-        leaves = jax.tree_util.tree_leaves(leaf)
-        for arr in leaves:
+    fields = {"x0": scenarios.x0, "seed": scenarios.seed, "gains": scenarios.gains}
+    fields.update(scenarios.params)
+    for name, leaf in fields.items():
+        for arr in jax.tree_util.tree_leaves(leaf):
             if arr.shape[:1] != (b,):
                 raise InvalidParameterError(
                     f"scenario field {name} must have leading dimension {b}, got {arr.shape}"
                 )
-    delays = np.asarray(scenarios.delay_steps)
+    p = {k: np.asarray(v) for k, v in scenarios.params.items()}
+    delays = p["delay_steps"]
     if delays.min(initial=0) < 0 or delays.max(initial=0) > config.max_delay_steps:
         raise InvalidParameterError(
             f"delay_steps must lie in [0, max_delay_steps={config.max_delay_steps}], got "
             f"[{delays.min()}, {delays.max()}]; raise max_delay_steps in the config"
         )
-    for name in ("sample_steps", "noise_hold_steps"):
-        vals = np.asarray(getattr(scenarios, name))
-        if vals.min(initial=1) < 1:
-            raise InvalidParameterError(f"{name} must be >= 1 step, got min {vals.min()}")
-    if np.asarray(scenarios.noise_power).min(initial=0.0) < 0:
-        raise InvalidParameterError("noise_power must be >= 0")
-    if np.any(np.asarray(scenarios.noise_power) > 0) and not config.noise:
-        raise InvalidParameterError("noise_power > 0 needs RolloutConfig(noise=True)")
+    for leaf, spec in AXES_BY_LEAF.items():
+        if leaf not in p or leaf == "delta_A":
+            continue
+        vals = p[leaf]
+        if spec.at_least_dt and vals.min(initial=1) < 1:
+            raise InvalidParameterError(f"{leaf} must be >= 1 step, got min {vals.min()}")
+        bad = ~np.isfinite(vals) if not spec.allow_inf else np.isnan(vals)
+        for bound, ok in (
+            (spec.ge, lambda v, b_: v >= b_),
+            (spec.gt, lambda v, b_: v > b_),
+            (spec.le, lambda v, b_: v <= b_),
+            (spec.lt, lambda v, b_: v < b_),
+        ):
+            if bound is not None and not spec.time:
+                bad = bad | ~ok(vals, bound)
+        if np.any(bad):
+            raise InvalidParameterError(
+                f"{leaf} has invalid values {np.unique(vals[bad])[:5]} ({spec.description})"
+            )
+        if spec.channel and np.any(vals != spec.neutral_leaf()) and not _switched(config, spec):
+            raise InvalidParameterError(
+                f"{leaf} differs from its neutral value {spec.neutral_leaf()} but the channel "
+                f"{spec.channel!r} is off; switch it on in RolloutConfig"
+                + (
+                    " (noise=True)"
+                    if spec.channel == "noise"
+                    else f" (channels=('{spec.channel}',))"
+                )
+            )
+    if np.any(p["delta_A"] != 0) and "uncertainty" not in config.channels:
+        raise InvalidParameterError(
+            "delta_A is nonzero but the 'uncertainty' channel is off; add it to channels"
+        )
     if not np.all(np.isfinite(np.asarray(scenarios.x0))):
         raise InvalidParameterError("x0 must be finite")
+
+
+def _switched(config: RolloutConfig, spec) -> bool:
+    if spec.channel == "noise":
+        return bool(config.noise)
+    if spec.channel == "delay":
+        return config.max_delay_steps > 0
+    return spec.channel in config.channels
 
 
 def simulate(
@@ -118,18 +155,24 @@ def grid(
     x0: Sequence[Sequence[float]],
     gains: Gains | Sequence[Gains],
     seeds: Iterable[int] = (0,),
-    noise_power: Iterable[float] = (0.0,),
-    noise_hold_steps: Iterable[int] = (1,),
-    delay_steps: Iterable[int] = (0,),
-    sample_steps: Iterable[int] = (1,),
-    v_min: Iterable[float] = (1e-12,),
+    table_axes: dict[str, Sequence[float]] | None = None,
+    delta_A=None,
+    state_disturbance_direction=None,
+    **axes_in: Iterable,
 ) -> tuple[Scenario, pd.DataFrame]:
     """Return the Cartesian product of the axes as a batched Scenario and a table of its axes.
 
     Args:
         x0: initial states, [m, n].
         gains: one Gains or a list of Gains (a swept design axis, index column 'design').
-        seeds, noise_power, noise_hold_steps, delay_steps, sample_steps, v_min: axis values.
+        seeds: seed axis.
+        table_axes: axes crossed into the grid that are no leaf themselves (the uncertainty
+            scale, from which ``delta_A`` builds the leaf), {name: levels}.
+        delta_A: optional function (row of the table) -> dA [n, n] (model uncertainty).
+        state_disturbance_direction: optional [n] direction of the state disturbance.
+        **axes_in: levels of any Scenario leaf, by leaf name, in leaf units (steps for
+            times): ``noise_power``, ``noise_hold_steps``, ``delay_steps``, ``sample_steps``,
+            ``v_min``, ``u_max``, ``gain_scale``, ...; the rest stay neutral.
     Returns:
         (Scenario with leading axis m * |seeds| * ..., DataFrame with one row per trajectory).
     """
@@ -137,44 +180,56 @@ def grid(
     x0 = np.asarray(x0, dtype=np.float64)
     if x0.ndim != 2:
         raise InvalidParameterError(f"x0 must be a list of states [m, n], got shape {x0.shape}")
-    axes = {
-        "design": list(range(len(designs))),
-        "x0_index": list(range(x0.shape[0])),
-        "seed": [int(s) for s in seeds],
-        "noise_power": [float(p) for p in noise_power],
-        "noise_hold_steps": [int(h) for h in noise_hold_steps],
-        "delay_steps": [int(d) for d in delay_steps],
-        "sample_steps": [int(h) for h in sample_steps],
-        "v_min": [float(v) for v in v_min],
-    }
+    n = x0.shape[1]
+    defaults = leaf_defaults(n)
+    known = {a.leaf for a in AXES.values()} - {"delta_A"}
+    unknown = sorted(set(axes_in) - known)
+    if unknown:
+        raise InvalidParameterError(
+            f"unknown grid axes {unknown}; known: {', '.join(sorted(known))}"
+        )
+    axes = {"design": list(range(len(designs))), "x0_index": list(range(x0.shape[0]))}
+    axes["seed"] = [int(s) for s in seeds]
+    for leaf, levels in axes_in.items():
+        integer = AXES_BY_LEAF[leaf].leaf_dtype() == "int32"
+        axes[leaf] = [int(v) if integer else float(v) for v in levels]
+    for name, levels in (table_axes or {}).items():
+        axes[name] = [float(v) for v in levels]
     rows = list(itertools.product(*axes.values()))
     table = pd.DataFrame(rows, columns=list(axes))
-    f = jnp.result_type(float)
     d_idx = table["design"].to_numpy()
     stacked = jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *designs)
+    designs_of_rows = jax.tree_util.tree_map(lambda a: a[d_idx], stacked)
+    if "gain_scale" in axes_in:
+        designs_of_rows = designs_of_rows._replace(
+            gain_scale=designs_of_rows.gain_scale * jnp.asarray(table["gain_scale"].to_numpy())
+        )
+    m = len(table)
+    params = {}
+    for leaf, value in defaults.items():
+        if leaf in axes_in:
+            params[leaf] = as_leaf(leaf, table[leaf].to_numpy())
+        else:
+            arr = np.asarray(value)
+            params[leaf] = as_leaf(leaf, np.broadcast_to(arr, (m, *arr.shape)))
+    if state_disturbance_direction is not None:
+        direction = np.asarray(state_disturbance_direction, dtype=np.float64)
+        params["state_disturbance_direction"] = as_leaf(
+            "state_disturbance_direction", np.broadcast_to(direction, (m, n))
+        )
+    if delta_A is not None:
+        params["delta_A"] = as_leaf(
+            "delta_A", np.stack([delta_A(row) for row in table.itertuples(index=False)])
+        )
     scen = Scenario(
-        x0=jnp.asarray(x0[table["x0_index"].to_numpy()], dtype=f),
+        x0=jnp.asarray(x0[table["x0_index"].to_numpy()], dtype=jnp.result_type(float)),
         seed=jnp.asarray(table["seed"].to_numpy(), dtype=jnp.int32),
-        noise_power=jnp.asarray(table["noise_power"].to_numpy(), dtype=f),
-        noise_hold_steps=jnp.asarray(table["noise_hold_steps"].to_numpy(), dtype=jnp.int32),
-        delay_steps=jnp.asarray(table["delay_steps"].to_numpy(), dtype=jnp.int32),
-        sample_steps=jnp.asarray(table["sample_steps"].to_numpy(), dtype=jnp.int32),
-        v_min=jnp.asarray(table["v_min"].to_numpy(), dtype=f),
-        gains=jax.tree_util.tree_map(lambda a: a[d_idx], stacked),
+        gains=designs_of_rows,
+        params=params,
     )
-    for i in range(x0.shape[1]):
+    for i in range(n):
         table[f"x0_{i + 1}"] = x0[table["x0_index"].to_numpy(), i]
     return scen, table
 
 
-def metrics_frame(metrics: Metrics, eps: Sequence[float]) -> pd.DataFrame:
-    """Return batched Metrics as a DataFrame, one column per metric (first_hit_time per eps)."""
-    cols = {}
-    for name, values in zip(Metrics._fields, metrics, strict=True):
-        values = np.asarray(values)
-        if values.ndim == 2:  # one column per eps threshold
-            for j, e in enumerate(eps):
-                cols[f"{name}_{e:g}"] = values[:, j]
-        else:
-            cols[name] = values
-    return pd.DataFrame(cols)
+__all__ = ["batch_size", "compiled_programs", "grid", "metrics_frame", "simulate"]

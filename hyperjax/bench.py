@@ -62,7 +62,7 @@ from hyperjax.batch import simulate
 from hyperjax.ilf import Gains, make_gains
 from hyperjax.presets import PAPER_K, PAPER_P
 from hyperjax.reference import band_limited_noise, reference_rollout
-from hyperjax.rollout import RolloutConfig, Scenario
+from hyperjax.rollout import RolloutConfig, Scenario, make_scenario
 from hyperjax.solvers import ExactSolver, PaperSolver
 
 COLUMNS = (
@@ -159,21 +159,19 @@ def initial_states(batch: int) -> np.ndarray:
 
 def scenarios(case: Case, batch: int) -> Scenario:
     """Batched Scenario of ``case``: distinct x0 and noise seed per trajectory."""
-    f = jnp.float64
-    g = _gains()
-
-    def full(value, dtype):
-        return jnp.full((batch,), value, dtype=dtype)
-
-    return Scenario(
-        x0=jnp.asarray(initial_states(batch), dtype=f),
+    one = make_scenario(
+        np.zeros(N),
+        _gains(),
+        noise_power=case.noise_power,
+        noise_hold_steps=case.noise_hold_steps,
+        delay_steps=case.delay_steps,
+        sample_steps=case.sample_steps,
+        v_min=1e-12,
+    )
+    batched = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (batch, *a.shape)), one)
+    return batched._replace(
+        x0=jnp.asarray(initial_states(batch), dtype=jnp.float64),
         seed=jnp.arange(batch, dtype=jnp.int32),
-        noise_power=full(case.noise_power, f),
-        noise_hold_steps=full(case.noise_hold_steps, jnp.int32),
-        delay_steps=full(case.delay_steps, jnp.int32),
-        sample_steps=full(case.sample_steps, jnp.int32),
-        v_min=full(1e-12, f),
-        gains=jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (batch, *a.shape)), g),
     )
 
 
@@ -585,6 +583,9 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point (``python -m hyperjax.bench``); return the exit status."""
+    from hyperjax.runtime import configure_process
+
+    configure_process()
     parser = argparse.ArgumentParser(
         prog="hyperjax bench",
         description=__doc__.split("\n\n")[0],

@@ -103,6 +103,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         >>> main(["validate", "configs/default.yaml"])                       # doctest: +SKIP
         0
     """
+    from hyperjax.runtime import configure_process
+
+    configure_process()  # before JAX's first computation: float64, one CPU device per core
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

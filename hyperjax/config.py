@@ -49,10 +49,20 @@ from typing import Annotated, Any, Literal
 
 import jax
 import yaml
-from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    create_model,
+    model_validator,
+)
 from pydantic import ValidationError as _ValidationError
 
 from hyperjax import __version__
+from hyperjax.axes import AXES, AXIS_LIST, AxisSpec, UncertaintyModel
 from hyperjax.errors import ConfigError
 from hyperjax.solvers import DEFAULT_NEWTON_ITERATIONS
 
@@ -234,10 +244,32 @@ class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
 
+Matrix = Annotated[list[Annotated[list[Finite], Field(min_length=1)]], Field(min_length=1)]
+
+
+class UncertaintySection(_Section):
+    """plant.uncertainty: dA = grid.uncertainty_scale * (delta_A + U(-box, box) per trajectory)."""
+
+    delta_A: Matrix | None = Field(None, description="fixed perturbation of A [n, n]")
+    box: Matrix | None = Field(
+        None, description="half-widths [n, n] of a box sampled uniformly per trajectory (seed)"
+    )
+
+    def model(self) -> UncertaintyModel:
+        def frozen(m):
+            return None if m is None else tuple(tuple(row) for row in m)
+
+        return UncertaintyModel(frozen(self.delta_A), frozen(self.box))
+
+
 class PlantConfig(_Section):
-    """plant: the chain of integrators."""
+    """plant: the chain of integrators, its uncertainty model, the state disturbance direction."""
 
     n: int = Field(3, ge=2, description="chain length (plant order) >= 2")
+    uncertainty: UncertaintySection = Field(default_factory=UncertaintySection)
+    state_disturbance_direction: Annotated[list[Finite], Field(min_length=1)] | None = Field(
+        None, description="direction [n] of the state disturbance w in x' (default e_n)"
+    )
 
 
 class DesignConfig(_Section):
@@ -292,17 +324,19 @@ class SolverSpec(_Section):
         ge=1,
         description="exact: iterations per update (default 4 for newton, 64 for bisection)",
     )
-    v_min: _levels(Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]) | None = Field(
-        None, description="paper: Remark 1's floor Vmin, a dynamic axis (default [1e-6])"
-    )
+    v_min: Any = Field(None, description="moved: Vmin is the grid axis grid.v_min")
     steps_per_update: _levels(Annotated[int, Field(ge=1)]) | None = Field(
         None, description="paper: STEPs per V update, a static axis (default [1])"
     )
 
     @model_validator(mode="after")
     def _fill(self):
+        if self.v_min is not None:
+            raise ValueError(
+                "v_min is a grid axis now: move it to grid.v_min (it applies to the paper solver)"
+            )
         if self.kind == "exact":
-            wrong = [k for k in ("v_min", "steps_per_update") if getattr(self, k) is not None]
+            wrong = [k for k in ("steps_per_update",) if getattr(self, k) is not None]
             if wrong:
                 verb = "apply" if len(wrong) > 1 else "applies"
                 raise ValueError(f"{' and '.join(wrong)} {verb} only to kind: paper")
@@ -314,7 +348,6 @@ class SolverSpec(_Section):
             if wrong:
                 verb = "apply" if len(wrong) > 1 else "applies"
                 raise ValueError(f"{' and '.join(wrong)} {verb} only to kind: exact")
-            self.v_min = [1e-6] if self.v_min is None else self.v_min
             self.steps_per_update = [1] if self.steps_per_update is None else self.steps_per_update
         return self
 
@@ -331,22 +364,52 @@ class SimulationConfig(_Section):
     precision: Literal["float64", "float32"] = "float64"
 
 
-class GridConfig(_Section):
-    """grid: dynamic axes, crossed into one grid per static combination."""
+def _axis_level_type(spec: AxisSpec):
+    """The pydantic type of one level of an axis, with the spec's bounds."""
+    bounds = {k: getattr(spec, k) for k in ("ge", "gt", "le", "lt") if getattr(spec, k) is not None}
+    level = Annotated[float, Field(allow_inf_nan=spec.allow_inf, **bounds)]
+    if spec.allow_inf:
+        level = Annotated[level, AfterValidator(_not_nan)]
+    return level
 
-    x0: (
-        Annotated[list[Annotated[list[Finite], Field(min_length=1)]], Field(min_length=1)] | None
-    ) = Field(None, description="initial states [m, n] (default [[1, 0, ..., 0]])")
-    seeds: Annotated[
-        list[Annotated[int, Field(ge=0, le=MAX_SEED)]],
-        BeforeValidator(_seeds),
-        Field(min_length=1),
-        AfterValidator(_unique),
-    ] = [0]
-    noise_power: _levels(NonNegative) = [0.0]
-    noise_sample_time: _levels(Positive) | None = Field(None, description="[s]; default [dt]")
-    delay: _levels(NonNegative) = [0.0]
-    sampling_period: _levels(Positive) | None = Field(None, description="[s]; default [dt]")
+
+def _not_nan(v: float) -> float:
+    if v != v:
+        raise ValueError("NaN is not a level")
+    return v
+
+
+def _grid_fields() -> dict:
+    fields: dict[str, Any] = {
+        "x0": (
+            Annotated[list[Annotated[list[Finite], Field(min_length=1)]], Field(min_length=1)]
+            | None,
+            Field(None, description="initial states [m, n] (default [[1, 0, ..., 0]])"),
+        ),
+        "seeds": (
+            Annotated[
+                list[Annotated[int, Field(ge=0, le=MAX_SEED)]],
+                BeforeValidator(_seeds),
+                Field(min_length=1),
+                AfterValidator(_unique),
+            ],
+            [0],
+        ),
+    }
+    for spec in AXIS_LIST:
+        fields[spec.name] = (
+            _levels(_axis_level_type(spec)) | None,
+            Field(None, description=spec.description),
+        )
+    return fields
+
+
+GridConfig = create_model(
+    "GridConfig",
+    __base__=_Section,
+    __doc__="grid: dynamic axes (hyperjax.axes), crossed into one grid per static combination.",
+    **_grid_fields(),
+)
 
 
 class MetricsConfig(_Section):
@@ -363,6 +426,10 @@ class OutputsConfig(_Section):
     chunk_size: int = Field(512, ge=1, description="trajectories per chunk (per result file)")
     traces: int = Field(2, ge=0, description="example grid points re-run with traces")
     trace_points: int = Field(1000, ge=2, description="samples per example trace")
+    context_axes: Annotated[list[str], BeforeValidator(_as_list), AfterValidator(_unique)] = Field(
+        default_factory=list,
+        description="perturbation axes shown as separate curves instead of tables of their own",
+    )
 
 
 class SweepConfig(_Section):
@@ -384,11 +451,14 @@ class SweepConfig(_Section):
         None, description="written by the sweep into the resolved config; ignored on input"
     )
 
+    kind: Literal["sweep"] | None = Field(None, description="the config's kind (optional)")
+    _set_axes: frozenset = PrivateAttr(default=frozenset())
+
     # ---- derived quantities (valid after validate_cross_fields)
 
     def steps_of(self, seconds: float) -> int:
         """Return a time [s] in steps (it was checked to be a multiple of dt)."""
-        return int(round(seconds / self.simulation.dt))
+        return steps_of(seconds, self.simulation.dt)
 
     @property
     def steps(self) -> int:
@@ -398,6 +468,10 @@ class SweepConfig(_Section):
     def tail_steps(self) -> int:
         return self.steps_of(self.metrics.tail_window)
 
+    def levels(self, axis: str) -> list[float]:
+        """Return the levels of a grid axis (defaults filled by validation)."""
+        return list(getattr(self.grid, axis))
+
     @property
     def max_delay_steps(self) -> int:
         return max(self.steps_of(d) for d in self.grid.delay)
@@ -405,6 +479,26 @@ class SweepConfig(_Section):
     @property
     def has_noise(self) -> bool:
         return any(p > 0 for p in self.grid.noise_power)
+
+    @property
+    def given_axes(self) -> list[str]:
+        """Axes written to the tables: the core ones and every axis the config sets."""
+        return [a.name for a in AXIS_LIST if a.always_column or a.name in self._set_axes]
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """Optional channels switched on: those with a level away from neutral on some axis."""
+        dt = self.simulation.dt
+        on = set()
+        for spec in AXIS_LIST:
+            if spec.channel in (None, "noise", "delay"):
+                continue
+            if any(not spec.is_neutral(v, dt) for v in self.levels(spec.name)):
+                on.add(spec.channel)
+        return tuple(sorted(on))
+
+    def uncertainty(self) -> UncertaintyModel:
+        return self.plant.uncertainty.model()
 
 
 # ---------------------------------------------------------------- validation
@@ -493,10 +587,33 @@ def validate_cross_fields(cfg: SweepConfig, problems: _Problems) -> None:
             problems.add(
                 ("grid", "x0", i), f"an initial state needs plant.n = {n} entries, got {len(x0)}"
             )
-    if grid.noise_sample_time is None:
-        grid.noise_sample_time = [dt]
-    if grid.sampling_period is None:
-        grid.sampling_period = [dt]
+    cfg._set_axes = frozenset(a.name for a in AXIS_LIST if getattr(grid, a.name) is not None)
+    for spec in AXIS_LIST:
+        if getattr(grid, spec.name) is None:
+            setattr(grid, spec.name, [spec.neutral_seconds(dt)])
+    unc = cfg.plant.uncertainty
+    for key in ("delta_A", "box"):
+        m = getattr(unc, key)
+        if m is not None and (len(m) != n or any(len(row) != n for row in m)):
+            problems.add(
+                ("plant", "uncertainty", key),
+                f"needs an [n, n] = [{n}, {n}] matrix, got {len(m)} rows of lengths "
+                f"{sorted({len(r) for r in m})}",
+            )
+    if any(v > 0 for v in grid.uncertainty_scale) and unc.delta_A is None and unc.box is None:
+        problems.add(
+            ("grid", "uncertainty_scale"),
+            "scales plant.uncertainty, which is empty: give plant.uncertainty.delta_A or .box",
+        )
+    for i, axis in enumerate(cfg.outputs.context_axes):
+        if axis not in AXES:
+            problems.add(("outputs", "context_axes", i), f"unknown axis {axis!r}")
+    direction = cfg.plant.state_disturbance_direction
+    if direction is not None and len(direction) != n:
+        problems.add(
+            ("plant", "state_disturbance_direction"),
+            f"needs plant.n = {n} entries, got {len(direction)}",
+        )
     _check_multiple(problems, ("simulation", "horizon"), sim.horizon, dt, at_least_dt=True)
     _check_multiple(
         problems, ("metrics", "tail_window"), cfg.metrics.tail_window, dt, at_least_dt=True
@@ -508,13 +625,12 @@ def validate_cross_fields(cfg: SweepConfig, problems: _Problems) -> None:
             f"the horizon {sim.horizon!r} s is shorter than the tail window "
             f"metrics.tail_window = {cfg.metrics.tail_window!r} s",
         )
-    for axis, at_least_dt in (
-        ("noise_sample_time", True),
-        ("delay", False),
-        ("sampling_period", True),
-    ):
-        for i, t in enumerate(getattr(grid, axis)):
-            _check_multiple(problems, ("grid", axis, i), t, dt, at_least_dt=at_least_dt)
+    for spec in AXIS_LIST:
+        if spec.time:
+            for i, t in enumerate(getattr(grid, spec.name)):
+                _check_multiple(
+                    problems, ("grid", spec.name, i), t, dt, at_least_dt=spec.at_least_dt
+                )
     for i, d in enumerate(grid.delay):
         if d >= sim.horizon:
             problems.add(
@@ -553,6 +669,7 @@ def validate(
     """
     lines = lines or {}
     problems = _Problems(source, lines)
+    check_kind(data, "sweep", source)
     if not isinstance(data, dict):
         raise ConfigError(
             f"{source}: a config must be a YAML mapping of sections, got "
@@ -572,6 +689,93 @@ def validate(
     return cfg
 
 
+# Config kinds: the subcommand that runs each, and keys that only that kind has.
+KINDS = {
+    "sweep": ("hyperjax sweep", ("grid", "controllers", "solvers", "simulation", "design")),
+    "figures": ("hyperjax figures", ("example1", "example2", "fig6", "fig7", "fig8", "claims")),
+    "tune": ("hyperjax tune", ("scenarios", "objective", "optimizer", "parameters")),
+}
+
+
+def read_config(path: str | Path, overrides: Sequence[str] = ()) -> tuple[Any, dict]:
+    """Read a YAML config file; return (data, {key path: line}) with overrides applied.
+
+    The one loader of every subcommand: a file that cannot be read, is not UTF-8, or is not
+    valid YAML raises ConfigError naming the file (and the line and column for YAML).
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a config file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the config ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not a UTF-8 text file (byte {exc.start}: {raw[exc.start : exc.start + 1]!r});"
+            " save the config as UTF-8 YAML"
+        ) from None
+    data, lines = parse_yaml(text, str(path))
+    if overrides:
+        if data is None:
+            data = {}
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: a config must be a YAML mapping of sections")
+        apply_overrides(data, overrides, lines)
+    return data, lines
+
+
+def config_kind(data: Any) -> str | None:
+    """Return the kind of a parsed config: its ``kind`` key, else the kind its keys imply."""
+    if not isinstance(data, dict):
+        return None
+    if data.get("kind") in KINDS:
+        return data["kind"]
+    scores = {k: sum(key in data for key in keys) for k, (_, keys) in KINDS.items()}
+    best = max(scores, key=scores.get)
+    return best if scores[best] > 0 else None
+
+
+def check_kind(data: Any, expected: str, source: str) -> None:
+    """Raise ConfigError when the config is of another kind than ``expected``."""
+    kind = config_kind(data)
+    if kind is not None and kind != expected:
+        command = KINDS[kind][0]
+        raise ConfigError(
+            f"{source}: this is a {kind} config; run `{command} {source}` "
+            f"(`{KINDS[expected][0]}` takes a {expected} config)"
+        )
+
+
+def validate_model(model, data: Any, *, source: str, lines: dict, kind: str):
+    """Validate parsed YAML against a pydantic model; ConfigError lists every problem.
+
+    Every message names the key path and its YAML line (or '--set'), as for sweep configs.
+    """
+    check_kind(data, kind, source)
+    if not isinstance(data, dict):
+        raise ConfigError(
+            f"{source}: a config must be a YAML mapping of sections, got "
+            f"{type(data).__name__ if data is not None else 'an empty file'}"
+        )
+    data = {k: v for k, v in data.items() if k != "kind"}
+    problems = _Problems(source, lines)
+    try:
+        return model.model_validate(data)
+    except _ValidationError as exc:
+        for err in exc.errors():
+            problems.add(_loc_path(err["loc"], data), _message(err))
+        problems.raise_if_any()
+        raise
+
+
+def check_time_multiple(problems, path: Path_, seconds: float, dt: float, *, at_least_dt: bool):
+    """Add a problem unless ``seconds`` is a multiple of dt (and at least dt when asked)."""
+    _check_multiple(problems, path, seconds, dt, at_least_dt=at_least_dt)
+
+
 def load_config(path: str | Path, overrides: Sequence[str] = ()) -> SweepConfig:
     """Read, override and validate a sweep config file.
 
@@ -587,23 +791,24 @@ def load_config(path: str | Path, overrides: Sequence[str] = ()) -> SweepConfig:
         >>> cfg = load_config("configs/default.yaml", ["grid.seeds=2"])   # doctest: +SKIP
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the config ({exc.strerror or exc})") from None
-    data, lines = parse_yaml(text, str(path))
-    if overrides:
-        if data is None:
-            data = {}
-        if not isinstance(data, dict):
-            raise ConfigError(f"{path}: a config must be a YAML mapping of sections")
-        apply_overrides(data, overrides, lines)
+    data, lines = read_config(path, overrides)
+    check_kind(data, "sweep", str(path))
     return validate(data, source=str(path), lines=lines, name=path.stem)
 
 
 def resolved_dict(cfg: SweepConfig) -> dict:
-    """Return the config with defaults filled, as plain YAML-ready data (no provenance)."""
-    return cfg.model_dump(mode="json", exclude_none=True, exclude={"provenance"})
+    """Return the config with defaults filled, as plain YAML-ready data (no provenance).
+
+    Grid axes that the config leaves at their neutral default are omitted (so that a new axis
+    in a later version neither changes an old config's hash nor clutters its resolved file).
+    """
+    unset = {a.name for a in AXIS_LIST} - set(cfg.given_axes)
+    data = cfg.model_dump(mode="json", exclude_none=True, exclude={"provenance"})
+    for name in unset:
+        data["grid"].pop(name, None)
+    if not data["outputs"].get("context_axes"):
+        data["outputs"].pop("context_axes", None)
+    return data
 
 
 def config_hash(cfg: SweepConfig) -> str:
@@ -619,6 +824,11 @@ def config_hash(cfg: SweepConfig) -> str:
 def dump_yaml(data: Any) -> str:
     """Return data as block-style YAML in the key order given."""
     return yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
+
+
+def steps_of(seconds: float, dt: float) -> int:
+    """Return a time [s] as a whole number of steps of dt (validate with is_close_multiple)."""
+    return int(round(seconds / dt))
 
 
 def is_close_multiple(seconds: float, dt: float) -> bool:

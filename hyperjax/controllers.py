@@ -52,7 +52,7 @@ class GainLevel(NamedTuple):
 
 def gain_level(family: Family, log_v: jnp.ndarray, outer: jnp.ndarray, gains: Gains) -> GainLevel:
     """Return the GainLevel of ``family`` for ln V [] on the branch ``outer`` [] (bool)."""
-    n = gains.K.shape[0]
+    n = gains.K.shape[-1]
     q = jnp_weights(n, gains.mu)
     zero = jnp.zeros_like(log_v)
     finite_log_v = jnp.where(jnp.isfinite(log_v), log_v, 0.0)
@@ -75,8 +75,10 @@ def gain_level(family: Family, log_v: jnp.ndarray, outer: jnp.ndarray, gains: Ga
 
 
 def apply_level(level: GainLevel, y: jnp.ndarray, gains: Gains) -> jnp.ndarray:
-    """Return u [] = l^(delta - w_n) K D_w(l) y for the held level and measurement y [n]."""
+    """Return u = l^(delta - w_n) K D_w(l) y ([] for K [n], [m] for K [m, n]) at y [n]."""
     z = dilate(y, level.s, level.w)
+    # K: [n] (one input, u scalar) or [m, n] (u [m])
+    z = z if gains.K.ndim == 1 else z[None, :]
     u = jnp.exp((level.delta - level.w[-1]) * level.s) * fold_sum(gains.gain_scale * gains.K * z)
     # x = 0 gives V = 0 and u = 0 exactly (ln V = -inf carries no usable level)
     return jnp.where(jnp.isneginf(level.log_v), 0.0, u)

@@ -42,7 +42,7 @@ import pandas as pd
 from hyperjax import __version__
 from hyperjax.config import resolved_dict, validate
 from hyperjax.errors import ConfigError, HyperjaxError
-from hyperjax.sweep import Plan, _run_chunk, plan
+from hyperjax.plan import Plan, plan, run_chunk
 
 EXECUTORS = ("local", "dask")
 DEFAULT_WORKERS = 2
@@ -93,7 +93,7 @@ class LocalExecutor(Executor):
     def map_chunks(self, p: Plan, chunks: Sequence[Chunk], log: Log) -> Iterator[ChunkRows]:
         for chunk in chunks:
             c, _, start, stop = chunk
-            yield chunk, _run_chunk(p, c, start, stop)
+            yield chunk, run_chunk(p, c, start, stop)
 
 
 # ---------------------------------------------------------------- dask
@@ -134,7 +134,7 @@ def _worker_plan(spec: _SweepSpec) -> Plan:
 
 def _compute_chunk(spec: _SweepSpec, c: int, start: int, stop: int) -> pd.DataFrame:
     """Worker task: rows [start, stop) of combination c with their metrics."""
-    return _run_chunk(_worker_plan(spec), c, start, stop)
+    return run_chunk(_worker_plan(spec), c, start, stop)
 
 
 def _worker_info() -> dict:

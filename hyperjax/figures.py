@@ -15,26 +15,22 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-import yaml  # noqa: E402
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator  # noqa: E402
+from pydantic import BaseModel, ConfigDict, Field, model_validator  # noqa: E402
 
 from hyperjax.batch import grid, simulate  # noqa: E402
 from hyperjax.certify import certify  # noqa: E402
+from hyperjax.config import is_close_multiple, read_config, steps_of, validate_model  # noqa: E402
 from hyperjax.errors import ConfigError  # noqa: E402
 from hyperjax.ilf import Family, make_gains  # noqa: E402
+from hyperjax.io import write_atomic  # noqa: E402
 from hyperjax.lyapunov import worst_margin  # noqa: E402
 from hyperjax.presets import PAPER_K, PAPER_P  # noqa: E402
 from hyperjax.rates import fit_rate, rho  # noqa: E402
-from hyperjax.report import markdown_table  # noqa: E402
+from hyperjax.report import markdown_table, subplots  # noqa: E402
 from hyperjax.rollout import RolloutConfig  # noqa: E402
 from hyperjax.solvers import exact_log_v, make_solver  # noqa: E402
-from hyperjax.sweep import write_atomic  # noqa: E402
 
 
 class _Model(BaseModel):
@@ -78,10 +74,9 @@ class Run(_Model):
     trace_points: int = Field(1000, ge=10)
 
     def steps_of(self, seconds: float, what: str) -> int:
-        k = seconds / self.dt
-        if abs(k - round(k)) > 1e-9 * max(1.0, k) or round(k) < 1:
+        if not is_close_multiple(seconds, self.dt) or steps_of(seconds, self.dt) < 1:
             raise ConfigError(f"{what} = {seconds} must be a positive multiple of dt = {self.dt}")
-        return int(round(k))
+        return steps_of(seconds, self.dt)
 
 
 class Claims(_Model):
@@ -108,22 +103,9 @@ class PaperConfig(_Model):
 
 
 def load_paper_config(path: str | Path) -> PaperConfig:
-    """Read and validate a figures config; ConfigError with the key path on bad input."""
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: YAML syntax error: {exc}") from None
-    try:
-        return PaperConfig.model_validate(data)
-    except ValidationError as exc:
-        lines = [
-            f"{path}: {'.'.join(str(p) for p in e['loc']) or '<root>'}: {e['msg']}"
-            for e in exc.errors()
-        ]
-        raise ConfigError("\n".join(lines)) from None
+    """Read and validate a figures config; ConfigError with the key path and line on bad input."""
+    data, lines = read_config(path)
+    return validate_model(PaperConfig, data, source=str(path), lines=lines, kind="figures")
 
 
 def _scaled(run: Run, scale: float) -> Run:
@@ -208,7 +190,7 @@ def _legend_axes(ax, title, ylabel):
 def figure1(out: Path, horizon: float) -> dict:
     """Fig. 1: e^-rho_{i,alpha}(t), i = 0, 1, 2, alpha = (1, 1, 1), and (1 - 0.8 t)^1.25."""
     t = np.linspace(0.0, horizon, 400)
-    fig, ax = plt.subplots(figsize=(5, 3.2))
+    fig, ax = subplots(figsize=(5, 3.2))
     fits = {}
     for r, name in ((0, "ES, r = 0"), (1, "HES, r = 1"), (2, "HES, r = 2")):
         y = np.exp(-rho(t, r, (1.0, 1.0, 1.0)))
@@ -219,7 +201,6 @@ def figure1(out: Path, horizon: float) -> dict:
     ax.set_ylim(1e-12, 2)
     _legend_axes(ax, "Fig. 1: rates of convergence", "bound")
     fig.savefig(out / "fig1_rates.png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
     ft_fit = fit_rate(t, np.where(ft > 0, ft, 0.0), floor=1e-300)
     return {
         "fig1_fit_degrees": {r: (f.kind, f.degree) for r, f in fits.items()},
@@ -236,7 +217,7 @@ def example_figures(out: Path, run: Run, controller: str, tag: str, title: str) 
     norm = _norms(trace)[0]
     held = np.asarray(trace.log_v[0])
     along = _exact_log_v_along(family, x, run.mu)
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.2))
+    fig, (ax1, ax2) = subplots(1, 2, figsize=(9, 3.2))
     for i in range(x.shape[1]):
         ax1.plot(t, x[:, i], label=f"x{i + 1}")
     _legend_axes(ax1, f"{title}: states", "x")
@@ -250,7 +231,6 @@ def example_figures(out: Path, run: Run, controller: str, tag: str, title: str) 
         )
     _legend_axes(ax2, f"{title}: Lyapunov function", "log10 V")
     fig.savefig(out / f"{tag}.png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
     summary, fit = _fit_summary(t, norm)
     result = {
         f"{tag}_fit": summary,
@@ -282,7 +262,7 @@ def compare_figure(
     out: Path, run: Run, tag: str, title: str, solvers: list[SolverChoice]
 ) -> pd.DataFrame:
     """Figs. 6-8: |x| for HE (red) and FT (blue) per V solver; per-seed metrics as rows."""
-    fig, axes = plt.subplots(1, len(solvers), figsize=(4.6 * len(solvers), 3.2), squeeze=False)
+    fig, axes = subplots(1, len(solvers), figsize=(4.6 * len(solvers), 3.2), squeeze=False)
     rows = []
     for ax, solver in zip(axes[0], solvers, strict=True):
         for controller, color in (("hyperexponential", "tab:red"), ("finite_time", "tab:blue")):
@@ -319,7 +299,6 @@ def compare_figure(
         ax.set_ylim(1e-16, 10)
         _legend_axes(ax, f"{title}\n{solver.label}", "|x|")
     fig.savefig(out / f"{tag}.png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
     return pd.DataFrame(rows)
 
 

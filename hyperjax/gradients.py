@@ -21,19 +21,16 @@ import jax
 import jax.numpy as jnp
 
 from hyperjax.errors import InvalidParameterError, NotDifferentiableError
-from hyperjax.rollout import Metrics, RolloutConfig, Scenario, rollout
+from hyperjax.metrics import KINKED_METRICS as _KINKED
+from hyperjax.metrics import SMOOTH_METRICS as _SMOOTH
+from hyperjax.metrics import Metrics
+from hyperjax.rollout import RolloutConfig, Scenario, rollout
 from hyperjax.solvers import PaperSolver
 
 PARAMETERS = ("K", "mu", "nu", "gain_scale", "P", "x0")
-SMOOTH_METRICS = (
-    "integral_norm2",
-    "final_log_v",
-    "final_norm",
-    "tail_rms_norm",
-    "soft_tail_max_norm",
-    "time_above_eps",
-)
-KINKED_METRICS = ("max_abs_u", "tail_max_norm", "min_log_v", "total_variation_u")
+# the gradient whitelist comes from the metric registry (MetricSpec.gradient)
+SMOOTH_METRICS = _SMOOTH
+KINKED_METRICS = _KINKED
 REDUCTIONS = ("mean", "max", "log_mean")
 
 

@@ -44,7 +44,7 @@ class Family(StrEnum):
 class Gains(NamedTuple):
     """Dynamic (sweepable, differentiable) parameters of a design.
 
-    P: [n, n] Lyapunov matrix; K: [n] gain row; mu: [] homogeneity degree in (0, 1];
+    P: [n, n] Lyapunov matrix; K: [n] gain row (one input) or [m, n] gain matrix; mu: [] homogeneity degree in (0, 1];
     nu: [] Corollary 1's fixed-time weight increment (> 0, used only by that family);
     gain_scale: [] scalar multiplying K (1 for the certified design).
     """
@@ -61,11 +61,18 @@ def make_gains(P, K, mu, nu=1.0, gain_scale=1.0) -> Gains:
     dtype = jnp.result_type(float)
     return Gains(
         P=jnp.asarray(P, dtype=dtype),
-        K=jnp.asarray(K, dtype=dtype).reshape(-1),
+        K=_gain_matrix(jnp.asarray(K, dtype=dtype)),
         mu=jnp.asarray(mu, dtype=dtype),
         nu=jnp.asarray(nu, dtype=dtype),
         gain_scale=jnp.asarray(gain_scale, dtype=dtype),
     )
+
+
+def _gain_matrix(K: jnp.ndarray) -> jnp.ndarray:
+    """K as [n] for one input (a row or a [1, n] matrix) or [m, n] for m > 1 inputs."""
+    if K.ndim == 2 and K.shape[0] > 1:
+        return K
+    return K.reshape(-1)
 
 
 def fold_sum(terms: jnp.ndarray) -> jnp.ndarray:
@@ -130,7 +137,7 @@ def log_v_of_rho(log_l: jnp.ndarray) -> jnp.ndarray:
 
 def branch_weights(family: Family, outer: jnp.ndarray, gains: Gains) -> jnp.ndarray:
     """Return the ILF weights [n] of the active branch (outer: the V > 1 branch)."""
-    n = gains.K.shape[0]
+    n = gains.K.shape[-1]
     q = jnp_weights(n, gains.mu)
     if family == Family.HYPEREXPONENTIAL:
         return jnp.where(outer, jnp.ones_like(q), q)

@@ -1,16 +1,25 @@
-"""Chain of integrators (mimosys2), homogeneity weights and the dilation D(l).
+"""Plants: ``LinearPlant(A, B)`` (x' = A x + B u, u in R^m), the chain of integrators
+(mimosys2) as one constructor, homogeneity weights and the dilation D(l).
 
 Everything here is plain numpy (design time) or un-jitted pure JAX (run time).
 Two identities drive every proof of the paper and are tested:
 ``D(l) A = l^mu A D(l)`` and ``D(l) B = l B``.
+
+A plant owns its right-hand side, its exact held-input propagator (the matrix exponential of
+the augmented block ``[[A, B], [0, 0]] dt``, computed once outside the scan) and its closed-loop
+matrix. The simulated plant may differ from the design model (``hyperjax.channels``: model
+uncertainty perturbs A and B per trajectory).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+import scipy.linalg
 
 from hyperjax.errors import InvalidParameterError
 
@@ -111,7 +120,179 @@ def dilation(log_l: jnp.ndarray, w: jnp.ndarray) -> jnp.ndarray:
 
 
 def closed_loop_matrix(K: np.ndarray) -> np.ndarray:
-    """Return A + B K [n, n] for a gain row K [n]."""
+    """Return A + B K [n, n] of the chain for a gain row K [n]."""
     K = np.asarray(K, dtype=np.float64).reshape(-1)
-    A, B = chain_matrices(K.shape[0])
-    return A + B @ K[None, :]
+    return chain(K.shape[0]).closed_loop(K)
+
+
+def _frozen(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(v) for v in row) for row in np.atleast_2d(a))
+
+
+@dataclass(frozen=True)
+class LinearPlant:
+    """x' = A x + B u with A [n, n], B [n, m] (hashable: a static part of a rollout config).
+
+    Build it with ``LinearPlant.of(A, B)`` or ``chain(n)``; the matrices are stored as nested
+    tuples so that the plant can key a compiled program.
+
+    Example:
+        >>> p = chain(3)
+        >>> p.n, p.m, p.is_chain
+        (3, 1, True)
+    """
+
+    A_rows: tuple[tuple[float, ...], ...]
+    B_rows: tuple[tuple[float, ...], ...]
+
+    @classmethod
+    def of(cls, A, B) -> LinearPlant:
+        """Return the plant of matrices A [n, n] and B [n, m] (B [n] is read as one input)."""
+        A = check_finite("A", A)
+        B = check_finite("B", B)
+        if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] < 1:
+            raise InvalidParameterError(f"A must be a square matrix [n, n], got shape {A.shape}")
+        if B.ndim == 1:
+            B = B[:, None]
+        if B.ndim != 2 or B.shape[0] != A.shape[0] or B.shape[1] < 1:
+            raise InvalidParameterError(
+                f"B must have shape [n={A.shape[0]}, m] with m >= 1, got {B.shape}"
+            )
+        return cls(_frozen(A), _frozen(B))
+
+    @property
+    def A(self) -> np.ndarray:
+        return np.array(self.A_rows, dtype=np.float64)
+
+    @property
+    def B(self) -> np.ndarray:
+        return np.array(self.B_rows, dtype=np.float64)
+
+    @property
+    def n(self) -> int:
+        return len(self.A_rows)
+
+    @property
+    def m(self) -> int:
+        return len(self.B_rows[0])
+
+    @property
+    def is_chain(self) -> bool:
+        """Whether this is the chain of n integrators (A the upper shift, B = e_n)."""
+        if self.m != 1 or self.n < 2:
+            return False
+        A, B = chain_matrices(self.n)
+        return bool(np.array_equal(self.A, A) and np.array_equal(self.B, B))
+
+    def rhs(self, x: jnp.ndarray, u: jnp.ndarray) -> jnp.ndarray:
+        """Return A x + B u [n] for x [n] and u [] (m = 1) or [m], as fused elementwise sums.
+
+        The chain is written as its shift (x_i' = x_{i+1}, x_n' = u): the same numbers as the
+        general sum for finite x, fewer operations.
+        """
+        if self.is_chain:
+            return jnp.concatenate([x[1:], jnp.reshape(u, (1,))])
+        return matvec(jnp.asarray(self.A, dtype=x.dtype), x) + input_vector(
+            jnp.asarray(self.B, dtype=x.dtype), u
+        )
+
+    def closed_loop(self, K) -> np.ndarray:
+        """Return A + B K [n, n] for K [n] (m = 1) or [m, n]."""
+        K = np.asarray(K, dtype=np.float64).reshape(self.m, self.n)
+        return self.A + self.B @ K
+
+    def held_input_propagator(self, dt: float, E=None) -> tuple[np.ndarray, ...]:
+        """Return (Phi, Gamma[, Gamma_E]): x(t+dt) = Phi x + Gamma u (+ Gamma_E w), u, w held.
+
+        Exact for any A: the exponential of the augmented block ``[[A, B, E], [0, 0, 0]] dt``.
+        A nilpotent A (the chain) gives the finite series sum_k A^k dt^k / k! exactly, and
+        that series is what is computed then (no Pade rounding).
+
+        Args:
+            dt: step [s].
+            E: optional [n, r] matrix of an additive held forcing (state disturbance).
+        Returns:
+            Phi [n, n], Gamma [n, m] (and Gamma_E [n, r] if E is given).
+        """
+        return held_propagator(self.A, self.B if E is None else np.hstack([self.B, E]), dt, self.m)
+
+
+def chain(n: int) -> LinearPlant:
+    """Return the chain of n integrators x_i' = x_{i+1}, x_n' = u as a LinearPlant."""
+    A, B = chain_matrices(n)
+    return LinearPlant.of(A, B)
+
+
+def held_propagator(A: np.ndarray, G: np.ndarray, dt: float, m: int | None = None):
+    """Return (Phi, Gamma) of x' = A x + G v with v held over dt (numpy, exact for any A).
+
+    With ``m`` given, Gamma is split into its first m columns and the rest.
+    """
+    A = np.asarray(A, dtype=np.float64)
+    G = np.asarray(G, dtype=np.float64)
+    n, r = A.shape[0], G.shape[1]
+    if np.all(np.linalg.matrix_power(A, n) == 0.0):
+        # nilpotent: the series stops at A^(n-1); summed in a fixed order, exactly as printed
+        Phi = np.zeros((n, n))
+        Gamma = np.zeros((n, r))
+        Ak = np.eye(n)
+        for k in range(n):
+            Phi += Ak * dt**k / math.factorial(k)
+            Gamma += Ak @ G * dt ** (k + 1) / math.factorial(k + 1)
+            Ak = Ak @ A
+    else:
+        M = np.zeros((n + r, n + r))
+        M[:n, :n] = A
+        M[:n, n:] = G
+        E = scipy.linalg.expm(M * dt)
+        Phi, Gamma = E[:n, :n], E[:n, n:]
+    if m is None or m == r:
+        return Phi, Gamma
+    return Phi, Gamma[:, :m], Gamma[:, m:]
+
+
+def expm_jax(M: jnp.ndarray, max_squarings: int = 40) -> jnp.ndarray:
+    """Matrix exponential [k, k] by scaling and squaring of a degree-18 Taylor series.
+
+    Pure elementwise JAX (no LAPACK call), so it vmaps and shards freely; used once per
+    trajectory outside the scan, for plants perturbed per trajectory. Relative accuracy about
+    1e-15 once |M| / 2^s <= 1/2; squarings beyond what |M| needs are masked out.
+    """
+    norm = jnp.max(jnp.sum(jnp.abs(M), axis=1))
+    s = jnp.clip(jnp.ceil(jnp.log2(jnp.maximum(norm, 1e-300) / 0.5)), 0, max_squarings)
+    X = M * jnp.exp2(-s)
+    k = M.shape[0]
+    term = jnp.eye(k, dtype=M.dtype)
+    total = term
+    for j in range(1, 19):
+        term = (term @ X) / j
+        total = total + term
+
+    def square(i, E):
+        return jnp.where(i < s, E @ E, E)
+
+    return jax.lax.fori_loop(0, max_squarings, square, total)
+
+
+def held_propagator_jax(A: jnp.ndarray, G: jnp.ndarray, dt: float):
+    """Return (Phi [n, n], Gamma [n, r]) of x' = A x + G v, v held over dt (traceable)."""
+    n, r = A.shape[0], G.shape[1]
+    M = jnp.zeros((n + r, n + r), dtype=A.dtype)
+    M = M.at[:n, :n].set(A * dt).at[:n, n:].set(G * dt)
+    E = expm_jax(M)
+    return E[:n, :n], E[:n, n:]
+
+
+def matvec(M: jnp.ndarray, x: jnp.ndarray) -> jnp.ndarray:
+    """Return M x [k] for a small M [k, n] as a fused elementwise sum in a fixed order."""
+    total = M[:, 0] * x[0]
+    for i in range(1, x.shape[0]):
+        total = total + M[:, i] * x[i]
+    return total
+
+
+def input_vector(B: jnp.ndarray, u: jnp.ndarray) -> jnp.ndarray:
+    """Return B u [n] for B [n, m] and u [] (m = 1) or [m]."""
+    if jnp.ndim(u) == 0:
+        return B[:, 0] * u
+    return matvec(B, u)

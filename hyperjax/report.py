@@ -24,30 +24,14 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from hyperjax.sweep import (
-    CONTEXT_KEYS,
-    DEGRADATION_METRICS,
-    PERTURBATION_AXES,
-    SweepResult,
-    solver_label,
-    to_csv,
-    write_atomic,
-)
+from hyperjax.axes import AXES, axis_title, context_axes, perturbation_axes
+from hyperjax.io import to_csv, write_atomic
+from hyperjax.metrics import DEGRADATION_METRICS, METRIC_TITLES
+from hyperjax.plan import solver_label
+from hyperjax.stats import curve_context
+from hyperjax.sweep import SweepResult
 
-METRIC_TITLES = {
-    "tail_rms_norm": "tail RMS |x|",
-    "tail_max_norm": "tail max |x|",
-    "max_abs_u": "max |u|",
-    "total_variation_u": "total variation of u",
-    "integral_norm2": "integral of |x|^2 dt",
-}
-AXIS_TITLES = {
-    "noise_power": ("noise power", ""),
-    "delay": ("input delay", "s"),
-    "sampling_period": ("V sampling period", "s"),
-    "v_min": ("paper solver floor Vmin", ""),
-    "steps_per_update": ("paper solver STEPs per update", ""),
-}
+PERTURBATION_AXES = perturbation_axes()
 CONTROLLER_COLORS = {
     "linear": "0.45",
     "finite_time": "tab:blue",
@@ -65,6 +49,12 @@ _MARKERS = ("o", "s", "^", "v", "D", "x")
 
 
 # ---------------------------------------------------------------- helpers
+
+
+def subplots(*args, figsize, **kwargs):
+    """Return (Figure, axes) like pyplot.subplots, without pyplot (no global backend state)."""
+    fig = Figure(figsize=figsize, layout=kwargs.pop("layout", None))
+    return fig, fig.subplots(*args, **kwargs)
 
 
 def _save(fig: Figure, path: Path) -> None:
@@ -85,7 +75,7 @@ def _fmt(v) -> str:
 
 
 def _level(axis: str, v) -> str:
-    unit = AXIS_TITLES.get(axis, (axis, ""))[1]
+    unit = axis_title(axis)[1]
     return f"{float(v):g}{' ' + unit if unit else ''}"
 
 
@@ -120,15 +110,17 @@ def _context_label(row, multi: dict[str, bool]) -> str:
         parts.append(str(row["sampling"]))
     if multi.get("integrator"):
         parts.append(str(row["integrator"]))
-    if multi.get("noise_sample_time"):
-        parts.append(f"t_c={float(row['noise_sample_time']):g} s")
+    for k in context_axes():
+        if multi.get(k):
+            unit = f" {AXES[k].unit}" if AXES[k].unit else ""
+            parts.append(f"{AXES[k].title} = {float(row[k]):g}{unit}")
     return ", ".join(parts)
 
 
 def _multi(df: pd.DataFrame) -> dict[str, bool]:
     """Which context keys take several values (and so must appear in labels)."""
     out = {}
-    for k in ("sampling", "integrator", "noise_sample_time"):
+    for k in ("sampling", "integrator", *context_axes()):
         out[k] = df[k].nunique(dropna=True) > 1 if k in df else False
     paper = df[df["solver"] == "paper"] if "solver" in df else df.iloc[:0]
     exact = df[df["solver"] == "exact"] if "solver" in df else df.iloc[:0]
@@ -144,7 +136,7 @@ def _join_key(df: pd.DataFrame, cols: Sequence[str]) -> pd.Series:
 
 def _curve_key(df: pd.DataFrame) -> pd.Series:
     """Identify a degradation curve: controller + context (spu varies along its own axis)."""
-    return _join_key(df, ["controller", *CONTEXT_KEYS])
+    return _join_key(df, ["controller", *curve_context(df)])
 
 
 def _set_xscale(ax, levels: np.ndarray) -> None:
@@ -188,7 +180,7 @@ def plot_axis(degr: pd.DataFrame, axis: str, path: Path) -> None:
     panels = [*DEGRADATION_METRICS, "diverged"]
     fig = Figure(figsize=(13, 8.0), layout="constrained")
     axes = fig.subplots(2, 3).ravel()
-    title, unit = AXIS_TITLES.get(axis, (axis, ""))
+    title, unit = axis_title(axis)
     for ax, metric in zip(axes, panels, strict=True):
         m = d[d["metric"] == (DEGRADATION_METRICS[0] if metric == "diverged" else metric)]
         for curve in curves:
@@ -233,7 +225,7 @@ def plot_axis(degr: pd.DataFrame, axis: str, path: Path) -> None:
 
 def seen_estimate(d: pd.DataFrame, metrics: Sequence[str]) -> list[str]:
     """Return the distinct (study, context) x metric legend entries (to size the figure)."""
-    keys = _join_key(d, ["study", *CONTEXT_KEYS]) if len(d) else pd.Series(dtype=object)
+    keys = _join_key(d, ["study", *curve_context(d)]) if len(d) else pd.Series(dtype=object)
     n = len(set(keys)) * (1 if len(metrics) == 1 else len(metrics))
     return [""] * ((n + 2) // 3)
 
@@ -257,7 +249,7 @@ def plot_he_over_ft(
     if not axes_present:
         return False
     studies = list(dict.fromkeys(d["study"]))
-    d["_solver_ctx"] = _join_key(d, CONTEXT_KEYS)
+    d["_solver_ctx"] = _join_key(d, curve_context(d))
     contexts = {st: list(dict.fromkeys(d.loc[d["study"] == st, "_solver_ctx"])) for st in studies}
     by_study = len(metrics) == 1
     fig = Figure(
@@ -269,7 +261,7 @@ def plot_he_over_ft(
     seen: dict[str, object] = {}
     for ax, axis in zip(axs, axes_present, strict=True):
         a = d[d["axis"] == axis]
-        a = a.assign(_ctx=_join_key(a, ["study", *CONTEXT_KEYS]))
+        a = a.assign(_ctx=_join_key(a, ["study", *curve_context(a)]))
         for ctx in dict.fromkeys(a["_ctx"]):
             for mi, metric in enumerate(metrics):
                 c = a[(a["_ctx"] == ctx) & (a["metric"] == metric)].sort_values("level")
@@ -296,7 +288,7 @@ def plot_he_over_ft(
         ax.axhline(1.0, color="k", linewidth=0.8)
         _set_xscale(ax, a["level"].to_numpy())
         _set_yscale(ax, a["vs_finite_time"].to_numpy())
-        title, unit = AXIS_TITLES.get(axis, (axis, ""))
+        title, unit = axis_title(axis)
         ax.set_xlabel(f"{title}{f' [{unit}]' if unit else ''}")
         ax.set_ylabel(
             "HE median / FT median" + (f" ({METRIC_TITLES[metrics[0]]})" if by_study else "")
@@ -357,7 +349,7 @@ def _he_ft_sentence(degr: pd.DataFrame, axis: str, multi: dict) -> str:
     d = degr[(degr["axis"] == axis) & (degr["metric"] == "tail_rms_norm")]
     he = d[d["controller"] == "hyperexponential"]
     ft = d[d["controller"] == "finite_time"]
-    title = AXIS_TITLES.get(axis, (axis, ""))[0]
+    title = axis_title(axis)[0]
     if he.empty or ft.empty:
         return f"The table gives each controller's median tail RMS |x| against the {title}."
     worst = he["level"].min() if axis == "steps_per_update" else he["level"].max()
@@ -387,7 +379,7 @@ def _axis_table(degr: pd.DataFrame, axis: str, multi: dict) -> str:
     d = degr[(degr["axis"] == axis) & (degr["metric"] == "tail_rms_norm")].copy()
     d["_curve"] = _curve_key(d)
     curves = list(dict.fromkeys(d["_curve"]))
-    header = [AXIS_TITLES.get(axis, (axis, ""))[0]]
+    header = [axis_title(axis)[0]]
     for curve in curves:
         first = d[d["_curve"] == curve].iloc[0]
         header.append(
@@ -426,12 +418,12 @@ def he_ft_table(degr: pd.DataFrame, multi: dict | None = None, study: str | None
         + [METRIC_TITLES[m] for m in DEGRADATION_METRICS]
     )
     rows = []
-    keys = ["axis", "level", *CONTEXT_KEYS, "steps_per_update"]
+    keys = ["axis", "level", *curve_context(d), "steps_per_update"]
     for _, g in d.groupby(keys, sort=False, dropna=False):
         first = g.iloc[0]
         vals = {r["metric"]: r["vs_finite_time"] for _, r in g.iterrows()}
         row = ([study] if study else []) + [
-            AXIS_TITLES.get(first["axis"], (first["axis"], ""))[0],
+            axis_title(first["axis"])[0],
             _level(first["axis"], first["level"]),
             _context_label(first, multi),
         ]
@@ -451,7 +443,7 @@ def _setup(result: SweepResult) -> str:
         else:
             solvers.append(
                 f"paper (Remark 1's recurrent bisection; Vmin in "
-                f"{{{', '.join(f'{v:g}' for v in spec.v_min)}}}, STEPs per update in "
+                f"{{{', '.join(f'{v:g}' for v in g.v_min)}}}, STEPs per update in "
                 f"{{{', '.join(str(k) for k in spec.steps_per_update)}}})"
             )
     n_div = int(result.results["diverged"].astype(bool).sum())
@@ -474,7 +466,14 @@ def _setup(result: SweepResult) -> str:
         f"- **Grid**: x0 in {g.x0}; seeds {g.seeds}; noise power {levels(g.noise_power)} "
         f"(band-limited white noise, sample time {levels(g.noise_sample_time, 's')}); "
         f"delay {levels(g.delay, 's')} (zero input before the delay has elapsed); "
-        f"sampling period {levels(g.sampling_period, 's')}.",
+        f"sampling period {levels(g.sampling_period, 's')}"
+        + "".join(
+            f"; {AXES[a].title} {levels(cfg.levels(a), AXES[a].unit)}"
+            for a in cfg.given_axes
+            if not AXES[a].always_column
+        )
+        + ".",
+        *_channel_lines(cfg),
         f"- **Metrics**: tail window {m.tail_window:g} s ({cfg.tail_steps} steps); "
         f"first-passage thresholds {levels(m.eps)}; divergence when |x| > {m.divergence_bound:g} "
         f"or non-finite.",
@@ -484,12 +483,34 @@ def _setup(result: SweepResult) -> str:
     return "\n".join(lines)
 
 
+def _channel_lines(cfg) -> list[str]:
+    """Setup lines for the optional perturbation channels a sweep switches on."""
+    on = cfg.channels
+    if not on:
+        return []
+    lines = [
+        f"- **Perturbation channels on**: {', '.join(on)} (hyperjax.channels; with any of them "
+        "on, the applied input is held over each integration step)."
+    ]
+    unc = cfg.plant.uncertainty
+    if "uncertainty" in on:
+        lines.append(
+            f"- **Model uncertainty**: simulated plant (A + dA, B x input gain), "
+            f"dA = uncertainty_scale x (delta_A = {unc.delta_A} + U(-box, box) per trajectory, "
+            f"box = {unc.box}); the controller keeps the nominal design."
+        )
+    if "state_disturbance" in on:
+        d = cfg.plant.state_disturbance_direction or [0.0] * (cfg.plant.n - 1) + [1.0]
+        lines.append(f"- **State disturbance direction**: {d}.")
+    return lines
+
+
 def _divergence_section(summary: pd.DataFrame) -> list[str]:
     """Markdown lines listing where trajectories diverged (empty when none did)."""
     bad = summary[summary["n_diverged"] > 0]
     if bad.empty:
         return []
-    axes = ["noise_power", "noise_sample_time", "delay", "sampling_period", "v_min"]
+    axes = [a for a in AXES if a in summary.columns]
     rows = []
     for _, r in bad.sort_values("n_diverged", ascending=False, kind="stable").head(20).iterrows():
         rows.append(
@@ -507,11 +528,7 @@ def _divergence_section(summary: pd.DataFrame) -> list[str]:
         "solver",
         "sampling",
         "integrator",
-        "noise power",
-        "t_c [s]",
-        "delay [s]",
-        "period [s]",
-        "Vmin",
+        *[AXES[a].label() for a in axes],
         "diverged",
     ]
     total = int(summary["n_diverged"].sum())
@@ -581,7 +598,7 @@ def write_report(result: SweepResult) -> list[Path]:
                 "",
             ]
     for axis in axes:
-        title, _ = AXIS_TITLES.get(axis, (axis, ""))
+        title, _ = axis_title(axis)
         path = plots / f"axis_{axis}.png"
         plot_axis(degr, axis, path)
         written.append(path)

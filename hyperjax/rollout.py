@@ -1,29 +1,31 @@
-"""One closed-loop rollout as a single ``lax.scan``: plant, noise, V updates, delay, integration.
+"""One closed-loop rollout as a single ``lax.scan``: the plant, the V solver, the feedback law
+and the perturbation channels of ``hyperjax.channels`` composed at named points of the step.
 
 Timing of one step k (t_k = k dt), every branch written with ``jnp.where`` (vmap friendly):
 
-1. measurement ``y_k = x_k + n_k``; the noise n is Simulink band-limited white noise: each
-   component N(0, power / t_c), redrawn every ``noise_hold_steps`` (t_c = noise_hold_steps dt)
-   from ``fold_in(PRNGKey(seed), k // noise_hold_steps)``, so a stream depends only on its seed;
-2. at a sampling instant (k % sample_steps == 0) the V solver updates from y_k and fixes the
-   gain level (the sampled "V_i");
-3. the control: ``lyapunov`` sampling evaluates ``u(V_i, y(t))`` at the current measurement
+1. measurement: ``y_k`` from x_k through the measurement channels (band-limited noise,
+   quantiser);
+2. sampling: at an update instant (periodic every ``sample_steps``, or jittered) the V solver
+   updates from y_k and fixes the gain level (the sampled "V_i");
+3. control: ``lyapunov`` sampling evaluates ``u(V_i, y(t))`` at the current measurement
    (only V is sampled, Proposition 1 / Corollary 2); ``zoh`` computes ``u(V_i, y(t_i))`` at the
    sampling instant and holds it (a digital controller);
-4. delay: the computed control enters a ring buffer; the applied control is the one computed
-   ``delay_steps`` steps earlier, and zero before the delay has elapsed (a modelling choice);
-5. integration over [t_k, t_k+1] by ``euler`` (the control at t_k, Simulink ode1), ``rk4``, or
-   ``exact``. With ``lyapunov`` sampling and no delay line, rk4 evaluates the feedback law at
-   each stage (V and the noise sample held) and ``exact`` integrates the frozen linear loop
-   ``z' = l^delta ((A + BK) z + BK D(l) n)`` in closed form. With ``zoh`` sampling, or whenever
-   the configuration has a delay line (max_delay_steps > 0), the applied input is held over the
-   step and rk4 / exact integrate ``x' = Ax + Bu`` with u constant (exact: the nilpotent series
-   of the augmented [[A, B], [0, 0]] block).
+4. actuator: the computed control passes the actuator channels (delay, quantiser, saturation,
+   first-order lag) and becomes the applied control;
+5. plant input and plant: disturbances are added (matched d to the input, w to the state) and
+   the simulated plant (nominal, or perturbed per trajectory by the uncertainty channel) is
+   integrated over [t_k, t_k+1] by ``euler`` (the input at t_k, Simulink ode1), ``rk4`` or
+   ``exact``. Without a holding channel, with ``lyapunov`` sampling, on the chain, rk4 evaluates
+   the feedback law at each stage (V and the noise sample held) and ``exact`` integrates the
+   frozen linear loop ``z' = l^delta ((A + BK) z + BK D(l) n)`` in closed form. Otherwise
+   (``zoh``, a delay line, or any channel that holds the input) the applied input is held over
+   the step and rk4 / exact integrate ``x' = A x + B (u + d) + w`` with it (exact: the matrix
+   exponential of the augmented block, ``hyperjax.plant``);
 6. divergence: a non-finite state or |x| > divergence_bound freezes the trajectory at its last
    finite state; its metrics stop accumulating there and it is flagged.
 
-Metrics are streamed in the carry, so memory does not grow with the horizon; traces are
-recorded every ``trace_every`` steps only when asked.
+Metrics (``hyperjax.metrics``) are streamed in the carry, so memory does not grow with the
+horizon; traces are recorded every ``trace_every`` steps only when asked.
 """
 
 from __future__ import annotations
@@ -36,10 +38,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from hyperjax import channels as ch
+from hyperjax import metrics as mt
+from hyperjax.axes import AXES_BY_LEAF, leaf_defaults
 from hyperjax.controllers import GainLevel, apply_level, gain_level
 from hyperjax.errors import InvalidParameterError
 from hyperjax.ilf import Family, Gains, dilate, fold_sum
-from hyperjax.plant import chain_matrices, check_order
+from hyperjax.metrics import Metrics
+from hyperjax.plant import (
+    LinearPlant,
+    chain,
+    check_order,
+    held_propagator_jax,
+    input_vector,
+    matvec,
+)
 from hyperjax.solvers import ExactSolver, PaperSolver, SolverState, VSolver
 
 INTEGRATORS = ("euler", "rk4", "exact")
@@ -66,6 +79,9 @@ class RolloutConfig:
         trace_every: record t, x, u, ln V every this many steps; 0 records nothing.
         checkpoint_every: for reverse-mode gradients, rematerialise the scan in segments of
             this many steps (memory ~ steps / segment + segment instead of steps); 0: off.
+        plant: the simulated nominal plant (default: the chain of n integrators).
+        channels: the optional perturbation channels switched on (names from
+            ``hyperjax.channels.OPTIONAL_CHANNELS``; noise and delay have their own fields).
     """
 
     n: int = 3
@@ -82,9 +98,26 @@ class RolloutConfig:
     divergence_bound: float = 1e6
     trace_every: int = 0
     checkpoint_every: int = 0
+    plant: LinearPlant | None = None
+    channels: tuple[str, ...] = ()
 
     def __post_init__(self):
         check_order(self.n)
+        if self.plant is None:
+            object.__setattr__(self, "plant", chain(self.n))
+        if not isinstance(self.plant, LinearPlant):
+            raise InvalidParameterError(f"plant must be a LinearPlant, got {self.plant!r}")
+        if self.plant.n != self.n:
+            raise InvalidParameterError(
+                f"the plant has order {self.plant.n} but n = {self.n}; make them agree"
+            )
+        names = tuple(sorted(set(self.channels)))
+        unknown = [c for c in names if c not in ch.OPTIONAL_CHANNELS]
+        if unknown:
+            raise InvalidParameterError(
+                f"unknown channels {unknown}; known: {', '.join(ch.OPTIONAL_CHANNELS)}"
+            )
+        object.__setattr__(self, "channels", names)
         object.__setattr__(self, "controller", Family(self.controller))
         if not isinstance(self.solver, (ExactSolver, PaperSolver)):
             raise InvalidParameterError(
@@ -139,88 +172,79 @@ class RolloutConfig:
 
     @property
     def holds_input(self) -> bool:
-        """Whether the applied control is held constant over each integration step."""
-        return self.sampling == "zoh" or self.max_delay_steps > 0
+        """Whether the applied input is held constant over each integration step.
+
+        So it is under zoh sampling, with a delay line or any other holding channel, and on a
+        plant other than the chain (the frozen-loop closed form needs the chain's homogeneity).
+        """
+        return ch.holds_input(self) or not self.plant.is_chain
 
 
 class Scenario(NamedTuple):
     """Dynamic per-trajectory settings (array leaves; batch them with a leading axis).
 
-    x0: [n] initial state; seed: [] int noise seed; noise_power: [] Simulink noise power p;
-    noise_hold_steps: [] int noise sample time in steps; delay_steps: [] int input delay in
-    steps (<= max_delay_steps); sample_steps: [] int V (or control) sampling period in steps;
-    v_min: [] Remark 1's floor Vmin; gains: Gains (P, K, mu, nu, gain_scale).
+    x0: [n] initial state; seed: [] int seed of every random stream of the trajectory;
+    gains: Gains (P, K, mu, nu, gain_scale); params: {leaf name: array}, one leaf per axis of
+    ``hyperjax.axes`` (``noise_power``, ``delay_steps``, ``sample_steps``, ``v_min``,
+    ``u_max``, ...) plus ``delta_A`` [n, n] and ``state_disturbance_direction`` [n]. Every leaf
+    is present (neutral when unused), so a scenario's structure does not depend on which
+    channels are on. ``scenario.noise_power`` reads ``scenario.params["noise_power"]``.
     """
 
     x0: jnp.ndarray
     seed: jnp.ndarray
-    noise_power: jnp.ndarray
-    noise_hold_steps: jnp.ndarray
-    delay_steps: jnp.ndarray
-    sample_steps: jnp.ndarray
-    v_min: jnp.ndarray
     gains: Gains
+    params: dict
+
+    def __getattr__(self, name):
+        try:
+            return self.params[name]
+        except KeyError:
+            raise AttributeError(f"Scenario has no field or parameter {name!r}") from None
+
+    def replace_params(self, **values) -> Scenario:
+        """Return a copy with some parameters replaced."""
+        unknown = sorted(set(values) - set(self.params))
+        if unknown:
+            raise InvalidParameterError(f"unknown scenario parameters {unknown}")
+        return self._replace(params={**self.params, **values})
 
 
-def make_scenario(
-    x0,
-    gains: Gains,
-    *,
-    seed=0,
-    noise_power=0.0,
-    noise_hold_steps=1,
-    delay_steps=0,
-    sample_steps=1,
-    v_min=1e-12,
-) -> Scenario:
-    """Build one Scenario from Python / numpy values (float64 under hyperjax's default)."""
-    f = jnp.result_type(float)
+def make_scenario(x0, gains: Gains, *, seed=0, **params) -> Scenario:
+    """Build one Scenario from Python / numpy values (float64 under hyperjax's default).
+
+    Args:
+        x0: [n] initial state.
+        gains: the design.
+        seed: seed of the noise, jitter, disturbance and uncertainty streams.
+        **params: leaf values by name (steps for times: ``delay_steps``, ``sample_steps``,
+            ``noise_hold_steps``, ...); the others stay neutral (``hyperjax.axes``).
+
+    Example:
+        >>> sc = make_scenario([1.0, 0, 0], gains, delay_steps=50, u_max=2.0)  # doctest: +SKIP
+    """
+    x0 = jnp.asarray(x0, dtype=jnp.result_type(float))
+    values = leaf_defaults(int(x0.shape[-1]))
+    unknown = sorted(set(params) - set(values))
+    if unknown:
+        raise InvalidParameterError(
+            f"unknown scenario parameters {unknown}; known: {', '.join(sorted(values))}"
+        )
+    values.update(params)
     return Scenario(
-        x0=jnp.asarray(x0, dtype=f),
+        x0=x0,
         seed=jnp.asarray(seed, dtype=jnp.int32),
-        noise_power=jnp.asarray(noise_power, dtype=f),
-        noise_hold_steps=jnp.asarray(noise_hold_steps, dtype=jnp.int32),
-        delay_steps=jnp.asarray(delay_steps, dtype=jnp.int32),
-        sample_steps=jnp.asarray(sample_steps, dtype=jnp.int32),
-        v_min=jnp.asarray(v_min, dtype=f),
         gains=gains,
+        params={k: as_leaf(k, v) for k, v in values.items()},
     )
 
 
-class Metrics(NamedTuple):
-    """Streaming metrics of one rollout (add a leading batch axis for batches).
-
-    final_norm: |x(T)|; tail_max_norm / tail_rms_norm: max and RMS of |x| over the tail window;
-    first_hit_time: [len(eps)] first t with |x| <= eps (inf if never); integral_norm2: integral
-    of |x|^2 dt (trapezoid); max_abs_u: max |applied u|; total_variation_u: sum |u_k - u_k-1| of
-    the applied control; final_log_v / min_log_v: last and smallest ln V computed by the
-    solver; diverged: flag; divergence_time: t at which it diverged (inf if never).
-
-    Smooth variants for gradients (max and first passage have kinks): soft_tail_max_norm is
-    the power mean (mean over the tail of |x|^p)^(1/p), p = SOFT_MAX_POWER, which tends to the
-    max as p grows; time_above_eps: [len(eps)] integral of sigmoid(ln(|x| / eps) / w) dt,
-    w = SMOOTH_PASSAGE_WIDTH, which equals the first-passage time for a monotone |x| as w -> 0.
-    """
-
-    final_norm: jnp.ndarray
-    tail_max_norm: jnp.ndarray
-    tail_rms_norm: jnp.ndarray
-    first_hit_time: jnp.ndarray
-    integral_norm2: jnp.ndarray
-    max_abs_u: jnp.ndarray
-    total_variation_u: jnp.ndarray
-    final_log_v: jnp.ndarray
-    min_log_v: jnp.ndarray
-    diverged: jnp.ndarray
-    divergence_time: jnp.ndarray
-    soft_tail_max_norm: jnp.ndarray
-    time_above_eps: jnp.ndarray
-
-
-# soft max of |x| over the tail: power mean of order 32 (within 2% of the max for a decay
-# of e^-1 over the tail window); smooth first passage: logistic width 0.25 in ln |x|
-SOFT_MAX_POWER = 32.0
-SMOOTH_PASSAGE_WIDTH = 0.25
+def as_leaf(name: str, value) -> jnp.ndarray:
+    """Return a parameter value as an array of its leaf dtype (int32 for step counts)."""
+    spec = AXES_BY_LEAF.get(name)
+    if spec is not None and spec.leaf_dtype() == "int32":
+        return jnp.asarray(value, dtype=jnp.int32)
+    return jnp.asarray(value, dtype=jnp.result_type(float))
 
 
 class Trace(NamedTuple):
@@ -244,23 +268,10 @@ class _Carry(NamedTuple):
     solver: SolverState
     level: GainLevel
     u_held: jnp.ndarray
-    buffer: jnp.ndarray
     u_prev: jnp.ndarray
     diverged: jnp.ndarray
     metrics: Metrics
-
-
-def _held_input_propagator(n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Return (Phi, Gamma) with x(t+dt) = Phi x + Gamma u for constant u (A nilpotent: exact)."""
-    A, B = chain_matrices(n)
-    Phi = np.zeros((n, n))
-    Gamma = np.zeros((n, 1))
-    Ak = np.eye(n)
-    for k in range(n):
-        Phi += Ak * dt**k / math.factorial(k)
-        Gamma += Ak @ B * dt ** (k + 1) / math.factorial(k + 1)
-        Ak = Ak @ A
-    return Phi, Gamma[:, 0]
+    channels: tuple
 
 
 def _norm(x: jnp.ndarray) -> jnp.ndarray:
@@ -271,11 +282,6 @@ def _norm(x: jnp.ndarray) -> jnp.ndarray:
         1.0 / safe
     )  # one reciprocal: XLA rewrites x / broadcast(m) differently under vmap
     return jnp.where(m > 0, safe * jnp.sqrt(fold_sum(scaled * scaled)), 0.0)
-
-
-def _plant_rhs(x: jnp.ndarray, u: jnp.ndarray) -> jnp.ndarray:
-    """Chain of integrators: x_i' = x_{i+1}, x_n' = u."""
-    return jnp.concatenate([x[1:], u[None]])
 
 
 def _rk4(f, x, dt):
@@ -331,6 +337,53 @@ def _frozen_loop_step(x, noise, level: GainLevel, gains: Gains, eig: _Eigen, dt)
     return dilate(z_new, -level.s, level.w)
 
 
+class _SimulatedPlant(NamedTuple):
+    """The plant a trajectory integrates: rhs and exact held-input propagator (Phi, Gamma)."""
+
+    A: jnp.ndarray | None  # None: the nominal plant (its own rhs)
+    B: jnp.ndarray | None
+    phi: jnp.ndarray
+    gamma: jnp.ndarray
+    gamma_w: jnp.ndarray | None  # propagator of an additive state forcing (state disturbance)
+
+
+def _simulated_plant(config: RolloutConfig, sc: Scenario, f) -> _SimulatedPlant:
+    """Nominal (numpy, computed once) or perturbed per trajectory (JAX, outside the scan)."""
+    plant, dt = config.plant, config.dt
+    forced = ch.CHANNEL_BY_NAME["state_disturbance"].active(config)
+    uncertainty = ch.CHANNEL_BY_NAME["uncertainty"]
+    if uncertainty.active(config):
+        A, B = uncertainty.matrices(sc, jnp.asarray(plant.A, f), jnp.asarray(plant.B, f))
+        G = jnp.concatenate([B, jnp.eye(config.n, dtype=f)], axis=1) if forced else B
+        phi, gamma = held_propagator_jax(A, G, dt)
+        gamma_w = gamma[:, plant.m :] if forced else None
+        return _SimulatedPlant(A, B, phi, gamma[:, : plant.m], gamma_w)
+    parts = plant.held_input_propagator(dt, np.eye(config.n) if forced else None)
+    phi, gamma = (jnp.asarray(a, dtype=f) for a in parts[:2])
+    gamma_w = jnp.asarray(parts[2], dtype=f) if forced else None
+    return _SimulatedPlant(None, None, phi, gamma, gamma_w)
+
+
+def _plant_step(config: RolloutConfig, sim: _SimulatedPlant, x, u, w):
+    """Advance x over one step with the input u (and state forcing w) held."""
+    dt = config.dt
+
+    def rhs(xx):
+        if sim.A is None:
+            dx = config.plant.rhs(xx, u)
+        else:
+            dx = matvec(sim.A, xx) + input_vector(sim.B, u)
+        return dx if w is None else dx + w
+
+    if config.integrator == "euler":
+        return x + dt * rhs(x)
+    if config.integrator == "rk4":
+        return _rk4(rhs, x, dt)
+    gamma_u = sim.gamma[:, 0] * u if jnp.ndim(u) == 0 else sim.gamma @ u
+    x_next = sim.phi @ x + gamma_u
+    return x_next if w is None else x_next + sim.gamma_w @ w
+
+
 def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace | None]:
     """Simulate one closed loop; return its streaming Metrics and (if asked) a decimated Trace.
 
@@ -338,7 +391,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
 
     Args:
         config: static settings.
-        scenario: one trajectory's dynamic settings (x0: [n], scalars, gains).
+        scenario: one trajectory's dynamic settings (x0: [n], scalars, gains, parameters).
     Returns:
         (Metrics with scalar leaves and first_hit_time [len(eps)], Trace or None).
 
@@ -349,32 +402,38 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
     n, dt, family, solver = config.n, config.dt, config.controller, config.solver
     gains = scenario.gains
     f = scenario.x0.dtype
-    phi_held, gamma_held = (jnp.asarray(a, dtype=f) for a in _held_input_propagator(n, dt))
+    u_shape = () if gains.K.ndim == 1 else (gains.K.shape[0],)
+    ctx = ch.Context(dt, n, u_shape, f, config)
     eps = jnp.asarray(config.eps, dtype=f)
     tail_start = config.steps - config.tail_steps
-    key = jax.random.PRNGKey(scenario.seed)
-    noise_std = jnp.sqrt(scenario.noise_power / (scenario.noise_hold_steps * dt))
-    depth = config.max_delay_steps + 1
-    exact_frozen = config.integrator == "exact" and not config.holds_input
+    holds = config.holds_input
+    sim = _simulated_plant(config, scenario, f)
+    point = {p: ch.active(config, p) for p in ch.POINTS}
+    exact_frozen = config.integrator == "exact" and not holds
     if exact_frozen:
-        A, B = chain_matrices(n)
         a_cl = (
-            jnp.asarray(A, dtype=f)
-            + jnp.asarray(B, dtype=f) @ (gains.gain_scale * gains.K)[None, :]
+            jnp.asarray(config.plant.A, dtype=f)
+            + jnp.asarray(config.plant.B, dtype=f) @ (gains.gain_scale * gains.K)[None, :]
         )
         vals, vecs = jnp.linalg.eig(a_cl)
         eig = _Eigen(vals, vecs, jnp.linalg.inv(vecs))
+    order = [c for p in ch.POINTS for c in point[p]]
+    index = {c.name: i for i, c in enumerate(order)}
 
-    def measure(k):
-        if not config.noise:
-            return jnp.zeros((n,), dtype=f)
-        sample_key = jax.random.fold_in(key, k // scenario.noise_hold_steps)
-        return noise_std * jax.random.normal(sample_key, (n,), dtype=f)
+    def through(channels, signal, states, new_states, k):
+        for c in channels:
+            signal, new_states[index[c.name]] = c.apply(
+                states[index[c.name]], signal, scenario, ctx, k
+            )
+        return signal
 
     def step(carry: _Carry, k):
-        noise = measure(k)
-        y = carry.x + noise
-        is_sample = (k % scenario.sample_steps) == 0
+        states, new = carry.channels, list(carry.channels)
+        meas = through(
+            point[ch.MEASUREMENT], ch.Measurement(carry.x, jnp.zeros((n,), f)), states, new, k
+        )
+        y, noise = meas.y, meas.noise
+        is_sample = through(point[ch.SAMPLING], jnp.zeros((), bool), states, new, k)
         new_solver, log_v, outer = solver.update(carry.solver, family, y, gains, scenario.v_min)
         new_level = gain_level(family, log_v, outer, gains)
         level = jax.tree_util.tree_map(
@@ -386,31 +445,33 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         u_now = apply_level(level, y, gains)
         u_held = jnp.where(is_sample, u_now, carry.u_held)
         u_computed = u_held if config.sampling == "zoh" else u_now
-        if config.max_delay_steps > 0:
-            buffer = carry.buffer.at[k % depth].set(u_computed)
-            d = scenario.delay_steps
-            u_applied = jnp.where(k >= d, buffer[(k - d) % depth], 0.0)
-        else:
-            buffer = carry.buffer
-            u_applied = u_computed
+        u_applied = through(point[ch.ACTUATOR], u_computed, states, new, k)
+        forcing = through(
+            point[ch.PLANT_INPUT],
+            ch.PlantInput(jnp.zeros(u_shape, f), jnp.zeros((n,), f)),
+            states,
+            new,
+            k,
+        )
 
         x = carry.x
-        if config.holds_input:
-            if config.integrator == "euler":
-                x_next = x + dt * _plant_rhs(x, u_applied)
-            elif config.integrator == "rk4":
-                x_next = _rk4(lambda xx: _plant_rhs(xx, u_applied), x, dt)
-            else:
-                x_next = phi_held @ x + gamma_held * u_applied
+        if holds:
+            u_plant = (
+                u_applied + forcing.d if index.get("input_disturbance") is not None else u_applied
+            )
+            w = forcing.w if index.get("state_disturbance") is not None else None
+            x_next = _plant_step(config, sim, x, u_plant, w)
         elif config.integrator == "euler":
-            x_next = x + dt * _plant_rhs(x, u_applied)
+            x_next = x + dt * config.plant.rhs(x, u_applied)
         elif config.integrator == "rk4":
-            x_next = _rk4(lambda xx: _plant_rhs(xx, apply_level(level, xx + noise, gains)), x, dt)
+            x_next = _rk4(
+                lambda xx: config.plant.rhs(xx, apply_level(level, xx + noise, gains)), x, dt
+            )
         else:
             # ln V = -inf (measured y = 0) means u = 0: the plant alone, as in apply_level
             x_next = jnp.where(
                 jnp.isneginf(level.log_v),
-                phi_held @ x,
+                sim.phi @ x,
                 _frozen_loop_step(x, noise, level, gains, eig, dt),
             )
 
@@ -422,80 +483,48 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         x_next = jnp.where(live, x_next, carry.x)
         norm_next = jnp.where(live, norm_next, carry.metrics.final_norm)
         t_next = (k + 1) * dt
-        m = carry.metrics
-        norm_prev = m.final_norm
-        in_tail = k >= tail_start
-        u_ok = jnp.where(live, u_applied, carry.u_prev)
-        log_v_ok = jnp.where(live & is_sample, log_v, m.final_log_v)
-        metrics = Metrics(
-            final_norm=norm_next,
-            tail_max_norm=jnp.where(
-                live & in_tail, jnp.maximum(m.tail_max_norm, norm_next), m.tail_max_norm
-            ),
-            tail_rms_norm=jnp.where(
-                live & in_tail, m.tail_rms_norm + norm_next**2, m.tail_rms_norm
-            ),
-            first_hit_time=jnp.where(
-                live & (norm_next <= eps) & jnp.isinf(m.first_hit_time), t_next, m.first_hit_time
-            ),
-            integral_norm2=jnp.where(
-                live, m.integral_norm2 + 0.5 * dt * (norm_prev**2 + norm_next**2), m.integral_norm2
-            ),
-            max_abs_u=jnp.where(live, jnp.maximum(m.max_abs_u, jnp.abs(u_applied)), m.max_abs_u),
-            total_variation_u=jnp.where(
-                live & (k > 0),
-                m.total_variation_u + jnp.abs(u_applied - carry.u_prev),
-                m.total_variation_u,
-            ),
-            final_log_v=log_v_ok,
-            min_log_v=jnp.minimum(m.min_log_v, log_v_ok),
+        view = mt.StepView(
+            k=k,
+            t_next=t_next,
+            dt=dt,
+            live=live,
+            newly=newly,
             diverged=diverged,
-            divergence_time=jnp.where(newly, t_next, m.divergence_time),
-            soft_tail_max_norm=jnp.where(
-                live & in_tail,
-                jnp.logaddexp(m.soft_tail_max_norm, SOFT_MAX_POWER * jnp.log(norm_next)),
-                m.soft_tail_max_norm,
-            ),
-            time_above_eps=jnp.where(
-                live,
-                m.time_above_eps
-                + dt * jax.nn.sigmoid(jnp.log(norm_next / eps) / SMOOTH_PASSAGE_WIDTH),
-                m.time_above_eps,
-            ),
+            in_tail=k >= tail_start,
+            norm_prev=carry.metrics.final_norm,
+            norm_next=norm_next,
+            u=u_applied,
+            u_prev=carry.u_prev,
+            is_sample=is_sample,
+            log_v=log_v,
+            eps=eps,
         )
-        new_carry = _Carry(x_next, solver_state, level, u_held, buffer, u_ok, diverged, metrics)
+        u_ok = jnp.where(live, u_applied, carry.u_prev)
+        new_carry = _Carry(
+            x_next,
+            solver_state,
+            level,
+            u_held,
+            u_ok,
+            diverged,
+            mt.update(carry.metrics, view),
+            tuple(new),
+        )
         return new_carry, (t_next, x_next, u_applied, u_computed, level.log_v, noise)
 
     x0 = scenario.x0
-    norm0 = _norm(x0)
     zero = jnp.zeros((), dtype=f)
-    inf = jnp.full((), jnp.inf, dtype=f)
     init_state = solver.warm_start(solver.init(f), family, scenario.x0, gains)
     init_level = gain_level(family, zero, jnp.zeros((), dtype=bool), gains)
-    metrics0 = Metrics(
-        final_norm=norm0,
-        tail_max_norm=zero,
-        tail_rms_norm=zero,
-        first_hit_time=jnp.where(norm0 <= eps, 0.0, jnp.inf).astype(f),
-        integral_norm2=zero,
-        max_abs_u=zero,
-        total_variation_u=zero,
-        final_log_v=inf,
-        min_log_v=inf,
-        diverged=jnp.zeros((), dtype=bool),
-        divergence_time=inf,
-        soft_tail_max_norm=-inf,  # running log-sum-exp of p ln|x| over the tail
-        time_above_eps=jnp.zeros_like(eps),
-    )
     carry = _Carry(
         x0,
         init_state,
         init_level,
-        zero,
-        jnp.zeros((depth,), dtype=f),
-        zero,
+        jnp.zeros(u_shape, dtype=f),
+        jnp.zeros(u_shape, dtype=f),
         jnp.zeros((), dtype=bool),
-        metrics0,
+        mt.initial(mt.InitView(_norm(x0), eps, zero)),
+        tuple(c.init(scenario, ctx) for c in order),
     )
 
     ks = jnp.arange(config.steps, dtype=jnp.int32)
@@ -528,13 +557,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         carry, _ = jax.lax.scan(lambda c, k: (step(c, k)[0], None), carry, ks)
         trace = None
 
-    m = carry.metrics
-    log_mean = m.soft_tail_max_norm - jnp.log(float(config.tail_steps))
-    metrics = m._replace(
-        tail_rms_norm=jnp.sqrt(m.tail_rms_norm / config.tail_steps),
-        soft_tail_max_norm=jnp.exp(log_mean / SOFT_MAX_POWER),
-    )
-    return metrics, trace
+    return mt.finalize(carry.metrics, mt.FinalView(config.tail_steps)), trace
 
 
 __all__ = [

@@ -12,27 +12,26 @@ finite-time and hyperexponential rates); so every design it reports is certified
 from __future__ import annotations
 
 import argparse
+import functools
 from pathlib import Path
+from typing import Literal
 
 import jax.numpy as jnp
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-import yaml  # noqa: E402
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator  # noqa: E402
+from pydantic import BaseModel, ConfigDict, Field, field_validator  # noqa: E402
 
 from hyperjax.batch import grid, metrics_frame, simulate  # noqa: E402
 from hyperjax.certify import certify  # noqa: E402
+from hyperjax.config import DesignConfig, is_close_multiple, read_config, steps_of, validate_model  # noqa: E402
 from hyperjax.errors import ConfigError  # noqa: E402
 from hyperjax.figures import frame_markdown  # noqa: E402
 from hyperjax.gradients import SMOOTH_METRICS, objective_value, value_and_grad, with_parameters  # noqa: E402
 from hyperjax.ilf import make_gains  # noqa: E402
-from hyperjax.presets import PAPER_K, PAPER_P  # noqa: E402
+from hyperjax.io import write_atomic  # noqa: E402
+from hyperjax.plan import design_of  # noqa: E402
+from hyperjax.report import subplots  # noqa: E402
 from hyperjax.rollout import RolloutConfig  # noqa: E402
-from hyperjax.sweep import write_atomic  # noqa: E402
 
 TUNABLE = ("gain_scale", "mu", "K")
 
@@ -76,8 +75,11 @@ class Optimizer(_Model):
 
 class TuneConfig(_Model):
     name: str = "tune"
-    controller: str = "hyperexponential"
-    mu: float = Field(0.2, gt=0, le=1)
+    kind: Literal["tune"] | None = None
+    controller: Literal["finite_time", "hyperexponential", "hyperexponential_fixed_time"] = (
+        "hyperexponential"
+    )
+    design: DesignConfig = Field(default_factory=lambda: DesignConfig(preset="paper", mu=0.2))
     parameters: list[str] = ["gain_scale", "mu"]
     scenarios: ScenarioSet = ScenarioSet()
     objective: Objective = Objective()
@@ -93,25 +95,15 @@ class TuneConfig(_Model):
 
 
 def load_tune_config(path: str | Path) -> TuneConfig:
-    """Read and validate a tuning config; ConfigError with the key path on bad input."""
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-        return TuneConfig.model_validate(data)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: YAML syntax error: {exc}") from None
-    except ValidationError as exc:
-        lines = [f"{path}: {'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors()]
-        raise ConfigError("\n".join(lines)) from None
+    """Read and validate a tuning config; ConfigError with the key path and line on bad input."""
+    data, lines = read_config(path)
+    return validate_model(TuneConfig, data, source=str(path), lines=lines, kind="tune")
 
 
 def _steps(seconds: float, dt: float, what: str) -> int:
-    k = seconds / dt
-    if abs(k - round(k)) > 1e-9 * max(1.0, k):
+    if not is_close_multiple(seconds, dt):
         raise ConfigError(f"scenarios.{what} = {seconds} must be a multiple of dt = {dt}")
-    return int(round(k))
+    return steps_of(seconds, dt)
 
 
 def build_problem(cfg: TuneConfig):
@@ -129,7 +121,8 @@ def build_problem(cfg: TuneConfig):
         tail_steps=_steps(s.tail_window, s.dt, "tail_window"),
         checkpoint_every=s.checkpoint_every,
     )
-    gains = make_gains(PAPER_P, PAPER_K, cfg.mu)
+    d = _design(cfg)
+    gains = make_gains(d.P, d.K, d.mu, nu=cfg.design.nu or d.nu or 1.0)
     sc, table = grid(
         x0=s.x0,
         gains=gains,
@@ -141,23 +134,35 @@ def build_problem(cfg: TuneConfig):
     return rc, sc, table
 
 
+@functools.cache
+def _design_cached(design_json: str, n: int):
+    return design_of(DesignConfig.model_validate_json(design_json), n)
+
+
+def _design(cfg: TuneConfig):
+    """The starting design (any certified one: the paper's preset or an LMI design)."""
+    return _design_cached(cfg.design.model_dump_json(), len(cfg.scenarios.x0[0]))
+
+
 def _design_of(params: dict, cfg: TuneConfig) -> tuple[np.ndarray, float]:
-    K = np.asarray(params.get("K", PAPER_K), dtype=float) * float(params.get("gain_scale", 1.0))
-    return K, float(params.get("mu", cfg.mu))
+    d = _design(cfg)
+    K = np.asarray(params.get("K", d.K), dtype=float) * float(params.get("gain_scale", 1.0))
+    return K, float(params.get("mu", d.mu))
 
 
 def _certified(params: dict, cfg: TuneConfig):
     K, mu = _design_of(params, cfg)
     if not 0 < mu <= 1:
         return None
-    cert = certify(PAPER_P, K, mu)
+    cert = certify(_design(cfg).P, K, mu)
     return cert if cert.valid else None
 
 
 def tune(cfg: TuneConfig, log=print) -> tuple[pd.DataFrame, dict, dict]:
     """Run the optimisation; return (history, initial params, final params), all certified."""
     rc, sc, _ = build_problem(cfg)
-    params = {"gain_scale": jnp.asarray(1.0), "mu": jnp.asarray(cfg.mu), "K": jnp.asarray(PAPER_K)}
+    d = _design(cfg)
+    params = {"gain_scale": jnp.asarray(1.0), "mu": jnp.asarray(d.mu), "K": jnp.asarray(d.K)}
     params = {k: v for k, v in params.items() if k in cfg.parameters}
     initial = dict(params)
     if _certified(params, cfg) is None:
@@ -233,7 +238,7 @@ def run_tune(config_path: str | Path, out: str | Path, log=print) -> pd.DataFram
     write_atomic(out / "history.csv", history.to_csv(index=False, float_format="%.8g"))
     table = _before_after(cfg, initial, final)
     write_atomic(out / "before_after.csv", table.to_csv(index=False, float_format="%.6g"))
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.2))
+    fig, (a1, a2) = subplots(1, 2, figsize=(9, 3.2))
     a1.plot(history.iteration, history.objective, "o-")
     a1.set_xlabel("iteration")
     a1.set_ylabel(f"{cfg.objective.reduce}({cfg.objective.metric})")
@@ -246,7 +251,6 @@ def run_tune(config_path: str | Path, out: str | Path, log=print) -> pd.DataFram
     a2.legend()
     a2.grid(alpha=0.3)
     fig.savefig(out / "tune.png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
     summary = table.groupby("tuned", sort=False)[
         ["tail_rms_norm", "tail_max_norm", "max_abs_u", "total_variation_u", "integral_norm2"]
     ].median()

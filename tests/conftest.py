@@ -4,7 +4,9 @@ import jax
 import numpy as np
 import pytest
 
-import hyperjax  # noqa: F401  (switches on float64)
+import hyperjax.runtime
+
+hyperjax.runtime.configure_process()  # as the command line does: float64, a device per core
 from hyperjax.ilf import make_gains
 from hyperjax.presets import PAPER_K, PAPER_P
 

@@ -7,9 +7,10 @@ design: {preset: paper, mu: 0.2}
 controllers: [linear, finite_time, hyperexponential]
 solvers:
   - {kind: exact}
-  - {kind: paper, v_min: [1.0e-6, 1.0e-9], steps_per_update: 1}
+  - {kind: paper, steps_per_update: 1}
 simulation: {dt: 0.001, horizon: 0.2}
 grid:
+  v_min: [1.0e-6, 1.0e-9]   # Remark 1's floor (paper solver rows only)
   x0: [[0.5, 0, 0], [1.0, 0, 0]]
   seeds: 2
   noise_power: [0, 1.0e-5]

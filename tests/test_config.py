@@ -22,9 +22,10 @@ design: {preset: paper, mu: 0.2}
 controllers: [finite_time, hyperexponential]
 solvers:
   - {kind: exact}
-  - {kind: paper, v_min: [1e-6, 1.0e-9], steps_per_update: 2}
+  - {kind: paper, steps_per_update: 2}
 simulation: {dt: 0.001, horizon: 0.2}
 grid:
+  v_min: [1e-6, 1.0e-9]
   x0: [[0.5, 0, 0]]
   seeds: 2
   noise_power: [0, 1e-5]
@@ -58,7 +59,9 @@ def test_valid_config_fills_defaults(tmp_path):
     assert cfg.grid.noise_power == [0.0, 1e-5]  # 1e-5 without a dot is a float
     assert cfg.grid.noise_sample_time == [0.001]  # default: dt
     assert cfg.solvers[0].method == "newton" and cfg.solvers[0].iterations == 4
-    assert cfg.solvers[1].v_min == [1e-6, 1e-9]
+    assert cfg.grid.v_min == [1e-6, 1e-9]
+    assert cfg.grid.u_max == [float("inf")] and cfg.grid.gain_scale == [1.0]  # neutral levels
+    assert cfg.channels == ()  # no optional channel is on at neutral levels
     assert cfg.solvers[1].steps_per_update == [2]  # scalar accepted as a one-level list
     assert cfg.simulation.integrator == ["euler"]
     assert (cfg.steps, cfg.tail_steps, cfg.max_delay_steps) == (200, 50, 10)
@@ -97,14 +100,14 @@ def test_overrides_scalars_lists_and_indices(tmp_path):
         BASE,
         [
             "grid.seeds=[3, 5]",
-            "solvers.1.v_min=1e-3",
+            "grid.v_min=1e-3",
             "solvers[1].steps_per_update=[1, 4]",
             "simulation.sampling=[lyapunov, zoh]",
             "outputs.traces=0",
         ],
     )
     assert cfg.grid.seeds == [3, 5]
-    assert cfg.solvers[1].v_min == [1e-3]
+    assert cfg.grid.v_min == [1e-3]
     assert cfg.solvers[1].steps_per_update == [1, 4]
     assert cfg.simulation.sampling == ["lyapunov", "zoh"]
     assert cfg.outputs.traces == 0
@@ -172,12 +175,52 @@ def test_override_errors(tmp_path, overrides, message):
         ),
         ("plant: {n: 1}\n", "plant.n (line 2): Input should be greater than or equal to 2"),
         (
-            "solvers: [{kind: exact, v_min: [1e-6]}]\n",
-            "solvers[0] (line 2): v_min applies only to kind: paper",
+            "solvers: [{kind: paper, v_min: [1e-6]}]\n",
+            "solvers[0] (line 2): v_min is a grid axis now: move it to grid.v_min",
         ),
         (
-            "solvers: [{kind: paper, v_min: [2.0]}]\n",
-            "solvers[0].v_min[0] (line 2): Input should be less than 1",
+            "solvers: [{kind: exact, steps_per_update: 2}]\n",
+            "solvers[0] (line 2): steps_per_update applies only to kind: paper",
+        ),
+        ("grid: {v_min: [2.0]}\n", "grid.v_min[0] (line 2): Input should be less than 1"),
+        ("grid: {u_max: [-1.0]}\n", "grid.u_max[0] (line 2): Input should be greater than 0"),
+        ("grid: {u_max: [.nan]}\n", "grid.u_max[0] (line 2): Input should be greater than 0"),
+        (
+            "grid: {quantization_y: [0, -0.1]}\n",
+            "grid.quantization_y[1] (line 2): Input should be greater than or equal to 0",
+        ),
+        ("grid: {u_maximum: [1.0]}\n", "grid.u_maximum (line 2): unknown key"),
+        (
+            "grid: {actuator_lag: [-0.01]}\n",
+            "grid.actuator_lag[0] (line 2): Input should be greater than or equal to 0",
+        ),
+        (
+            "grid: {sampling_jitter: [0, 1.0]}\n",
+            "grid.sampling_jitter[1] (line 2): Input should be less than 1",
+        ),
+        (
+            "grid: {input_gain: [0]}\n",
+            "grid.input_gain[0] (line 2): Input should be greater than 0",
+        ),
+        (
+            "grid: {uncertainty_scale: [0, 1]}\n",
+            "grid.uncertainty_scale (line 2): scales plant.uncertainty, which is empty",
+        ),
+        (
+            "plant: {uncertainty: {delta_A: [[0, 1], [0, 0]]}}\n",
+            "plant.uncertainty.delta_A (line 2): needs an [n, n] = [3, 3] matrix",
+        ),
+        (
+            "plant: {uncertainty: {box: [[0, 0.1, 0], [0, 0, .nan], [0, 0, 0]]}}\n",
+            "plant.uncertainty.box[1][2] (line 2): Input should be a finite number",
+        ),
+        (
+            "plant: {state_disturbance_direction: [0, 1]}\n",
+            "plant.state_disturbance_direction (line 2): needs plant.n = 3 entries",
+        ),
+        (
+            "grid: {input_disturbance_noise_sample_time: [0.0015]}\n",
+            "grid.input_disturbance_noise_sample_time[0] (line 2): 0.0015 s is not a multiple",
         ),
         (
             "solvers: [{kind: paper, steps_per_update: 0}]\n",

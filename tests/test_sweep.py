@@ -9,9 +9,15 @@ import pandas as pd
 import pytest
 from sweep_fixtures import CSVS, TINY
 
-import hyperjax.sweep as sweep
+import hyperjax.sweep as sweep  # noqa: I001
+from hyperjax import io as hio
+from hyperjax import plan as hplan
 from hyperjax.config import load_config
-from hyperjax.sweep import degradation, plan, run_sweep, summarize, write_atomic
+from hyperjax.io import write_atomic
+from hyperjax.metrics import DEGRADATION_METRICS
+from hyperjax.plan import plan
+from hyperjax.stats import degradation, summarize
+from hyperjax.sweep import run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -88,7 +94,13 @@ def test_example_points():
     points = sweep.example_points(cfg)
     assert points[0] == (
         "unperturbed",
-        {"noise_power": 0.0, "delay": 0.0, "sampling_period": 0.001},
+        {
+            "noise_power": 0.0,
+            "noise_sample_time": 0.001,
+            "delay": 0.0,
+            "sampling_period": 0.001,
+            "v_min": 1e-6,
+        },
     )
     assert points[1][1]["noise_power"] == 1e-4 and points[2][1]["delay"] == 0.05
     assert len(points) == cfg.outputs.traces
@@ -125,7 +137,7 @@ def synthetic_results():
                                 "sample_steps": 1,
                                 "x0_index": 0,
                                 "seed": seed,
-                                **{m: value for m in sweep.DEGRADATION_METRICS},
+                                **{m: value for m in DEGRADATION_METRICS},
                                 "diverged": False,
                                 "divergence_time": np.inf,
                             }
@@ -205,7 +217,7 @@ def test_write_atomic_replaces_or_keeps(tmp_path, monkeypatch):
     def boom(src, dst):
         raise OSError("disk full")
 
-    monkeypatch.setattr(sweep.os, "replace", boom)
+    monkeypatch.setattr(hio.os, "replace", boom)
     with pytest.raises(OSError):
         write_atomic(path, "new\n")
     assert path.read_text() == "old\n"
@@ -244,7 +256,7 @@ def test_sweep_outputs_resume_and_determinism(tiny, tmp_path, monkeypatch):
 
     # interrupted run: simulate raises on its 4th call; the 3 finished chunks are kept
     calls = {"n": 0}
-    real = sweep.simulate
+    real = hplan.simulate
 
     def flaky(*args, **kw):
         calls["n"] += 1
@@ -252,7 +264,7 @@ def test_sweep_outputs_resume_and_determinism(tiny, tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(*args, **kw)
 
-    monkeypatch.setattr(sweep, "simulate", flaky)
+    monkeypatch.setattr(hplan, "simulate", flaky)
     with pytest.raises(KeyboardInterrupt):
         run(tiny, tmp_path / "cut")
     kept = sorted(p.name for p in (tmp_path / "cut" / "chunks").glob("c*.csv"))
@@ -308,7 +320,7 @@ def test_run_all_combined_report(tiny, tmp_path):
     other.write_text(TINY.replace("name: tiny", "name: tiny_b"))
     root = tmp_path / "studies"
     # fewer axes and no traces (same compiled programs): a quicker report
-    sets = ["outputs.traces=0", "grid.sampling_period=[0.001]", "solvers.1.v_min=[1.0e-6]"]
+    sets = ["outputs.traces=0", "grid.sampling_period=[0.001]", "grid.v_min=[1.0e-6]"]
     args = [str(tiny), str(other), "--out-root", str(root)] + [f"--set={s}" for s in sets]
     assert run_all.main(args) == 0
     report = (root / "combined" / "report.md").read_text()

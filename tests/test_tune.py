@@ -14,7 +14,7 @@ def tiny(tmp_path, **overrides):
     data = {
         "name": "tiny",
         "controller": "hyperexponential",
-        "mu": 0.2,
+        "design": {"preset": "paper", "mu": 0.2},
         "parameters": ["gain_scale", "mu"],
         "scenarios": {
             "x0": [[0.5, 0.0, 0.0]],
@@ -57,5 +57,5 @@ def test_tune_config_errors(tmp_path):
         load_tune_config(tiny(tmp_path, objective={"metric": "max_abs_u"}))
     with pytest.raises(ConfigError, match="parameters"):
         load_tune_config(tiny(tmp_path, parameters=["gamma"]))
-    with pytest.raises(ConfigError, match="no such file"):
+    with pytest.raises(ConfigError, match="cannot read the config"):
         load_tune_config(tmp_path / "missing.yaml")
