@@ -351,6 +351,16 @@ STATIC_AXES: dict[str, StaticAxis] = {
 }
 
 
+def worst_level(axis: str, levels) -> float:
+    """The level farthest from the axis's baseline (its spec's rule: min, max or neutral)."""
+    spec, vals = axis_spec(axis), [float(v) for v in levels]
+    if spec.baseline == "max":
+        return min(vals)
+    if spec.baseline == "neutral":
+        return max(vals, key=lambda v: (abs(v - spec.neutral), v))
+    return max(vals)
+
+
 def perturbation_axes() -> tuple[str, ...]:
     """Axes with degradation tables, in report order (grid axes, then static ones)."""
     return (*(a.name for a in AXIS_LIST if a.perturbation), *STATIC_AXES)
@@ -438,4 +448,5 @@ __all__ = [
     "context_axes",
     "leaf_defaults",
     "perturbation_axes",
+    "worst_level",
 ]

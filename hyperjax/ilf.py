@@ -44,9 +44,9 @@ class Family(StrEnum):
 class Gains(NamedTuple):
     """Dynamic (sweepable, differentiable) parameters of a design.
 
-    P: [n, n] Lyapunov matrix; K: [n] gain row (one input) or [m, n] gain matrix; mu: [] homogeneity degree in (0, 1];
-    nu: [] Corollary 1's fixed-time weight increment (> 0, used only by that family);
-    gain_scale: [] scalar multiplying K (1 for the certified design).
+    P: [n, n] Lyapunov matrix; K: [n] gain row (one input) or [m, n] gain matrix;
+    mu: [] homogeneity degree in (0, 1]; nu: [] Corollary 1's fixed-time weight increment
+    (> 0, used only by that family); gain_scale: [] scalar multiplying K (1: the design).
     """
 
     P: jnp.ndarray

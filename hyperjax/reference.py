@@ -1,31 +1,53 @@
 """Slow, plain-numpy reference of the closed loop: one trajectory, one Python loop over steps.
 
 An independent implementation of what ``hyperjax.rollout.rollout`` computes, written from the
-maths (paper, MATH.md) and not from the JAX code: it shares only the *configuration*
-(``RolloutConfig``, ``Family``, the solver dataclasses as settings) and never calls a JAX
-function. It serves twice:
+maths (paper, MATH.md) and the channel semantics of ``hyperjax/channels.py``'s docstring, not
+from the JAX code: it shares only the *configuration* (``RolloutConfig``, ``LinearPlant``,
+``Family``, the solver dataclasses as settings, the leaf names and neutral values of
+``hyperjax.axes``, the metric constants) and never calls a JAX function. It serves twice:
 
-* as the correctness reference (tests/test_reference.py compares it with
-  ``hyperjax.batch.simulate`` metric by metric, and the paper solver's V sequence exactly);
+* as the correctness reference (tests/test_reference.py and tests/test_reference_channels.py
+  compare it with ``hyperjax.batch.simulate`` metric by metric, and the paper solver's V
+  sequence exactly);
 * as the numpy baseline of the benchmark (``hyperjax.bench``).
 
-Step k (t_k = k dt) follows the timing documented in ``hyperjax/rollout.py``:
+Step k (t_k = k dt):
 
-1. ``y_k = x_k + n_k`` with the noise row n_k given by the caller (JAX's PRNG cannot be
-   reproduced in numpy: pass ``Trace.noise`` of a ``trace_every=1`` JAX run, or draw one with
-   ``band_limited_noise``);
-2. at a sampling instant (k % sample_steps == 0) the V solver runs on y_k: ``exact`` is a
-   bisection on s = ln l to the last bit of s inside a (normus) bracket, ``paper`` applies
-   Remark 1's STEP (state (a, b) carried from one update to the next, V_i = b);
-3. the control ``u(V_i, y)`` is the family's law with V held: ``lyapunov`` sampling evaluates
-   it at y_k every step, ``zoh`` evaluates it at the sampling instant and holds it;
-4. delay: a ring buffer of ``max_delay_steps + 1`` computed controls; the one computed
-   ``delay_steps`` earlier is applied, zero before that;
-5. integration: euler, rk4, exact. With ``lyapunov`` sampling and no delay line rk4 evaluates
-   the law at each stage (V_i and n_k held) and exact integrates the frozen linear loop with a
-   matrix exponential; with ``zoh`` or a delay line the applied input is held over the step;
-6. a non-finite state or |x| > divergence_bound freezes the trajectory and flags it;
-   metrics accumulate only while the trajectory is live (see ``hyperjax.rollout.Metrics``,
+1. measurement: ``y_k = x_k + n_k`` with the noise row n_k given by the caller (JAX's PRNG
+   cannot be reproduced in numpy: pass ``Trace.noise`` of a ``trace_every=1`` JAX run, or draw
+   one with ``band_limited_noise``), then the quantiser ``y -> q_y round(y / q_y)`` (q_y > 0;
+   numpy's round is round-half-even);
+2. sampling: an update instant is ``k % sample_steps == 0``, or the caller's ``sample_mask``
+   (jittered sampling: the JAX instants come from a PRNG stream, so pass them, e.g. recovered
+   from a JAX run, or draw statistically equivalent ones with ``jittered_sample_mask``). At an
+   update the V solver runs on y_k: ``exact`` is a bisection on s = ln l to the last bit of s
+   inside a (normus) bracket, ``paper`` applies Remark 1's STEP (state (a, b) carried from one
+   update to the next, V_i = b);
+3. control: the family's law with V held: ``lyapunov`` sampling evaluates it at y_k every
+   step, ``zoh`` evaluates it at the update instant and holds it. K [n] gives a scalar u, K
+   [m, n] (an m-input plant) a vector u [m], every row with the same level l;
+4. actuator, in this order: delay (a ring buffer of ``max_delay_steps + 1`` computed controls;
+   the one computed ``delay_steps`` earlier is applied, zero before that), quantiser
+   ``q_u round(u / q_u)``, saturation ``clip(u, -u_max, u_max)``, first-order lag
+   ``tau_a u_a' = u - u_a`` with u held over the step: the plant receives the exact mean
+   ``u + (u_a - u)(tau_a / dt)(1 - e^(-dt / tau_a))`` and u_a becomes
+   ``u + (u_a - u) e^(-dt / tau_a)`` (tau_a = 0: u itself). The actuator output is the applied
+   control u_applied of the metrics (max_abs_u, total_variation_u) and of the trace;
+5. plant input: input disturbance ``d = c + a sin(2 pi f t_mid + phase) + noise_d`` and state
+   disturbance w of the same form (own leaves), at t_mid = (k + 0.5) dt, held over the step;
+   their noises are given by the caller like the measurement noise;
+6. plant: ``x' = (A + delta_A) x + input_gain B (u_applied + d) + direction w``, (A, B) the
+   config's plant (default the chain), delta_A / input_gain from the uncertainty leaves (the
+   controller keeps the nominal design);
+7. integration: euler, rk4, exact. On the pure chain with ``lyapunov`` sampling, no delay line
+   and none of the holding channels (quantization_y, quantization_u, saturation, actuator_lag,
+   input_disturbance, state_disturbance, uncertainty), rk4 evaluates the law at each stage
+   (V_i and n_k held) and exact integrates the frozen linear loop with a matrix exponential.
+   Otherwise the applied input (and d, w) is held over the step: euler ``x + dt f(x)``, rk4
+   with the held input, exact the exponential of the augmented block
+   ``[[A_sim, B_sim, direction], [0, 0, 0]] dt``;
+8. a non-finite state or |x| > divergence_bound freezes the trajectory and flags it;
+   metrics accumulate only while the trajectory is live (see ``hyperjax.metrics``,
    including the smooth soft_tail_max_norm and time_above_eps).
 
 The laws (MATH.md, hyperjax/controllers.py for the derivation of Corollary 1's exponent):
@@ -41,7 +63,7 @@ every K multiplied by ``gain_scale``. The branch (inside / outside) is decided a
 instant with V. V is carried as ln V; x = 0 gives ln V = -inf and u = 0.
 
 The exact solver here always bisects to exhaustion of float64 (no iteration budget): compare it
-with ``ExactSolver`` at its default 64 iterations.
+with ``ExactSolver`` at its defaults.
 """
 
 from __future__ import annotations
@@ -52,15 +74,17 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from hyperjax.axes import AXES_BY_LEAF, leaf_defaults
 from hyperjax.ilf import Family
-from hyperjax.rollout import SMOOTH_PASSAGE_WIDTH, SOFT_MAX_POWER, RolloutConfig
+from hyperjax.metrics import METRIC_NAMES, SMOOTH_PASSAGE_WIDTH, SOFT_MAX_POWER
+from hyperjax.rollout import RolloutConfig
 from hyperjax.solvers import PaperSolver
 
 _LOG_E_MINUS_1 = math.log(math.e - 1.0)
 
 
 class ReferenceGains(NamedTuple):
-    """Gains as numpy / Python floats: P [n, n], K [n], mu, nu, gain_scale."""
+    """Gains as numpy / Python floats: P [n, n], K [n] (or [m, n]), mu, nu, gain_scale."""
 
     P: np.ndarray
     K: np.ndarray
@@ -71,6 +95,9 @@ class ReferenceGains(NamedTuple):
 
 def as_reference_gains(gains: Any) -> ReferenceGains:
     """Return ``gains`` (a hyperjax ``Gains``, a mapping or any object with the fields) in numpy.
+
+    K keeps a second dimension if it has one (K [m, n] for an m-input plant); otherwise it is
+    read as one row [n].
 
     Example:
         >>> g = as_reference_gains({"P": np.eye(2), "K": [-1.0, -2.0], "mu": 0.5})
@@ -84,9 +111,10 @@ def as_reference_gains(gains: Any) -> ReferenceGains:
         def get(name, default=None):
             return getattr(gains, name, default)
 
+    K = np.array(get("K"), dtype=np.float64)
     return ReferenceGains(
         P=np.array(get("P"), dtype=np.float64),
-        K=np.array(get("K"), dtype=np.float64).reshape(-1),
+        K=K if K.ndim == 2 else K.reshape(-1),
         mu=float(get("mu")),
         nu=float(get("nu", 1.0)),
         gain_scale=float(get("gain_scale", 1.0)),
@@ -104,6 +132,28 @@ def band_limited_noise(
     std = math.sqrt(power / (hold_steps * dt))
     draws = std * rng.standard_normal((blocks, n))
     return np.repeat(draws, hold_steps, axis=0)[:steps]
+
+
+def jittered_sample_mask(
+    rng: np.random.Generator, steps: int, sample_steps: int, jitter: float
+) -> np.ndarray:
+    """Return a [steps] bool mask of jittered update instants (statistics of the JAX rule).
+
+    The first instant is k = 0; each next one is ``k + max(1, round(h (1 + j U)))`` steps later,
+    U uniform in [-1, 1), h = sample_steps, j = jitter (numpy round: half to even).
+
+    Example:
+        >>> m = jittered_sample_mask(np.random.default_rng(0), 10, 2, 0.0)
+        >>> np.flatnonzero(m).tolist()
+        [0, 2, 4, 6, 8]
+    """
+    mask = np.zeros(steps, dtype=bool)
+    k = 0
+    while k < steps:
+        mask[k] = True
+        u = rng.uniform(-1.0, 1.0)
+        k += max(1, int(np.round(sample_steps * (1.0 + jitter * u))))
+    return mask
 
 
 # ----------------------------------------------------------------------------- ILF and V
@@ -226,7 +276,7 @@ class _Ilf:
 
     def __init__(self, family: Family, gains: ReferenceGains):
         self.family = family
-        self.n = gains.K.shape[0]
+        self.n = gains.K.shape[-1]
         self.P = gains.P
         self.Pl = gains.P.tolist()
         eig = np.linalg.eigvalsh(gains.P)
@@ -280,28 +330,35 @@ class _Ilf:
 # ----------------------------------------------------------------------------- control
 
 
+def _as_u(v):
+    """A scalar control as a Python float, a vector one ([m]) as a float array."""
+    return float(v) if np.ndim(v) == 0 else np.asarray(v, dtype=np.float64)
+
+
 def control(family: Family, log_v: float, outer: bool, y: np.ndarray, g: ReferenceGains):
     """Return u of ``family`` for held ln V and branch ``outer`` at measurement y [n].
+
+    A float for K [n]; an array [m] for K [m, n] (each row of K with the same level l).
 
     Example:
         >>> g = as_reference_gains({"P": np.eye(2), "K": [-1.0, -2.0], "mu": 0.5})
         >>> control(Family.LINEAR, 0.0, False, np.array([1.0, 1.0]), g)
         -3.0
     """
-    if log_v == -math.inf:
-        return 0.0  # x = 0: V = 0, u = 0
     K = g.gain_scale * g.K
-    n = K.shape[0]
+    if log_v == -math.inf:
+        return _as_u(np.zeros(K.shape[:-1]))  # x = 0: V = 0, u = 0
+    n = K.shape[-1]
     with np.errstate(all="ignore"):
         if family == Family.LINEAR or (family == Family.HYPEREXPONENTIAL and outer):
-            return float(K @ y)
+            return _as_u(K @ y)
         if family == Family.HYPEREXPONENTIAL_FIXED_TIME and outer:
             p = 1.0 + np.arange(n) * g.nu
             dbar = np.exp(-p * log_v)  # Dbar(1/V)
-            return float(np.exp((1.0 + n * g.nu) * log_v) * (K @ (dbar * y)))
+            return _as_u(np.exp((1.0 + n * g.nu) * log_v) * (K @ (dbar * y)))
         q = 1.0 + (n - 1 - np.arange(n)) * g.mu
         s = -log_v if family == Family.FINITE_TIME else log_rho(log_v)  # ln l
-        return float(np.exp((g.mu - 1.0) * s) * (K @ (np.exp(q * s) * y)))
+        return _as_u(np.exp((g.mu - 1.0) * s) * (K @ (np.exp(q * s) * y)))
 
 
 def _level(family: Family, log_v: float, outer: bool, g: ReferenceGains, n: int):
@@ -314,6 +371,9 @@ def _level(family: Family, log_v: float, outer: bool, g: ReferenceGains, n: int)
     if family == Family.FINITE_TIME:
         return -log_v, q, g.mu
     return log_rho(log_v), q, g.mu
+
+
+# ----------------------------------------------------------------------------- plant
 
 
 def _plant(x: np.ndarray, u: float) -> np.ndarray:
@@ -336,6 +396,13 @@ def _chain(n: int) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
+def _is_chain(A: np.ndarray, B: np.ndarray) -> bool:
+    """Whether (A [n, n], B [n, m]) is the chain of n integrators (m = 1)."""
+    n = A.shape[0]
+    A_c, B_c = _chain(n)
+    return B.shape == (n, 1) and np.array_equal(A, A_c) and np.array_equal(B[:, 0], B_c)
+
+
 def expm(M: np.ndarray) -> np.ndarray:
     """Matrix exponential by scaling and squaring of a Taylor series (|M / 2^k| <= 1/2).
 
@@ -356,13 +423,18 @@ def expm(M: np.ndarray) -> np.ndarray:
 
 
 def _augmented_expm(M: np.ndarray, f: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
-    """Return (e^{M tau}, int_0^tau e^{M r} dr f) from one exponential of [[M, f], [0, 0]]."""
+    """Return (e^{M tau}, int_0^tau e^{M r} dr f) from one exponential of [[M, f], [0, 0]].
+
+    f may be a vector [n] (result [n]) or a matrix [n, r] (result [n, r]).
+    """
     n = M.shape[0]
-    aug = np.zeros((n + 1, n + 1))
+    F = f.reshape(n, -1)
+    r = F.shape[1]
+    aug = np.zeros((n + r, n + r))
     aug[:n, :n] = M
-    aug[:n, n] = f
+    aug[:n, n:] = F
     E = expm(aug * tau)
-    return E[:n, :n], E[:n, n]
+    return E[:n, :n], E[:n, n:].reshape(f.shape)
 
 
 def _sigmoid(t: float) -> float:
@@ -386,7 +458,153 @@ def _norm(x: np.ndarray) -> float:
     return m * math.sqrt(float(np.sum((x / m) ** 2)))
 
 
+def _quantize(v, q: float):
+    """Uniform quantiser q round(v / q) (round half to even); q = 0 leaves v unchanged."""
+    if q > 0.0:
+        return q * np.round(np.asarray(v) / q)
+    return v
+
+
 # ----------------------------------------------------------------------------- rollout
+
+# channels that make the applied input piecewise constant over a step (channels.py docstring);
+# zoh sampling, a delay line and a plant other than the chain do as well
+HOLDING_CHANNELS = (
+    "quantization_y",
+    "quantization_u",
+    "saturation",
+    "actuator_lag",
+    "input_disturbance",
+    "state_disturbance",
+    "uncertainty",
+)
+
+
+def _scenario_params(config: RolloutConfig, params: Mapping[str, Any]) -> dict[str, Any]:
+    """Merge the caller's leaves over ``leaf_defaults``; check names, shapes and switches."""
+    n = config.n
+    values = leaf_defaults(n)
+    neutral = dict(values)
+    unknown = sorted(set(params) - set(values))
+    if unknown:
+        raise ValueError(
+            f"unknown scenario parameters {unknown}; known: {', '.join(sorted(values))}"
+        )
+    values.update({k: v for k, v in params.items() if v is not None})
+    out: dict[str, Any] = {}
+    for name, value in values.items():
+        arr = np.asarray(value, dtype=np.float64)
+        if name == "delta_A":
+            if arr.shape != (n, n):
+                raise ValueError(f"delta_A must have shape [n, n] = [{n}, {n}], got {arr.shape}")
+            out[name] = arr
+        elif name == "state_disturbance_direction":
+            if arr.shape != (n,):
+                raise ValueError(f"{name} must have shape [n] = [{n}], got {arr.shape}")
+            out[name] = arr
+        else:
+            if arr.shape != ():
+                raise ValueError(f"{name} must be a scalar, got shape {arr.shape}")
+            spec = AXES_BY_LEAF.get(name)
+            integer = spec is not None and spec.leaf_dtype() == "int32"
+            if integer and float(arr) != math.floor(float(arr)):
+                raise ValueError(f"{name} is a step count (an integer), got {float(arr)!r}")
+            out[name] = int(arr) if integer else float(arr)
+
+    channels = set(config.channels)
+
+    def switched(channel: str) -> bool:
+        if channel == "noise":
+            return bool(config.noise)
+        if channel == "delay":
+            return config.max_delay_steps > 0
+        return channel in channels
+
+    for name, value in out.items():
+        spec = AXES_BY_LEAF.get(name)
+        channel = "uncertainty" if name == "delta_A" else (spec.channel if spec else None)
+        if channel is None or switched(channel):
+            continue
+        if np.any(np.asarray(value) != np.asarray(neutral[name])):
+            where = "noise=True" if channel == "noise" else f"channels=('{channel}',)"
+            raise ValueError(
+                f"{name} = {value!r} differs from its neutral value but the channel {channel!r} "
+                f"is off; the JAX run would refuse it (switch it on: {where})"
+            )
+    p = out
+    if not 0 <= p["delay_steps"] <= config.max_delay_steps:
+        raise ValueError(f"delay_steps must lie in [0, {config.max_delay_steps}]")
+    for name in ("sample_steps", "noise_hold_steps"):
+        if p[name] < 1:
+            raise ValueError(f"{name} must be >= 1")
+    for prefix in ("input_disturbance", "state_disturbance"):
+        if p[f"{prefix}_noise_hold_steps"] < 1:
+            raise ValueError(f"{prefix}_noise_hold_steps must be >= 1")
+    if not 0.0 <= p["sampling_jitter"] < 1.0:
+        raise ValueError("sampling_jitter must lie in [0, 1)")
+    if not p["u_max"] > 0.0:
+        raise ValueError("u_max must be > 0 (inf: no saturation)")
+    for name in ("quantization_y", "quantization_u", "actuator_lag"):
+        if not p[name] >= 0.0:
+            raise ValueError(f"{name} must be >= 0")
+    if not p["v_min"] > 0.0:
+        raise ValueError("v_min must be > 0")
+    return p
+
+
+def _sequence(name: str, value, steps: int, shape: tuple, power: float, on: bool) -> np.ndarray:
+    """A caller-given per-step sample sequence [steps, *shape] (None: zero, if power allows)."""
+    if value is None:
+        if on and power > 0.0:
+            raise ValueError(
+                f"{name}: the noise power is > 0 but no sample sequence was given (JAX's PRNG "
+                "cannot be reproduced in numpy; pass the samples, or draw some with "
+                "band_limited_noise)"
+            )
+        return np.zeros((steps, *shape))
+    arr = np.asarray(value, dtype=np.float64)
+    # a stream of one component may come as [steps] or [steps, 1]
+    accepted = {(steps, *shape)} | ({(steps,), (steps, 1)} if math.prod(shape) == 1 else set())
+    if arr.shape not in accepted:
+        raise ValueError(f"{name} must have shape [steps={steps}, *{shape}], got {arr.shape}")
+    arr = arr.reshape((steps, *shape))
+    if not on and np.any(arr):
+        raise ValueError(
+            f"nonzero {name} needs its channel switched on in RolloutConfig (noise=True for "
+            "the measurement noise) to match the JAX run"
+        )
+    return arr
+
+
+def _sample_instants(config: RolloutConfig, p: dict, sample_mask) -> np.ndarray:
+    """The [steps] bool mask of V (or control) updates: periodic, or the caller's."""
+    steps = config.steps
+    if sample_mask is None:
+        if "sampling_jitter" in config.channels and p["sampling_jitter"] > 0.0:
+            raise ValueError(
+                "sampling_jitter > 0: the JAX update instants come from a PRNG stream; pass "
+                "sample_mask (from a JAX run, or jittered_sample_mask for statistics)"
+            )
+        return np.arange(steps) % p["sample_steps"] == 0
+    mask = np.asarray(sample_mask)
+    if mask.dtype == bool:
+        if mask.shape != (steps,):
+            raise ValueError(f"a bool sample_mask must have shape [steps={steps}]")
+        return mask.copy()
+    idx = mask.astype(np.int64).reshape(-1)
+    if np.any(idx < 0) or np.any(idx >= steps) or np.any(idx != mask.reshape(-1)):
+        raise ValueError(f"sample_mask indices must be integers in [0, steps={steps})")
+    out = np.zeros(steps, dtype=bool)
+    out[idx] = True
+    return out
+
+
+def _signal(p: dict, prefix: str, t: float, noise) -> Any:
+    """c + a sin(2 pi f t + phase) + noise of the disturbance ``prefix`` at time t."""
+    wave = p[f"{prefix}_amplitude"] * math.sin(
+        2.0 * math.pi * p[f"{prefix}_frequency"] * t + p[f"{prefix}_phase"]
+    )
+    return p[prefix] + wave + noise
 
 
 def reference_rollout(
@@ -395,28 +613,42 @@ def reference_rollout(
     gains: Any,
     *,
     noise: np.ndarray | None = None,
-    delay_steps: int = 0,
-    sample_steps: int = 1,
-    v_min: float = 1e-12,
+    sample_mask=None,
+    input_disturbance_noise: np.ndarray | None = None,
+    state_disturbance_noise: np.ndarray | None = None,
     trace: bool = False,
+    **params: Any,
 ) -> dict:
     """Simulate one closed loop in plain numpy; return the same metrics as the JAX rollout.
 
     Args:
         config: the rollout's static settings (n, controller, solver, dt, steps, integrator,
-            sampling, max_delay_steps, eps, tail_steps, divergence_bound are used).
+            sampling, max_delay_steps, noise, eps, tail_steps, divergence_bound, plant,
+            channels are used).
         x0: [n] initial state.
-        gains: P [n, n], K [n], mu, nu, gain_scale (hyperjax Gains, mapping or object).
+        gains: P [n, n], K [n] (or [m, n] for an m-input plant), mu, nu, gain_scale (hyperjax
+            Gains, mapping or object).
         noise: [steps, n] measurement noise n_k (None: zero). Reproduce a JAX run by passing
             its ``Trace.noise`` (trace_every=1).
-        delay_steps: input delay in steps, 0 <= delay_steps <= config.max_delay_steps.
-        sample_steps: V (or control, for zoh) sampling period in steps, >= 1.
-        v_min: Remark 1's floor Vmin (paper solver only).
+        sample_mask: update instants, a [steps] bool mask or a list of step indices (None:
+            every ``sample_steps`` from k = 0). Needed for ``sampling_jitter`` > 0.
+        input_disturbance_noise: [steps] (or [steps, m]) noise part of the input disturbance
+            (None: zero; required when input_disturbance_noise_power > 0).
+        state_disturbance_noise: [steps] noise part of the state disturbance (likewise).
         trace: also return per-step arrays under key "trace".
+        **params: Scenario leaves by name, as for ``hyperjax.rollout.make_scenario`` (default
+            ``hyperjax.axes.leaf_defaults(n)``): delay_steps, sample_steps, v_min (paper solver
+            floor), sampling_jitter, quantization_y, quantization_u, u_max, actuator_lag [s],
+            input_disturbance (constant), input_disturbance_amplitude, _frequency [Hz],
+            _phase [rad], the same for state_disturbance, state_disturbance_direction [n],
+            input_gain, delta_A [n, n]; the noise powers and hold steps are only checked
+            (the samples are passed in). A leaf away from neutral needs its channel on.
     Returns:
-        dict with the fields of ``hyperjax.rollout.Metrics`` (Python floats / bool;
-        first_hit_time a [len(eps)] array) and, if asked, "trace": dict of t [steps],
-        x [steps, n], u_applied [steps], u_computed [steps], log_v [steps], noise [steps, n].
+        dict with the fields of ``hyperjax.metrics.Metrics`` (Python floats / bool;
+        first_hit_time and time_above_eps [len(eps)] arrays) and, if asked, "trace": dict of
+        t [steps], x [steps, n], u_applied, u_computed [steps] (or [steps, m]), log_v [steps],
+        noise [steps, n], and the reference's own y [steps, n] (measurement after the
+        quantiser), sample [steps] (bool), d [steps] (or [steps, m]) and w [steps].
 
     Example:
         >>> from hyperjax.presets import PAPER_P, PAPER_K
@@ -429,38 +661,79 @@ def reference_rollout(
     g = as_reference_gains(gains)
     n, dt, steps, family = config.n, config.dt, config.steps, Family(config.controller)
     x = np.array(x0, dtype=np.float64).reshape(-1)
-    if x.shape != (n,) or g.K.shape != (n,) or g.P.shape != (n, n):
-        raise ValueError(f"x0 [n], K [n] and P [n, n] must match n = {n}")
-    if not 0 <= delay_steps <= config.max_delay_steps:
-        raise ValueError(f"delay_steps must lie in [0, {config.max_delay_steps}]")
-    if sample_steps < 1:
-        raise ValueError("sample_steps must be >= 1")
-    if noise is None:
-        noise = np.zeros((steps, n))
-    noise = np.asarray(noise, dtype=np.float64)
-    if noise.shape != (steps, n):
-        raise ValueError(f"noise must have shape [steps={steps}, n={n}], got {noise.shape}")
-    if not config.noise and np.any(noise):
-        raise ValueError("nonzero noise needs RolloutConfig(noise=True) to match the JAX run")
+    if x.shape != (n,) or g.K.shape[-1] != n or g.P.shape != (n, n):
+        raise ValueError(f"x0 [n], K [n] (or [m, n]) and P [n, n] must match n = {n}")
+    A_nom = np.asarray(config.plant.A, dtype=np.float64)
+    B_nom = np.asarray(config.plant.B, dtype=np.float64).reshape(n, -1)
+    m = B_nom.shape[1]
+    u_shape = () if g.K.ndim == 1 else (g.K.shape[0],)
+    if (g.K.ndim == 1 and m != 1) or (g.K.ndim == 2 and g.K.shape[0] != m):
+        raise ValueError(f"K must have one row per plant input (m = {m}), got {g.K.shape}")
+    p = _scenario_params(config, params)
+    on = set(config.channels).__contains__
+    noise = _sequence("noise", noise, steps, (n,), p["noise_power"], bool(config.noise))
+    noise_d = _sequence(
+        "input_disturbance_noise",
+        input_disturbance_noise,
+        steps,
+        u_shape,
+        p["input_disturbance_noise_power"],
+        on("input_disturbance"),
+    )
+    noise_w = _sequence(
+        "state_disturbance_noise",
+        state_disturbance_noise,
+        steps,
+        (),
+        p["state_disturbance_noise_power"],
+        on("state_disturbance"),
+    )
+    samples = _sample_instants(config, p, sample_mask)
+    delay_steps, v_min = p["delay_steps"], p["v_min"]
+    q_y, q_u, u_max, tau_a = p["quantization_y"], p["quantization_u"], p["u_max"], p["actuator_lag"]
 
     ilf = _Ilf(family, g)
     paper = isinstance(config.solver, PaperSolver)
-    A, B = _chain(n)
-    holds = config.sampling == "zoh" or config.max_delay_steps > 0
-    if config.integrator == "exact" and holds:
-        phi, gamma = _augmented_expm(A, B, dt)  # x(t+dt) = phi x + gamma u, u constant
-    bk = g.gain_scale * g.K
-    a_cl = A + np.outer(B, bk)
+    chain = _is_chain(A_nom, B_nom)
+    holds = (
+        config.sampling == "zoh"
+        or config.max_delay_steps > 0
+        or any(on(c) for c in HOLDING_CHANNELS)
+        or not chain
+    )
+    # the simulated plant: nominal A, B perturbed by the uncertainty leaves (neutral: 0 and 1)
+    A_sim = A_nom + p["delta_A"]
+    B_sim = B_nom * p["input_gain"]
+    direction = p["state_disturbance_direction"]
+    if holds and config.integrator == "exact":
+        # x(t+dt) = phi x + gamma_u (u + d) + gamma_w w, with u, d, w held over the step
+        phi, gam = _augmented_expm(A_sim, np.column_stack([B_sim, direction]), dt)
+        gamma_u, gamma_w = gam[:, :m], gam[:, m]
+    if not holds:  # the chain (m = 1): the frozen-loop closed form and the per-stage law
+        A, B = _chain(n)
+        bk = g.gain_scale * g.K.reshape(-1)
+        a_cl = A + np.outer(B, bk)
+    lag_ratio = dt / tau_a if tau_a > 0.0 else 0.0
+    lag_mean = -math.expm1(-lag_ratio) / lag_ratio if tau_a > 0.0 else 1.0
+    lag_decay = math.exp(-lag_ratio) if tau_a > 0.0 else 0.0
     eps = list(config.eps)
     tail_start = steps - config.tail_steps
 
+    def held_rhs(v, w):
+        def f(xx):
+            return A_sim @ xx + B_sim @ v + direction * w
+
+        return f
+
     # solver state (Remark 1's INITIALIZATION: b = V_0 = 1, a set to Vmin on the first STEP)
     pa, pb = 0.0, 1.0
-    log_v_i, outer_i = 0.0, False  # held V_i and its branch (k = 0 always samples)
-    u_held = 0.0
+    log_v_i, outer_i = 0.0, False  # held V_i and its branch (before the first update)
+    zero_u = _as_u(np.zeros(u_shape))
+    u_held = zero_u
+    u_lag = np.zeros(u_shape)  # actuator lag state u_a
     depth = config.max_delay_steps + 1
-    ring = [0.0] * depth
-    u_prev = 0.0
+    ring = [zero_u] * depth
+    u_prev = zero_u
     diverged = False
 
     norm = _norm(x)
@@ -471,12 +744,15 @@ def reference_rollout(
     first_hit = [0.0 if norm <= e else math.inf for e in eps]
     final_log_v = min_log_v = math.inf
     divergence_time = math.inf
-    rec = {k: [] for k in ("t", "x", "u_applied", "u_computed", "log_v", "noise")} if trace else {}
+    names = ("t", "x", "u_applied", "u_computed", "log_v", "noise", "y", "sample", "d", "w")
+    rec = {k: [] for k in names} if trace else {}
 
     for k in range(steps):
+        # 1. measurement
         nk = noise[k]
-        y = x + nk
-        is_sample = k % sample_steps == 0
+        y = _quantize(x + nk, q_y)
+        # 2. sampling and the V solver
+        is_sample = bool(samples[k])
         if is_sample:
             if paper and family != Family.LINEAR:
                 for _ in range(config.solver.steps_per_update):
@@ -485,39 +761,58 @@ def reference_rollout(
                 outer_i = ilf.outer(y)
             else:
                 log_v_i, outer_i = ilf.exact_log_v(y)
+        # 3. control
         u_now = control(family, log_v_i, outer_i, y, g)
         if is_sample:
             u_held = u_now
         u_computed = u_held if config.sampling == "zoh" else u_now
+        # 4. actuator: delay, quantiser, saturation, lag
         if config.max_delay_steps > 0:
             ring[k % depth] = u_computed
-            u_applied = ring[(k - delay_steps) % depth] if k >= delay_steps else 0.0
+            u = ring[(k - delay_steps) % depth] if k >= delay_steps else zero_u
         else:
-            u_applied = u_computed
+            u = u_computed
+        u = np.clip(_quantize(u, q_u), -u_max, u_max)
+        if tau_a > 0.0:
+            u_applied = _as_u(u + (u_lag - u) * lag_mean)
+            u_lag = u + (u_lag - u) * lag_decay
+        else:
+            u_applied = _as_u(u)
+            u_lag = np.asarray(u, dtype=np.float64)
+        # 5. plant input, held over the step
+        t_mid = (k + 0.5) * dt
+        d = _signal(p, "input_disturbance", t_mid, noise_d[k])
+        w = float(_signal(p, "state_disturbance", t_mid, noise_w[k]))
 
+        # 6.-7. plant and integration
         with np.errstate(all="ignore"):
-            if config.integrator == "euler":
+            if holds:
+                v = np.reshape(np.asarray(u_applied) + d, (m,))
+                if config.integrator == "euler":
+                    x_next = x + dt * held_rhs(v, w)(x)
+                elif config.integrator == "rk4":
+                    x_next = _rk4(held_rhs(v, w), x, dt)
+                else:
+                    x_next = phi @ x + gamma_u @ v + gamma_w * w
+            elif config.integrator == "euler":
                 x_next = x + dt * _plant(x, u_applied)
-            elif config.integrator == "rk4" and holds:
-                x_next = _rk4(lambda xx, u=u_applied: _plant(xx, u), x, dt)
             elif config.integrator == "rk4":
                 # the law at every stage, V_i, its branch and the noise sample held
                 def law(xx, lv=log_v_i, out=outer_i, nk=nk):
                     return _plant(xx, control(family, lv, out, xx + nk, g))
 
                 x_next = _rk4(law, x, dt)
-            elif holds:
-                x_next = phi @ x + gamma * u_applied
             elif log_v_i == -math.inf:  # y = 0 at the sample: u = 0 until the next one
                 x_next = _augmented_expm(A, B, dt)[0] @ x
             else:
                 # frozen loop in z = D_w(l) x: z' = l^delta ((A + BK) z + B K D_w(l) n)
-                s, w, delta = _level(family, log_v_i, outer_i, g, n)
-                dil = np.exp(w * s)
+                s, wts, delta = _level(family, log_v_i, outer_i, g, n)
+                dil = np.exp(wts * s)
                 forcing = B * float(bk @ (dil * nk))
                 growth, kick = _augmented_expm(a_cl, forcing, math.exp(delta * s) * dt)
                 x_next = (growth @ (dil * x) + kick) / dil
 
+        # 8. divergence and metrics
         norm_next = _norm(x_next)
         bad = not math.isfinite(norm_next) or norm_next > config.divergence_bound
         t_next = (k + 1) * dt
@@ -537,9 +832,9 @@ def reference_rollout(
             for j, e in enumerate(eps):
                 above[j] += dt * _sigmoid(_log(norm_next / e) / SMOOTH_PASSAGE_WIDTH)
             integral += 0.5 * dt * (norm_prev**2 + norm_next**2)
-            max_u = max(max_u, abs(u_applied))
+            max_u = max(max_u, float(np.max(np.abs(u_applied))))
             if k > 0:
-                tv_u += abs(u_applied - u_prev)
+                tv_u += float(np.sum(np.abs(np.asarray(u_applied) - u_prev)))
             u_prev = u_applied
             if is_sample:
                 final_log_v = log_v_i
@@ -551,6 +846,10 @@ def reference_rollout(
             rec["u_computed"].append(u_computed)
             rec["log_v"].append(log_v_i)
             rec["noise"].append(nk)
+            rec["y"].append(np.array(y, dtype=np.float64))
+            rec["sample"].append(is_sample)
+            rec["d"].append(d)
+            rec["w"].append(w)
 
     out = {
         "final_norm": final_norm,
@@ -568,7 +867,9 @@ def reference_rollout(
         "time_above_eps": np.array(above),
     }
     if trace:
-        out["trace"] = {k: np.asarray(v, dtype=np.float64) for k, v in rec.items()}
+        out["trace"] = {
+            k: np.asarray(v, dtype=bool if k == "sample" else np.float64) for k, v in rec.items()
+        }
     return out
 
 
@@ -581,29 +882,15 @@ def _power_mean(log_terms: list[float], count: int) -> float:
     return math.exp((log_sum - math.log(count)) / SOFT_MAX_POWER)
 
 
-METRIC_NAMES = (
-    "final_norm",
-    "tail_max_norm",
-    "tail_rms_norm",
-    "first_hit_time",
-    "integral_norm2",
-    "max_abs_u",
-    "total_variation_u",
-    "final_log_v",
-    "min_log_v",
-    "diverged",
-    "divergence_time",
-    "soft_tail_max_norm",
-    "time_above_eps",
-)
-
 __all__ = [
+    "HOLDING_CHANNELS",
     "METRIC_NAMES",
     "ReferenceGains",
     "as_reference_gains",
     "band_limited_noise",
     "control",
     "expm",
+    "jittered_sample_mask",
     "log_rho",
     "reference_rollout",
     "solve_log_l",

@@ -24,7 +24,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from hyperjax.axes import AXES, axis_title, context_axes, perturbation_axes
+from hyperjax.axes import AXES, axis_title, perturbation_axes, worst_level
 from hyperjax.io import to_csv, write_atomic
 from hyperjax.metrics import DEGRADATION_METRICS, METRIC_TITLES
 from hyperjax.plan import solver_label
@@ -110,8 +110,8 @@ def _context_label(row, multi: dict[str, bool]) -> str:
         parts.append(str(row["sampling"]))
     if multi.get("integrator"):
         parts.append(str(row["integrator"]))
-    for k in context_axes():
-        if multi.get(k):
+    for k in AXES:
+        if k != "v_min" and multi.get(k):
             unit = f" {AXES[k].unit}" if AXES[k].unit else ""
             parts.append(f"{AXES[k].title} = {float(row[k]):g}{unit}")
     return ", ".join(parts)
@@ -120,7 +120,7 @@ def _context_label(row, multi: dict[str, bool]) -> str:
 def _multi(df: pd.DataFrame) -> dict[str, bool]:
     """Which context keys take several values (and so must appear in labels)."""
     out = {}
-    for k in ("sampling", "integrator", *context_axes()):
+    for k in ("sampling", "integrator", *[a for a in AXES if a != "v_min"]):
         out[k] = df[k].nunique(dropna=True) > 1 if k in df else False
     paper = df[df["solver"] == "paper"] if "solver" in df else df.iloc[:0]
     exact = df[df["solver"] == "exact"] if "solver" in df else df.iloc[:0]
@@ -139,8 +139,19 @@ def _curve_key(df: pd.DataFrame) -> pd.Series:
     return _join_key(df, ["controller", *curve_context(df)])
 
 
+def _plot_x(levels) -> np.ndarray:
+    """Plot positions of axis levels: +inf (u_max: no saturation) drawn at 4x the largest."""
+    x = np.asarray(levels, dtype=float)
+    finite = x[np.isfinite(x)]
+    stand_in = 4.0 * finite.max() if finite.size and finite.max() > 0 else 1.0
+    return np.where(np.isposinf(x), stand_in, x)
+
+
 def _set_xscale(ax, levels: np.ndarray) -> None:
-    levels = np.asarray(levels, dtype=float)
+    raw = np.asarray(levels, dtype=float)
+    levels = _plot_x(raw)
+    if np.isposinf(raw).any():  # label where the +inf level is drawn
+        ax.set_xticks([levels[np.isposinf(raw)][0]], labels=["inf"], minor=True)
     pos = levels[levels > 0]
     if pos.size >= 2 and pos.max() / pos.min() >= 10:
         if (levels <= 0).any():
@@ -194,7 +205,7 @@ def plot_axis(degr: pd.DataFrame, axis: str, path: Path) -> None:
                 f"{_context_label(first, multi)}"
             )
             ax.plot(
-                c["level"],
+                _plot_x(c["level"]),
                 y,
                 label=label,
                 color=CONTROLLER_COLORS.get(first["controller"]),
@@ -276,7 +287,7 @@ def plot_he_over_ft(
                 ci = contexts[first["study"]].index(c["_solver_ctx"].iloc[0])
                 colour = f"C{studies.index(first['study']) if by_study else mi}"
                 (line,) = ax.plot(
-                    c["level"],
+                    _plot_x(c["level"]),
                     c["vs_finite_time"],
                     label=label,
                     color=colour,
@@ -352,7 +363,7 @@ def _he_ft_sentence(degr: pd.DataFrame, axis: str, multi: dict) -> str:
     title = axis_title(axis)[0]
     if he.empty or ft.empty:
         return f"The table gives each controller's median tail RMS |x| against the {title}."
-    worst = he["level"].min() if axis == "steps_per_update" else he["level"].max()
+    worst = worst_level(axis, he["level"])
     parts = []
     for _, row in he[he["level"] == worst].iterrows():
         match = ft[

@@ -333,12 +333,16 @@ class PaperSolver:
         y = jax.lax.stop_gradient(y)
         gains = jax.tree_util.tree_map(jax.lax.stop_gradient, gains)
 
+        at_origin = jnp.all(y == 0.0)
+
         def q(v):
-            # sign of Q(V, y) = F - 1 as the sign of ln F (overflow-free far from the root)
+            # sign of Q(V, y) = F - 1 as the sign of ln F (overflow-free far from the root);
+            # y = 0 gives F = 0 < 1 for every V (ln F = -inf, not the NaN of 0 * exp(nan))
             log_v = jnp.log(v)
             outer = log_v > 0.0
             s = log_l_of_log_v(family, log_v, outer)
-            return _log_form(s, y, gains.P, branch_weights(family, outer, gains))[0]
+            log_f = _log_form(s, y, gains.P, branch_weights(family, outer, gains))[0]
+            return jnp.where(at_origin, -jnp.inf, log_f)
 
         grow = q(b) > 0.0  # x' D(rho(b)) P D(rho(b)) x > 1: V is above b
         shrink = ~grow & (q(a) < 0.0)  # x' D(rho(a)) P D(rho(a)) x < 1: V is below a

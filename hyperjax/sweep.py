@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from hyperjax import __version__
-from hyperjax.axes import AXES, perturbation_axes
+from hyperjax.axes import AXES, perturbation_axes, worst_level
 from hyperjax.batch import grid, simulate
 from hyperjax.config import SweepConfig, config_hash, dump_yaml, resolved_dict
 from hyperjax.io import read_csv, to_csv, write_atomic
@@ -139,7 +139,7 @@ def example_points(cfg: SweepConfig) -> list[tuple[str, dict]]:
         if axis not in AXES or axis not in given or len(cfg.levels(axis)) < 2:
             continue
         spec = AXES[axis]
-        worst = max(cfg.levels(axis), key=lambda v, b=base[axis]: (abs(v - b), v))
+        worst = worst_level(axis, cfg.levels(axis))
         unit = f" {spec.unit}" if spec.unit else ""
         points.append((f"{axis} = {worst:g}{unit}", {**base, axis: worst}))
     return points[: cfg.outputs.traces]

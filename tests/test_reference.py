@@ -1,8 +1,10 @@
 """The numpy reference against the JAX rollout, step by step, and its own maths.
 
 Every comparison runs ``hyperjax.batch.simulate`` with ``trace_every=1`` and feeds the
-reference the noise the JAX run drew (``Trace.noise``): metrics must agree to 1e-9 relative,
-the paper solver's V sequence bit for bit, the exact solver's to 1e-12.
+reference the scenario's leaves and the noise the JAX run drew (``Trace.noise``): metrics must
+agree to 1e-9 relative, the paper solver's V sequence bit for bit, the exact solver's to 1e-12.
+The perturbation channels (quantisers, saturation, lag, disturbances, uncertainty, jitter,
+other plants) are compared in tests/test_reference_channels.py with the same tolerances.
 """
 
 import dataclasses
@@ -12,18 +14,23 @@ import os
 import numpy as np
 import pytest
 
+from hyperjax.axes import leaf_defaults
 from hyperjax.batch import grid, simulate
 from hyperjax.ilf import Family
+from hyperjax.metrics import METRIC_NAMES as ROLLOUT_METRIC_NAMES
+from hyperjax.metrics import Metrics
 from hyperjax.presets import PAPER_K, PAPER_P
 from hyperjax.reference import (
     METRIC_NAMES,
     as_reference_gains,
     band_limited_noise,
     control,
+    expm,
+    jittered_sample_mask,
     reference_rollout,
     solve_log_l,
 )
-from hyperjax.rollout import Metrics, RolloutConfig
+from hyperjax.rollout import RolloutConfig
 from hyperjax.solvers import ExactSolver, PaperSolver
 
 # one state inside x'Px < 1, one outside (both branches of the two-branch laws)
@@ -32,40 +39,50 @@ FAMILIES = [f.value for f in Family]
 RTOL = 1e-9
 
 
+def scenario_row(sc, i):
+    """Return (x0 [n], gains, params) of row i of a batched Scenario, as numpy."""
+    gains = {name: np.asarray(v[i]) for name, v in sc.gains._asdict().items()}
+    params = {name: np.asarray(v[i]) for name, v in sc.params.items()}
+    return np.asarray(sc.x0[i]), gains, params
+
+
 def run_both(cfg_kwargs, gains, x0=X0, **axes):
-    """Return [(jax metrics dict, jax trace dict, reference dict)] per initial state."""
+    """Return [(jax metrics dict, jax trace dict, reference dict)] per initial state.
+
+    The reference gets every leaf of the JAX scenario's row (so it sees the same v_min,
+    sample_steps, ... including the defaults) and the noise the JAX run drew.
+    """
     cfg = RolloutConfig(trace_every=1, **cfg_kwargs)
     sc, _ = grid(x0=x0, gains=gains, **{k: [v] for k, v in axes.items()})
     metrics, trace = simulate(cfg, sc)
     out = []
-    for i, x in enumerate(x0):
-        ref = reference_rollout(
-            cfg,
-            x,
-            gains,
-            noise=np.asarray(trace.noise[i]),
-            delay_steps=axes.get("delay_steps", 0),
-            sample_steps=axes.get("sample_steps", 1),
-            v_min=axes.get("v_min", 1e-12),
-            trace=True,
-        )
+    for i in range(len(x0)):
+        x, g, params = scenario_row(sc, i)
+        ref = reference_rollout(cfg, x, g, noise=np.asarray(trace.noise[i]), trace=True, **params)
         jm = {name: np.asarray(getattr(metrics, name)[i]) for name in Metrics._fields}
         jt = {name: np.asarray(getattr(trace, name)[i]) for name in trace._fields}
         out.append((jm, jt, ref))
     return out
 
 
-def assert_agree(results, *, paper: bool):
+def assert_agree(results, *, paper: bool, v_ulps: int = 0):
     for jm, jt, ref in results:
         assert set(Metrics._fields) <= set(ref), "reference misses a metric"
         for name in Metrics._fields:
             got, want = np.asarray(ref[name], dtype=float), jm[name].astype(float)
             np.testing.assert_allclose(got, want, rtol=RTOL, atol=0, err_msg=name)
         assert bool(ref["diverged"]) == bool(jm["diverged"])
-        if paper:  # Remark 1's bracket is dyadic: the V sequence matches exactly
+        if paper and v_ulps == 0:  # Remark 1's bracket is dyadic: the V sequence matches exactly
             np.testing.assert_array_equal(ref["trace"]["log_v"], jt["log_v"])
+        elif paper:
+            # a bracket bisected down to adjacent floats: which end the midpoint rounds to
+            # depends on the sign of Q within an ulp of its root, i.e. on rounding in ln F
+            v_ref, v_jax = np.exp(ref["trace"]["log_v"]), np.exp(jt["log_v"])
+            np.testing.assert_allclose(v_ref, v_jax, rtol=v_ulps * np.finfo(float).eps, atol=0)
         else:
-            np.testing.assert_allclose(ref["trace"]["log_v"], jt["log_v"], rtol=1e-12, atol=1e-14)
+            # ln V to 1e-12 absolute is V to 1e-12 relative: near x'Px = 1 (ln V ~ 0) a relative
+            # bound on ln V would ask for more than the states' own agreement (~1e-14)
+            np.testing.assert_allclose(ref["trace"]["log_v"], jt["log_v"], rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(ref["trace"]["x"], jt["x"], rtol=1e-9, atol=1e-15)
         np.testing.assert_allclose(
             ref["trace"]["u_applied"], jt["u_applied"], rtol=1e-9, atol=1e-13
@@ -240,7 +257,62 @@ def test_origin_gives_zero_control_and_no_nan():
 
 
 def test_metric_names_cover_rollout_metrics():
-    assert set(Metrics._fields) == set(METRIC_NAMES)
+    assert set(Metrics._fields) == set(METRIC_NAMES) == set(ROLLOUT_METRIC_NAMES)
+
+
+def test_reference_defaults_follow_leaf_defaults():
+    """v_min, sample_steps, delay_steps, ... default to hyperjax.axes.leaf_defaults.
+
+    A paper-solver run with v_min left out must equal one with v_min = leaf_defaults' value
+    (1e-6) and differ from the old default 1e-12 (FT under the paper solver hits the floor).
+    """
+    cfg = RolloutConfig(controller="finite_time", solver=PaperSolver(), steps=400, tail_steps=5)
+    g = {"P": PAPER_P, "K": PAPER_K, "mu": 0.5}
+    x0 = [0.3, -0.2, 0.1]
+    default = reference_rollout(cfg, x0, g, trace=True)
+    same = reference_rollout(cfg, x0, g, trace=True, v_min=leaf_defaults(3)["v_min"])
+    old = reference_rollout(cfg, x0, g, trace=True, v_min=1e-12)
+    np.testing.assert_array_equal(default["trace"]["log_v"], same["trace"]["log_v"])
+    assert leaf_defaults(3)["v_min"] == 1e-6
+    assert not np.array_equal(default["trace"]["log_v"], old["trace"]["log_v"])
+
+
+def test_reference_checks_leaves_and_switches():
+    cfg = RolloutConfig(steps=10, tail_steps=5)
+    g = {"P": PAPER_P, "K": PAPER_K, "mu": 0.5}
+    with pytest.raises(ValueError, match="unknown scenario parameters"):
+        reference_rollout(cfg, [1.0, 0, 0], g, no_such_leaf=1.0)
+    with pytest.raises(ValueError, match="saturation"):  # channel off: JAX refuses it too
+        reference_rollout(cfg, [1.0, 0, 0], g, u_max=1.0)
+    with pytest.raises(ValueError, match="uncertainty"):
+        reference_rollout(cfg, [1.0, 0, 0], g, delta_A=np.ones((3, 3)))
+    jit = dataclasses.replace(cfg, channels=("sampling_jitter",))
+    with pytest.raises(ValueError, match="sample_mask"):
+        reference_rollout(jit, [1.0, 0, 0], g, sampling_jitter=0.3)
+    dist = dataclasses.replace(cfg, channels=("input_disturbance",))
+    with pytest.raises(ValueError, match="input_disturbance_noise"):
+        reference_rollout(dist, [1.0, 0, 0], g, input_disturbance_noise_power=1e-3)
+
+
+def test_jittered_sample_mask_statistics():
+    """The reference's own jitter rule: intervals max(1, round(h (1 + j U))), mean about h."""
+    rng = np.random.default_rng(3)
+    mask = jittered_sample_mask(rng, steps=60000, sample_steps=10, jitter=0.5)
+    gaps = np.diff(np.flatnonzero(mask))
+    assert mask[0] and gaps.min() >= 5 and gaps.max() <= 15
+    assert set(np.unique(gaps)) == set(range(5, 16))
+    assert gaps.mean() == pytest.approx(10.0, rel=0.02)
+    tiny = jittered_sample_mask(rng, steps=1000, sample_steps=1, jitter=0.9)
+    # round(1 + 0.9 U) is 0, 1 or 2; max(1, .) keeps at least one step between updates
+    assert set(np.unique(np.diff(np.flatnonzero(tiny)))) == {1, 2}
+
+
+def test_reference_expm_matches_scipy():
+    scipy_linalg = pytest.importorskip("scipy.linalg")
+    rng = np.random.default_rng(5)
+    for scale in (1e-3, 0.4, 3.0, 40.0):
+        M = scale * rng.normal(size=(5, 5))
+        np.testing.assert_allclose(expm(M), scipy_linalg.expm(M), rtol=1e-11, atol=1e-13)
 
 
 def test_band_limited_noise_statistics():
