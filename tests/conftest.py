@@ -7,8 +7,8 @@ import pytest
 import hyperjax.runtime
 
 hyperjax.runtime.configure_process()  # as the command line does: float64, a device per core
-from hyperjax.ilf import make_gains
-from hyperjax.presets import PAPER_K, PAPER_P
+from hyperjax.ilf import make_gains  # noqa: E402
+from hyperjax.presets import PAPER_K, PAPER_P  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
