@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from hyperjax.axes import AXES, AXES_BY_LEAF, leaf_defaults
+from hyperjax.certify import SYMMETRY_RTOL
 from hyperjax.errors import InvalidParameterError
 from hyperjax.ilf import Gains
 from hyperjax.metrics import Metrics, metrics_frame
@@ -39,6 +40,11 @@ def _validate(config: RolloutConfig, scenarios: Scenario) -> None:
             f"x0 must have shape [batch, n={config.n}], got {tuple(scenarios.x0.shape)}"
         )
     b = scenarios.x0.shape[0]
+    if not isinstance(scenarios.gains, Gains):
+        raise InvalidParameterError(
+            f"scenario gains must be a hyperjax.ilf.Gains (build it with make_gains), got "
+            f"{type(scenarios.gains).__name__}"
+        )
     fields = {"x0": scenarios.x0, "seed": scenarios.seed, "gains": scenarios.gains}
     fields.update(scenarios.params)
     for name, leaf in fields.items():
@@ -47,6 +53,14 @@ def _validate(config: RolloutConfig, scenarios: Scenario) -> None:
                 raise InvalidParameterError(
                     f"scenario field {name} must have leading dimension {b}, got {arr.shape}"
                 )
+    x0 = np.asarray(scenarios.x0, dtype=np.float64)
+    bad = ~np.all(np.isfinite(x0), axis=1)
+    if np.any(bad):
+        i = _first(bad)
+        raise InvalidParameterError(
+            f"x0 must be finite; trajectory {i} has x0 = {_show(x0[i])}{_count(bad, b)}"
+        )
+    _validate_gains(config, scenarios.gains, b)
     p = {k: np.asarray(v) for k, v in scenarios.params.items()}
     delays = p["delay_steps"]
     if delays.min(initial=0) < 0 or delays.max(initial=0) > config.max_delay_steps:
@@ -70,8 +84,10 @@ def _validate(config: RolloutConfig, scenarios: Scenario) -> None:
             if bound is not None and not spec.time:
                 bad = bad | ~ok(vals, bound)
         if np.any(bad):
+            i = _first(bad.reshape(b, -1).any(axis=1))
             raise InvalidParameterError(
-                f"{leaf} has invalid values {np.unique(vals[bad])[:5]} ({spec.description})"
+                f"{leaf} has invalid values {np.unique(vals[bad])[:5]} (first at trajectory {i}); "
+                f"it must be {_valid_range(spec)} ({spec.description})"
             )
         if spec.channel and np.any(vals != spec.neutral_leaf()) and not _switched(config, spec):
             raise InvalidParameterError(
@@ -87,8 +103,131 @@ def _validate(config: RolloutConfig, scenarios: Scenario) -> None:
         raise InvalidParameterError(
             "delta_A is nonzero but the 'uncertainty' channel is off; add it to channels"
         )
-    if not np.all(np.isfinite(np.asarray(scenarios.x0))):
-        raise InvalidParameterError("x0 must be finite")
+
+
+# symmetry of P: max|P - P'| <= _SYM_RTOL max(1, max|P|), the rule of hyperjax.certify
+_SYM_RTOL = SYMMETRY_RTOL
+_P_HINT = (
+    "P must be a symmetric positive definite [n, n] Lyapunov matrix (e.g. "
+    "hyperjax.presets.PAPER_P or a design from hyperjax.lmi)"
+)
+
+
+def _first(mask: np.ndarray) -> int:
+    """Index of the first True entry of a [b] mask (the first offending trajectory)."""
+    return int(np.flatnonzero(mask)[0])
+
+
+def _show(value) -> str:
+    """A short, one-line rendering of an offending value."""
+    arr = np.asarray(value)
+    if arr.ndim == 0:
+        return repr(float(arr))
+    return np.array2string(arr, precision=6, separator=", ", threshold=20).replace("\n", "")
+
+
+def _count(bad: np.ndarray, b: int) -> str:
+    k = int(np.count_nonzero(bad))
+    return "" if b == 1 else f" ({k} of {b} trajectories)"
+
+
+def _valid_range(spec) -> str:
+    """The allowed values of a leaf in words, from its axis bounds ('finite, > 0 and < 1')."""
+    parts = [
+        f"{op} {bound:g}"
+        for op, bound in ((">=", spec.ge), (">", spec.gt), ("<=", spec.le), ("<", spec.lt))
+        if bound is not None and not spec.time
+    ]
+    head = "not NaN" if spec.allow_inf else "finite"
+    return ", ".join([head, *parts[:-1]]) + (f" and {parts[-1]}" if parts else "")
+
+
+def _validate_gains(config: RolloutConfig, gains: Gains, b: int) -> None:
+    """Refuse a batch of designs the rollout would silently run wrong (vectorised numpy).
+
+    Shapes (P [n, n]; K [n] for one input or [m, n] with m = config.plant.m; scalar mu, nu,
+    gain_scale), finiteness, mu in (0, 1], nu > 0, gain_scale > 0, P symmetric (as
+    hyperjax.certify demands) and positive definite (one Cholesky per distinct P).
+    """
+    n, m = config.n, config.plant.m
+    arrays = {name: np.asarray(getattr(gains, name), dtype=np.float64) for name in Gains._fields}
+    P, K = arrays["P"], arrays["K"]
+    if P.shape[1:] != (n, n):
+        raise InvalidParameterError(
+            f"gains.P must have shape [n, n] = [{n}, {n}] per trajectory (batched [b, n, n]), "
+            f"got {list(P.shape[1:])} (batched {list(P.shape)}); {_P_HINT}"
+        )
+    allowed = [(n,), (m, n)] if m == 1 else [(m, n)]
+    if K.shape[1:] not in allowed:
+        want = f"[n] = [{n}] or [m, n] = [{m}, {n}]" if m == 1 else f"[m, n] = [{m}, {n}]"
+        raise InvalidParameterError(
+            f"gains.K must have shape {want} per trajectory for this plant (n = {n} states, "
+            f"m = {m} input{'s' if m > 1 else ''}), got {list(K.shape[1:])} (batched "
+            f"{list(K.shape)}); give one gain entry per state"
+            + (" and one row per input" if m > 1 else "")
+        )
+    for name in ("mu", "nu", "gain_scale"):
+        if arrays[name].shape[1:] != ():
+            raise InvalidParameterError(
+                f"gains.{name} must be a scalar per trajectory (batched [b] = [{b}]), got "
+                f"batched shape {list(arrays[name].shape)}"
+            )
+    if b == 0:
+        return
+    for name, arr in arrays.items():
+        bad = ~np.all(np.isfinite(arr.reshape(b, -1)), axis=1)
+        if np.any(bad):
+            i = _first(bad)
+            raise InvalidParameterError(
+                f"gains.{name} must be finite; trajectory {i} has {name} = {_show(arr[i])}"
+                f"{_count(bad, b)}"
+            )
+    for name, ok, valid in (
+        ("mu", lambda v: (v > 0.0) & (v <= 1.0), "lie in (0, 1] (homogeneity degree)"),
+        ("nu", lambda v: v > 0.0, "be > 0 (Corollary 1's fixed-time weight increment)"),
+        (
+            "gain_scale",
+            lambda v: v > 0.0,
+            "be > 0 (a factor on the designed K; flip the sign of K itself to study a "
+            "destabilising gain)",
+        ),
+    ):
+        bad = ~ok(arrays[name])
+        if np.any(bad):
+            i = _first(bad)
+            raise InvalidParameterError(
+                f"gains.{name} must {valid}; trajectory {i} has {name} = "
+                f"{_show(arrays[name][i])}{_count(bad, b)}"
+            )
+    scale = np.maximum(1.0, np.max(np.abs(P), axis=(1, 2)))
+    asym = np.max(np.abs(P - np.swapaxes(P, 1, 2)), axis=(1, 2))
+    bad = asym > _SYM_RTOL * scale
+    if np.any(bad):
+        i = _first(bad)
+        raise InvalidParameterError(
+            f"gains.P must be symmetric (max|P - P'| <= {_SYM_RTOL:g} max(1, max|P|)); "
+            f"trajectory {i} has max|P - P'| = {asym[i]:.3g} with P = {_show(P[i])}"
+            f"{_count(bad, b)}; {_P_HINT}"
+        )
+    # positive definiteness: one Cholesky per distinct P (batches repeat a few designs)
+    flat = P.reshape(b, -1)
+    if np.all(flat == flat[0]):
+        firsts = np.zeros(1, dtype=np.int64)
+    else:
+        firsts = np.sort(np.unique(flat, axis=0, return_index=True)[1])
+    try:
+        np.linalg.cholesky(P[firsts])
+    except np.linalg.LinAlgError:
+        for i in firsts:
+            try:
+                np.linalg.cholesky(P[i])
+            except np.linalg.LinAlgError:
+                eig = np.linalg.eigvalsh(P[i])
+                raise InvalidParameterError(
+                    f"gains.P must be positive definite; trajectory {int(i)} has P = "
+                    f"{_show(P[i])} (Cholesky fails, smallest eigenvalue {eig[0]:.3g}); "
+                    f"{_P_HINT}"
+                ) from None
 
 
 def _switched(config: RolloutConfig, spec) -> bool:

@@ -26,7 +26,11 @@ in a fresh process, so it is that case's peak including the Python + JAX runtime
 ``notes`` column gives the process's RSS right after importing hyperjax); without it, it is
 the high-water mark of the whole benchmark so far. tracemalloc does not see XLA's buffers.
 
-Run ``python -m hyperjax.bench`` (full, about 2.5 minutes on 2 cores) or ``--quick`` (CI size).
+Run ``python -m hyperjax.bench`` (full, about 2.5 minutes on 2 cores; writes
+``results/bench.csv``) or ``--quick`` (CI size; prints the table and writes a CSV only with an
+explicit ``--out``, so the committed full-run CSV is never overwritten by a quick run).
+Bad arguments (a non-positive ``--max-case-seconds``, counts below 1, an ``--out`` that is a
+folder or cannot be written) exit with status 2 before anything is timed.
 Known problem (jax 0.10.2, CPU): with several CPU host devices the exact-solver programs,
 which call LAPACK's dsyevd (``eigvalsh(P)``) inside the scan, sometimes never finish (all XLA
 threads idle); isolated workers are killed after 2 --max-case-seconds + 120 s and retried
@@ -48,6 +52,7 @@ import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -92,6 +97,7 @@ QUICK_STEPS = 50
 QUICK_BATCH = 16
 QUICK_SWEEP = (1, 16)
 _RESULT_TAG = "HYPERJAX_BENCH_RESULT "
+DEFAULT_OUT = "results/bench.csv"  # the full run's CSV (committed); --quick writes none by default
 
 
 @dataclass(frozen=True)
@@ -386,18 +392,77 @@ def _measure_isolated(
 # ------------------------------------------------------------------------------- command
 
 
+def _count_at_least_one(text: str) -> int:
+    """argparse type: an integer >= 1 (argparse prints usage and the message, exit 2)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
+
+
+def _positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a number of seconds > 0, got {text!r}"
+        ) from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text}")
+    return value
+
+
+def check_out_path(path: Path) -> str | None:
+    """Return why the CSV cannot be written to ``path`` (None if it can), creating nothing.
+
+    Refused: a folder; a path below an existing file; a file or nearest existing parent
+    folder that this process cannot write.
+    """
+    if path.is_dir():
+        return f"--out {path} is a folder; give a file path such as {path / 'bench.csv'}"
+    if path.exists():
+        if not os.access(path, os.W_OK):
+            return f"--out {path} exists and is not writable"
+        return None
+    parent = path.parent
+    while not parent.exists():  # the folders write_csv would create
+        if parent == parent.parent:
+            break
+        parent = parent.parent
+    if not parent.is_dir():
+        return f"cannot create the folder of --out {path}: {parent} exists and is not a folder"
+    try:
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as exc:
+        return f"cannot write --out {path}: folder {parent} is not writable ({exc.strerror})"
+    return None
+
+
 def configure_parser(parser: argparse.ArgumentParser) -> None:
     """Add the benchmark's options to ``parser`` (for ``hyperjax bench`` and ``main``)."""
     parser.add_argument(
         "--quick",
         action="store_true",
-        help=f"CI size: batch {QUICK_BATCH}, {QUICK_STEPS} steps, sweep {QUICK_SWEEP}, 1 repeat",
+        help=f"CI size: batch {QUICK_BATCH}, {QUICK_STEPS} steps, sweep {QUICK_SWEEP}, 1 repeat; "
+        "prints the table only and writes no CSV unless --out is given",
     )
     parser.add_argument(
-        "--out", metavar="PATH", default="results/bench.csv", help="CSV output (%(default)s)"
+        "--out",
+        metavar="PATH",
+        default=None,
+        help=f"CSV output (default: {DEFAULT_OUT} for a full run, nothing with --quick)",
     )
     parser.add_argument(
-        "--repeats", metavar="K", type=int, default=3, help="steady calls per case, median quoted"
+        "--repeats",
+        metavar="K",
+        type=_count_at_least_one,
+        default=3,
+        help="steady calls per case, median quoted (>= 1; %(default)s)",
     )
     parser.add_argument(
         "--cases",
@@ -408,23 +473,23 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--naive-batch",
         metavar="B",
-        type=int,
+        type=_count_at_least_one,
         default=256,
         help="time the naive JAX baseline on at most B trajectories (%(default)s)",
     )
     parser.add_argument(
         "--numpy-trajectories",
         metavar="M",
-        type=int,
+        type=_count_at_least_one,
         default=2,
         help="trajectories the numpy reference is timed on (%(default)s)",
     )
     parser.add_argument(
         "--max-case-seconds",
         metavar="S",
-        type=float,
+        type=_positive_seconds,
         default=60.0,
-        help="stop repeating a case once it has used S seconds (%(default)s)",
+        help="stop repeating a case once it has used S seconds (> 0; %(default)s)",
     )
     iso = parser.add_mutually_exclusive_group()
     iso.add_argument(
@@ -492,22 +557,40 @@ def _worker(job_text: str) -> int:
     return 0
 
 
+def _usage_error(msg: str) -> int:
+    print(f"hyperjax bench: error: {msg}", file=sys.stderr)
+    return 2
+
+
 def run(args: argparse.Namespace) -> int:
-    """Run the benchmark described by parsed ``args``; print the table, write the CSV."""
+    """Run the benchmark described by parsed ``args``; print the table, write the CSV.
+
+    Every argument is checked before anything is timed (exit status 2 and a message). The CSV
+    goes to ``args.out``; without it, a full run writes DEFAULT_OUT and a quick run none.
+    """
     if args.worker is not None:
         return _worker(args.worker)
     try:
         names = _parse_cases(args.cases)
     except ValueError as exc:
-        print(f"hyperjax bench: error: {exc}", file=sys.stderr)
-        return 2
-    if args.repeats < 1 or args.naive_batch < 1 or args.numpy_trajectories < 1:
-        print(
-            "hyperjax bench: error: --repeats, --naive-batch and --numpy-trajectories must be >= 1",
-            file=sys.stderr,
-        )
-        return 2
+        return _usage_error(str(exc))
+    # also for a Namespace built without this module's parser (argparse types check these)
+    for flag, value in (
+        ("--repeats", args.repeats),
+        ("--naive-batch", args.naive_batch),
+        ("--numpy-trajectories", args.numpy_trajectories),
+    ):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            return _usage_error(f"{flag} must be an integer >= 1, got {value!r}")
+    budget = args.max_case_seconds
+    if not (isinstance(budget, (int, float)) and math.isfinite(budget) and budget > 0):
+        return _usage_error(f"--max-case-seconds must be a finite number > 0, got {budget!r}")
     quick = args.quick
+    out = Path(args.out) if args.out is not None else (None if quick else Path(DEFAULT_OUT))
+    if out is not None:
+        problem = check_out_path(out)
+        if problem is not None:
+            return _usage_error(problem)
     steps = QUICK_STEPS if quick else STEPS
     batch = QUICK_BATCH if quick else BATCH
     sweep = QUICK_SWEEP if quick else SWEEP
@@ -565,13 +648,16 @@ def run(args: argparse.Namespace) -> int:
     all_rows = rows + list(naive.values()) + list(numpy_rows.values())
 
     print(format_table(all_rows))
-    out = Path(args.out)
-    write_csv(all_rows, out)
+    if out is not None:
+        write_csv(all_rows, out)
+        wrote = f"wrote {out}"
+    else:
+        wrote = "no CSV written (--quick without --out)"
     failed = [f"{r['case']}@{r['batch']}" for r in rows if r.get("failed")]
     total = time.perf_counter() - t_start
     load1 = os.getloadavg()
     print(
-        f"wrote {out}; total {total:.1f} s; load average {load0[0]:.2f} -> {load1[0]:.2f} "
+        f"{wrote}; total {total:.1f} s; load average {load0[0]:.2f} -> {load1[0]:.2f} "
         f"(other processes share these cores)",
         flush=True,
     )
@@ -606,7 +692,9 @@ run_cli = run
 __all__ = [
     "CASES",
     "COLUMNS",
+    "DEFAULT_OUT",
     "Case",
+    "check_out_path",
     "configure_parser",
     "format_table",
     "main",

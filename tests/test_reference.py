@@ -204,7 +204,8 @@ def test_delayed_noisy_case_matches_jax(family, integrator, solver, paper_gains)
 
 def test_divergence_flag_and_freeze_match_jax(paper_gains):
     """A destabilising gain: both flag the same step and freeze the same metrics."""
-    gains = paper_gains(0.5)._replace(gain_scale=np.float64(-1.0))
+    gains = paper_gains(0.5)
+    gains = gains._replace(K=-gains.K)  # gain_scale must be > 0; the sign goes into K
     cfg = dict(
         controller="hyperexponential", steps=400, dt=1e-2, tail_steps=50, divergence_bound=10.0
     )
