@@ -31,9 +31,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hyperjax import __version__
-from hyperjax.errors import ConfigError
+from hyperjax.errors import ConfigError, IncompleteResultsError
 
 EXIT_OK = 0
+EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
@@ -103,21 +104,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         >>> main(["validate", "configs/default.yaml"])                       # doctest: +SKIP
         0
     """
-    from hyperjax.runtime import configure_process
+    from hyperjax import interrupts
 
-    configure_process()  # before JAX's first computation: float64, one CPU device per core
-    parser = build_parser()
+    interrupts.install()  # before JAX starts: a Ctrl-C is never swallowed by its callbacks
     try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:  # --help, --version and argparse's own usage errors
-        return int(exc.code) if isinstance(exc.code, int) else EXIT_USAGE
-    try:
+        from hyperjax.runtime import configure_process
+
+        configure_process()  # before JAX's first computation: float64, one device per core
+        parser = build_parser()
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:  # --help, --version and argparse's own usage errors
+            return int(exc.code) if isinstance(exc.code, int) else EXIT_USAGE
         return int(args._run(args))
     except ConfigError as exc:
         _error(str(exc))
         return EXIT_USAGE
+    except IncompleteResultsError as exc:
+        _error(str(exc))
+        return EXIT_FAILED
     except KeyboardInterrupt:
-        _error("interrupted; finished chunks are kept, rerun with --resume to continue")
+        _error(
+            "interrupted; finished chunks are kept in the output folder's chunks/, and the "
+            "previous results there are untouched: rerun the same command with --resume to "
+            "continue"
+        )
         return EXIT_INTERRUPTED
 
 
@@ -138,22 +149,30 @@ def _configure_sweep(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides", help=_SET_HELP
     )
-    p.add_argument(
+    again = p.add_mutually_exclusive_group()
+    again.add_argument(
         "--resume",
         action="store_true",
         help="reuse the finished chunk files in DIR/chunks/ that belong to the same "
         "resolved config (matching hash); compute only the missing ones",
     )
+    again.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="discard the chunk files already in DIR/chunks/ (without --resume or "
+        "--overwrite a folder holding chunks is refused and left untouched)",
+    )
     p.add_argument(
         "--chunk-size",
         metavar="N",
-        type=int,
+        type=_positive_int,
         default=None,
         help="trajectories per chunk and result file (overrides outputs.chunk_size)",
     )
     p.add_argument(
         "--no-report", action="store_true", help="write the CSV files only (no plots, no report.md)"
     )
+    _add_limits(p)
     ex = p.add_argument_group(
         "executor", "where the chunks are computed; the files are the same (docs/cluster.md)"
     )
@@ -186,17 +205,48 @@ def _configure_sweep(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _add_limits(p: argparse.ArgumentParser) -> None:
+    from hyperjax.config import MAX_STEPS, MAX_TRAJECTORIES
+
+    p.add_argument(
+        "--max-trajectories",
+        metavar="N",
+        type=_positive_int,
+        default=MAX_TRAJECTORIES,
+        help="refuse a config that plans more trajectories than this (%(default)s)",
+    )
+    p.add_argument(
+        "--max-steps",
+        metavar="N",
+        type=_positive_int,
+        default=MAX_STEPS,
+        help="refuse a config with more steps per trajectory than this (%(default)s)",
+    )
+
+
 def _load(args: argparse.Namespace):
-    from hyperjax.config import load_config
+    from hyperjax.config import Limits, load_config
 
     overrides = list(args.overrides)
     if getattr(args, "chunk_size", None) is not None:
         overrides.append(f"outputs.chunk_size={args.chunk_size}")
-    return load_config(args.config, overrides)
+    limits = Limits(max_trajectories=args.max_trajectories, max_steps=args.max_steps)
+    return load_config(args.config, overrides, limits)
 
 
 def _run_sweep(args: argparse.Namespace) -> int:
     from hyperjax.executors import make_executor
+    from hyperjax.io import FolderLock, prepare_output_folder
     from hyperjax.report import write_report
     from hyperjax.sweep import run_sweep
 
@@ -207,11 +257,20 @@ def _run_sweep(args: argparse.Namespace) -> int:
         connect_timeout=args.connect_timeout,
     )
     cfg = _load(args)
-    out = Path(args.out) if args.out else Path("results") / cfg.name
     with executor:  # connects (or starts the cluster) before any file is touched
-        result = run_sweep(cfg, out, resume=args.resume, source=str(args.config), executor=executor)
-    if not args.no_report:
-        write_report(result)
+        out = prepare_output_folder(Path(args.out) if args.out else Path("results") / cfg.name)
+        with FolderLock(out):
+            result = run_sweep(
+                cfg,
+                out,
+                resume=args.resume,
+                overwrite=args.overwrite,
+                locked=True,
+                source=str(args.config),
+                executor=executor,
+            )
+            if not args.no_report:
+                write_report(result)
     print(f"{out / 'report.md' if not args.no_report else out / 'results.csv'}")
     return EXIT_OK
 
@@ -221,6 +280,7 @@ def _configure_validate(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides", help=_SET_HELP
     )
+    _add_limits(p)
 
 
 def _run_validate(args: argparse.Namespace) -> int:

@@ -44,6 +44,7 @@ import hashlib
 import json
 import re
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -72,6 +73,14 @@ LMI_KINDS = ("finite_time", "hyperexponential", "hyperexponential_fixed_time")
 MULTIPLE_RTOL = 1e-9
 # PRNGKey takes int32 seeds.
 MAX_SEED = 2**31 - 1
+MAX_SEED_COUNT = 1_000_000
+# Size guards, checked from the config arithmetic before anything is allocated; the CLI's
+# --max-trajectories and --max-steps raise the first two.
+MAX_TRAJECTORIES = 2_000_000
+MAX_TRAJECTORY_STEPS = 10**12
+MAX_STEPS = 10**9
+# YAML: a config is small; an alias-expanded document of more nodes than this is refused
+MAX_YAML_NODES = 200_000
 
 
 # ---------------------------------------------------------------- YAML with line numbers
@@ -90,8 +99,21 @@ _Loader.add_implicit_resolver(
 Path_ = tuple[str | int, ...]
 
 
-def _node_lines(node: yaml.Node, path: Path_, lines: dict[Path_, int], source: str) -> None:
-    """Record the 1-based line of every key path below ``node``; reject duplicate keys."""
+def _node_lines(
+    node: yaml.Node, path: Path_, lines: dict[Path_, int], source: str, budget: list | None = None
+) -> None:
+    """Record the 1-based line of every key path below ``node``; reject duplicate keys.
+
+    ``budget`` counts the nodes visited with aliases expanded: a document that expands to more
+    than MAX_YAML_NODES (a YAML alias bomb) is refused before anything uses it.
+    """
+    budget = [MAX_YAML_NODES] if budget is None else budget
+    budget[0] -= 1
+    if budget[0] < 0:
+        raise ConfigError(
+            f"{source}: the YAML expands to more than {MAX_YAML_NODES} values (through "
+            "aliases '*name'?); a config is a few hundred values: write it out plainly"
+        )
     lines[path] = node.start_mark.line + 1
     if isinstance(node, yaml.MappingNode):
         seen: dict[Any, int] = {}
@@ -103,11 +125,11 @@ def _node_lines(node: yaml.Node, path: Path_, lines: dict[Path_, int], source: s
                     f"{format_path((*path, key))!r} (first defined on line {seen[key]})"
                 )
             seen[key] = key_node.start_mark.line + 1
-            _node_lines(value_node, (*path, key), lines, source)
+            _node_lines(value_node, (*path, key), lines, source, budget)
             lines[(*path, key)] = key_node.start_mark.line + 1
     elif isinstance(node, yaml.SequenceNode):
         for i, item in enumerate(node.value):
-            _node_lines(item, (*path, i), lines, source)
+            _node_lines(item, (*path, i), lines, source, budget)
 
 
 def parse_yaml(text: str, source: str = "<config>") -> tuple[Any, dict[Path_, int]]:
@@ -135,7 +157,10 @@ def parse_yaml(text: str, source: str = "<config>") -> tuple[Any, dict[Path_, in
     finally:
         loader.dispose()
     lines: dict[Path_, int] = {}
-    _node_lines(node, (), lines, source)
+    try:
+        _node_lines(node, (), lines, source)
+    except RecursionError:
+        raise ConfigError(f"{source}: the YAML is nested too deeply to be a config") from None
     return data, lines
 
 
@@ -211,12 +236,20 @@ def _as_list(value: Any) -> Any:
 
 
 def _unique(values: list) -> list:
-    seen = []
+    """Refuse duplicate levels (linear time: a set of hashable keys)."""
+    seen = set()
     for v in values:
-        if v in seen:
+        key = json.dumps(v, sort_keys=True) if isinstance(v, (list, dict)) else v
+        if key in seen:
             raise ValueError(f"duplicate value {v!r}; every level must appear once")
-        seen.append(v)
+        seen.add(key)
     return values
+
+
+def _plain_name(value: str) -> str:
+    if set(value) == {"."}:
+        raise ValueError(f"{value!r} is not a folder name: use letters, digits, _ or -")
+    return value
 
 
 def _seeds(value: Any) -> Any:
@@ -224,6 +257,11 @@ def _seeds(value: Any) -> Any:
     if isinstance(value, int) and not isinstance(value, bool):
         if value < 1:
             raise ValueError(f"a seed count must be >= 1, got {value}")
+        if value > MAX_SEED_COUNT:
+            raise ValueError(
+                f"a seed count of at most {MAX_SEED_COUNT} is accepted, got {value} "
+                "(a sweep of that size needs several runs)"
+            )
         return list(range(value))
     return _as_list(value)
 
@@ -435,7 +473,10 @@ class OutputsConfig(_Section):
 class SweepConfig(_Section):
     """A whole sweep; see the module docstring for the YAML layout."""
 
-    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$")] | None = None
+    name: (
+        Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]{1,100}$"), AfterValidator(_plain_name)]
+        | None
+    ) = Field(None, description="a plain folder name (letters, digits, _ . -; not . or ..)")
     description: str = ""
     plant: PlantConfig = Field(default_factory=PlantConfig)
     design: DesignConfig
@@ -574,8 +615,40 @@ def _check_multiple(
         problems.add(path, f"{seconds!r} s must be at least simulation.dt = {dt!r} s")
 
 
-def validate_cross_fields(cfg: SweepConfig, problems: _Problems) -> None:
+@dataclass(frozen=True)
+class Limits:
+    """Size guards, checked from the config arithmetic alone before anything is allocated."""
+
+    max_trajectories: int = MAX_TRAJECTORIES
+    max_steps: int = MAX_STEPS
+    max_trajectory_steps: int = MAX_TRAJECTORY_STEPS
+
+
+def planned_size(cfg: SweepConfig) -> tuple[int, int]:
+    """Return (trajectories, steps per trajectory) that ``plan`` would build, by arithmetic."""
+    base = len(cfg.grid.x0) * len(cfg.grid.seeds)
+    total = 0
+    samplings, integrators = len(cfg.simulation.sampling), len(cfg.simulation.integrator)
+    for controller in cfg.controllers:
+        kinds = ["none"] if controller == "linear" else []
+        for spec in cfg.solvers if controller != "linear" else []:
+            kinds.extend(
+                ["exact"] if spec.kind == "exact" else ["paper"] * len(spec.steps_per_update)
+            )
+        for kind in kinds:
+            size = base
+            for name in cfg.given_axes:
+                applies = AXES[name].solvers is None or kind in AXES[name].solvers
+                size *= len(cfg.levels(name)) if applies else 1
+            total += size * samplings * integrators
+    return total, cfg.steps
+
+
+def validate_cross_fields(
+    cfg: SweepConfig, problems: _Problems, limits: Limits | None = None
+) -> None:
     """Check the rules that involve several keys; fill defaults that depend on dt and n."""
+    limits = limits or Limits()
     lines = problems.lines
     n, dt, sim, grid = cfg.plant.n, cfg.simulation.dt, cfg.simulation, cfg.grid
     if cfg.design.preset == "paper" and n != 3:
@@ -614,6 +687,13 @@ def validate_cross_fields(cfg: SweepConfig, problems: _Problems) -> None:
             ("plant", "state_disturbance_direction"),
             f"needs plant.n = {n} entries, got {len(direction)}",
         )
+    if sim.horizon / dt > limits.max_steps:
+        problems.add(
+            ("simulation", "horizon"),
+            f"{sim.horizon!r} s / dt {dt!r} s = {sim.horizon / dt:.3g} steps is more than the "
+            f"limit of {limits.max_steps:.3g} steps per trajectory (raise it with --max-steps)",
+        )
+        problems.raise_if_any()
     _check_multiple(problems, ("simulation", "horizon"), sim.horizon, dt, at_least_dt=True)
     _check_multiple(
         problems, ("metrics", "tail_window"), cfg.metrics.tail_window, dt, at_least_dt=True
@@ -648,6 +728,23 @@ def validate_cross_fields(cfg: SweepConfig, problems: _Problems) -> None:
             ("simulation", "precision"),
             "float64 needs JAX x64; unset HYPERJAX_X64=0 or use precision: float32",
         )
+    if not problems.items:
+        trajectories, steps = planned_size(cfg)
+        if trajectories > limits.max_trajectories:
+            problems.add(
+                ("grid",),
+                f"the sweep plans {trajectories:,} trajectories, more than the limit of "
+                f"{limits.max_trajectories:,} (the grid table alone would take about "
+                f"{trajectories * 600 / 1e9:.1f} GB); use fewer levels or raise the limit "
+                "with --max-trajectories",
+            )
+        elif trajectories * steps > limits.max_trajectory_steps:
+            problems.add(
+                ("simulation", "horizon"),
+                f"the sweep plans {trajectories:,} x {steps:,} = {trajectories * steps:.3g} "
+                f"trajectory-steps, more than the limit of {limits.max_trajectory_steps:.3g}; "
+                "shorten the horizon, coarsen dt or use fewer levels",
+            )
 
 
 def validate(
@@ -656,6 +753,7 @@ def validate(
     source: str = "<config>",
     lines: dict[Path_, int] | None = None,
     name: str | None = None,
+    limits: Limits | None = None,
 ) -> SweepConfig:
     """Validate parsed YAML data into a SweepConfig; raise ConfigError listing every problem.
 
@@ -684,7 +782,7 @@ def validate(
         raise  # unreachable: a ValidationError has at least one error
     if cfg.name is None:
         cfg.name = name or "sweep"
-    validate_cross_fields(cfg, problems)
+    validate_cross_fields(cfg, problems, limits)
     problems.raise_if_any()
     return cfg
 
@@ -776,7 +874,9 @@ def check_time_multiple(problems, path: Path_, seconds: float, dt: float, *, at_
     _check_multiple(problems, path, seconds, dt, at_least_dt=at_least_dt)
 
 
-def load_config(path: str | Path, overrides: Sequence[str] = ()) -> SweepConfig:
+def load_config(
+    path: str | Path, overrides: Sequence[str] = (), limits: Limits | None = None
+) -> SweepConfig:
     """Read, override and validate a sweep config file.
 
     Args:
@@ -793,7 +893,7 @@ def load_config(path: str | Path, overrides: Sequence[str] = ()) -> SweepConfig:
     path = Path(path)
     data, lines = read_config(path, overrides)
     check_kind(data, "sweep", str(path))
-    return validate(data, source=str(path), lines=lines, name=path.stem)
+    return validate(data, source=str(path), lines=lines, name=path.stem, limits=limits)
 
 
 def resolved_dict(cfg: SweepConfig) -> dict:

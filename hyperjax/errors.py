@@ -27,3 +27,11 @@ class NotDifferentiableError(HyperjaxError):
 
 class ConfigError(HyperjaxError):
     """A sweep configuration is invalid; the message gives the key path."""
+
+
+class OutputFolderError(ConfigError):
+    """An output folder cannot be used (not a folder, not writable, held by another run)."""
+
+
+class IncompleteResultsError(HyperjaxError):
+    """A run could not assemble every planned result (a chunk is missing or corrupt)."""

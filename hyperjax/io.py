@@ -6,11 +6,20 @@ over the target), so a reader or a crash never sees half a file. CSV floats roun
 
 from __future__ import annotations
 
+import datetime as _dt
+import errno
+import fcntl
+import hashlib
+import json
 import os
+import socket
+import sys
 import tempfile
 from pathlib import Path
 
 import pandas as pd
+
+from hyperjax.errors import OutputFolderError
 
 # Columns whose type pandas cannot infer from the text alone.
 NULLABLE_INT_COLUMNS = ("solver_spec", "iterations", "steps_per_update")
@@ -64,4 +73,92 @@ def to_csv(df: pd.DataFrame, float_format: str | None = None) -> str:
     return df.to_csv(index=False, lineterminator="\n", float_format=float_format)
 
 
-__all__ = ["NULLABLE_INT_COLUMNS", "STR_COLUMNS", "read_csv", "to_csv", "write_atomic"]
+def checksum(text: str) -> str:
+    """Return the first 16 hex digits of the SHA-256 of a text (chunk files carry it)."""
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def prepare_output_folder(path: str | Path) -> Path:
+    """Create ``path`` if needed and check that files can be written there; return it resolved.
+
+    Raises OutputFolderError (exit status 2 at the command line) naming the path and the reason:
+    a file where the folder should be, a parent that is a file, no permission, a full disk.
+    """
+    out = Path(path).expanduser()
+    if out.exists() and not out.is_dir():
+        raise OutputFolderError(f"--out {out}: is a file, not a folder; choose another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise OutputFolderError(
+            f"--out {out}: a parent of it is a file, not a folder; choose another --out"
+        ) from None
+    except OSError as exc:
+        raise OutputFolderError(f"--out {out}: cannot create it ({exc.strerror or exc})") from None
+    try:
+        fd, probe = tempfile.mkstemp(dir=out, prefix=".hyperjax-probe.")
+        try:
+            os.write(fd, b"probe")
+        finally:
+            os.close(fd)
+            os.unlink(probe)
+    except OSError as exc:
+        why = "the disk is full" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))
+        raise OutputFolderError(f"--out {out}: cannot write there ({why})") from None
+    return out.resolve()
+
+
+class FolderLock:
+    """An exclusive lock on an output folder for the lifetime of one run.
+
+    ``DIR/.hyperjax.lock`` is locked with flock (released by the kernel when the process ends,
+    even on kill -9) and holds who holds it; a second run into the same folder fails at once
+    with OutputFolderError naming the holder.
+    """
+
+    def __init__(self, folder: str | Path):
+        self.path = Path(folder) / ".hyperjax.lock"
+        self.fd: int | None = None
+
+    def __enter__(self) -> FolderLock:
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            try:
+                holder = os.read(fd, 4096).decode(errors="replace").strip() or "unknown"
+            finally:
+                os.close(fd)
+            raise OutputFolderError(
+                f"{self.path.parent}: another hyperjax run is writing into this folder "
+                f"({holder}); wait for it to finish or choose another --out"
+            ) from None
+        info = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "since": _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat(),
+            "command": " ".join(sys.argv[:4]),
+        }
+        os.ftruncate(fd, 0)
+        os.write(fd, json.dumps(info).encode())
+        self.fd = fd
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.fd is not None:
+            os.ftruncate(self.fd, 0)
+            fcntl.flock(self.fd, fcntl.LOCK_UN)
+            os.close(self.fd)
+            self.fd = None
+
+
+__all__ = [
+    "NULLABLE_INT_COLUMNS",
+    "STR_COLUMNS",
+    "FolderLock",
+    "checksum",
+    "prepare_output_folder",
+    "read_csv",
+    "to_csv",
+    "write_atomic",
+]

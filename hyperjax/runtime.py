@@ -1,6 +1,6 @@
 """Process-wide settings, applied in one visible place: float64 and one CPU device per core.
 
-``import hyperjax`` switches JAX to float64 (``jax_enable_x64``), because implicit Lyapunov
+``import hyperjax`` switches JAX to float64 (``request_x64``), because implicit Lyapunov
 functions span hundreds of decades (ln V reaches -3e5 under HE control) and float32 is an
 explicit choice (``simulation.precision: float32``, or ``HYPERJAX_X64=0`` before the import).
 Nothing else is changed at import. ``configure_process`` is what the command line calls first;
@@ -18,6 +18,7 @@ device per core (``HYPERJAX_CPU_DEVICES`` overrides the count; an explicit
 from __future__ import annotations
 
 import os
+import sys
 
 _DEVICE_FLAG = "xla_force_host_platform_device_count"
 
@@ -27,8 +28,22 @@ def x64_requested() -> bool:
     return os.environ.get("HYPERJAX_X64", "1") != "0"
 
 
+def request_x64() -> None:
+    """Ask for float64 unless HYPERJAX_X64=0, without importing JAX (``import hyperjax``).
+
+    Before JAX is imported, ``JAX_ENABLE_X64=1`` is set for JAX to read at its import (an
+    explicit setting of that variable is kept); once JAX is imported, its config is updated.
+    """
+    if not x64_requested():
+        return
+    if "jax" in sys.modules:
+        sys.modules["jax"].config.update("jax_enable_x64", True)
+    else:
+        os.environ.setdefault("JAX_ENABLE_X64", "1")
+
+
 def enable_x64() -> None:
-    """Switch JAX to float64 unless HYPERJAX_X64=0 (called by ``import hyperjax``)."""
+    """Switch JAX to float64 now unless HYPERJAX_X64=0 (imports JAX)."""
     import jax
 
     if x64_requested():
@@ -56,4 +71,4 @@ def configure_process(cpu_devices: int | None = None) -> None:
     enable_x64()
 
 
-__all__ = ["configure_process", "cpu_device_count", "enable_x64", "x64_requested"]
+__all__ = ["configure_process", "cpu_device_count", "enable_x64", "request_x64", "x64_requested"]

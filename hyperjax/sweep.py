@@ -39,7 +39,16 @@ from hyperjax import __version__
 from hyperjax.axes import AXES, perturbation_axes, worst_level
 from hyperjax.batch import grid, simulate
 from hyperjax.config import SweepConfig, config_hash, dump_yaml, resolved_dict
-from hyperjax.io import read_csv, to_csv, write_atomic
+from hyperjax.errors import IncompleteResultsError, OutputFolderError
+from hyperjax.interrupts import raise_if_interrupted
+from hyperjax.io import (
+    FolderLock,
+    checksum,
+    prepare_output_folder,
+    read_csv,
+    to_csv,
+    write_atomic,
+)
 from hyperjax.plan import Plan, _cast, applies, plan
 from hyperjax.stats import degradation, summarize
 
@@ -62,13 +71,14 @@ def _chunk_header(p: Plan, combo: int, chunk: int, rows: int) -> str:
 
 
 def _read_chunk(path: Path, header: str) -> pd.DataFrame | None:
-    """Return the chunk's rows if the file exists and its header matches, else None."""
+    """Return the chunk's rows if the file exists, its header matches and its checksum holds."""
     try:
         text = path.read_text()
-    except OSError:
+    except (OSError, UnicodeDecodeError):
         return None
     first, _, body = text.partition("\n")
-    if first + "\n" != header:
+    stem, _, digest = first.rpartition(" sha256=")
+    if stem + "\n" != header or digest != checksum(body):
         return None
     try:
         df = read_csv(io.StringIO(body))
@@ -251,6 +261,8 @@ def run_sweep(
     out_dir: str | Path,
     *,
     resume: bool = False,
+    overwrite: bool = False,
+    locked: bool = False,
     progress: bool | None = None,
     log: Callable[[str], None] | None = None,
     source: str | None = None,
@@ -263,6 +275,11 @@ def run_sweep(
         cfg: validated config.
         out_dir: output folder (created).
         resume: reuse finished chunk files of the same config hash.
+        overwrite: discard the chunk files in ``out_dir`` first. Without resume or overwrite a
+            folder that holds chunk files is refused (OutputFolderError): nothing is deleted
+            unless asked. Earlier results.csv etc. are replaced only once every chunk is in.
+        locked: the caller already holds ``FolderLock(out_dir)`` (the CLI, which also writes
+            the report under it); otherwise the run takes the lock itself.
         progress: tqdm bar (True) or log lines (False); None: a bar iff stderr is a terminal.
         log: where log lines go (default: stderr).
         source: the config's path, recorded in the resolved config.
@@ -282,16 +299,53 @@ def run_sweep(
         from hyperjax.executors import LocalExecutor
 
         executor = LocalExecutor()
-    out = Path(out_dir)
+    out = prepare_output_folder(out_dir)
+    with contextlib.nullcontext() if locked else FolderLock(out):
+        return _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, executor)
+
+
+def _existing_chunks(out: Path, p: Plan) -> tuple[list[Path], int]:
+    """Return (chunk files in DIR/chunks, how many of them belong to this plan and are valid)."""
+    files = sorted((out / "chunks").glob("c*-*.csv"))
+    valid = sum(
+        _read_chunk(chunk_path(out, c, k), _chunk_header(p, c, k, stop - start)) is not None
+        for c, k, start, stop in p.chunks
+        if chunk_path(out, c, k).exists()
+    )
+    return files, valid
+
+
+def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, executor):
     p = plan(cfg, design)
     chunk_dir = out / "chunks"
-    chunk_dir.mkdir(parents=True, exist_ok=True)
-    if not resume:
-        for old in chunk_dir.glob("c*-*.csv"):
+    files, valid = _existing_chunks(out, p)
+    if files and not resume and not overwrite:
+        raise OutputFolderError(
+            f"{out} already holds {len(files)} chunk files ({valid} of them finished chunks of "
+            "this very config); nothing was changed. Rerun with --resume to keep them and "
+            "compute the rest, with --overwrite to discard them, or choose another --out"
+        )
+    if overwrite:
+        for old in files:
             old.unlink()
         (chunk_dir / "traces.csv").unlink(missing_ok=True)
+    elif resume and files:
+        other = len(files) - valid
+        log(
+            f"resume: reusing {valid} of {len(p.chunks)} planned chunks"
+            + (
+                f"; {other} chunk files in {chunk_dir} belong to another config or are corrupt "
+                "and will be recomputed"
+                if other
+                else ""
+            )
+            + ("; the config changed, so nothing can be reused" if valid == 0 else "")
+        )
+    chunk_dir.mkdir(exist_ok=True)
     resolved = {**resolved_dict(cfg), "provenance": provenance(cfg, source)}
-    write_atomic(out / "config.resolved.yaml", dump_yaml(resolved))
+    resolved_text = dump_yaml(resolved)
+    # the config of the run in progress; config.resolved.yaml is replaced only at the end
+    write_atomic(chunk_dir / "config.resolved.yaml", resolved_text)
     log(
         f"{cfg.name}: {len(p.combos)} static combinations, {p.trajectories} trajectories of "
         f"{cfg.steps} steps, {len(p.chunks)} chunks -> {out}"
@@ -313,25 +367,38 @@ def run_sweep(
         with contextlib.closing(executor.map_chunks(p, todo, log)) as finished:
             for (c, k, start, stop), rows in finished:
                 header = _chunk_header(p, c, k, stop - start)
-                write_atomic(chunk_path(out, c, k), header + to_csv(rows))
+                body = to_csv(rows)
+                write_atomic(
+                    chunk_path(out, c, k), f"{header[:-1]} sha256={checksum(body)}\n{body}"
+                )
                 computed += 1
                 done = reused + computed
                 prog.advance(stop - start, p.combos[c].label, False, done, len(p.chunks))
+                raise_if_interrupted()
     finally:
         prog.close()
-    results = pd.concat(
-        [
-            _read_chunk(chunk_path(out, c, k), _chunk_header(p, c, k, stop - start))
-            for c, k, start, stop in p.chunks
-        ],
-        ignore_index=True,
-    )
+    parts, missing = [], []
+    for c, k, start, stop in p.chunks:
+        rows = _read_chunk(chunk_path(out, c, k), _chunk_header(p, c, k, stop - start))
+        (missing.append(chunk_path(out, c, k).name) if rows is None else parts.append(rows))
+    if missing:
+        raise IncompleteResultsError(
+            f"{out}: {len(missing)} of {len(p.chunks)} planned chunks are missing or corrupt "
+            f"after the run ({', '.join(missing[:5])}{', ...' if len(missing) > 5 else ''}); "
+            "the previous results were left in place. Rerun with --resume to recompute them"
+        )
+    results = pd.concat(parts, ignore_index=True)
+    if len(results) != p.trajectories:
+        raise IncompleteResultsError(
+            f"{out}: assembled {len(results)} rows but {p.trajectories} trajectories were planned"
+        )
     traces = _traces(p, out, resume, log)
     summary = summarize(results)
     degr = degradation(results, cfg.outputs.context_axes)
     write_atomic(out / "results.csv", to_csv(results))
     write_atomic(out / "summary.csv", to_csv(summary))
     write_atomic(out / "degradation.csv", to_csv(degr))
+    write_atomic(out / "config.resolved.yaml", resolved_text)
     if not traces.empty:
         write_atomic(out / "traces.csv", to_csv(traces, float_format="%.7g"))
     else:

@@ -2,7 +2,7 @@
 # Regenerates every committed file under results/ (run from anywhere; writes into the repo).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-python sweeps/run_all.py                                             # default, noise, delay, sampling, solver, combined
+python sweeps/run_all.py                                             # the nine sweep studies and their combined report
 hyperjax figures configs/paper.yaml --out results/paper               # the paper's Figs. 1-8 and REPORT.md
 hyperjax tune configs/tune_delay_noise.yaml --out results/tune_delay_noise
 hyperjax bench --out results/bench.csv                                # throughput vs baselines

@@ -2,7 +2,7 @@
 
 Usage (from the repository root)::
 
-    python sweeps/run_all.py                       # the five studies of configs/
+    python sweeps/run_all.py                       # the nine studies of configs/
     python sweeps/run_all.py configs/noise.yaml configs/delay.yaml --out-root /tmp/studies
     python sweeps/run_all.py --resume              # keep finished chunks of an earlier run
 
@@ -25,7 +25,17 @@ from hyperjax.sweep import run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 # The sweep studies in configs/ (other files there, such as paper.yaml, are not sweeps).
-STUDIES = ("default", "noise", "delay", "sampling", "solver")
+STUDIES = (
+    "default",
+    "noise",
+    "delay",
+    "sampling",
+    "solver",
+    "disturbance",
+    "uncertainty",
+    "actuator",
+    "jitter",
+)
 DEFAULT_CONFIGS = [ROOT / "configs" / f"{name}.yaml" for name in STUDIES]
 
 
@@ -69,7 +79,11 @@ def main(argv: list[str] | None = None) -> int:
     studies = []
     for path, cfg in zip(paths, configs, strict=True):
         out = args.out_root / cfg.name
-        result = run_sweep(cfg, out, resume=args.resume, source=str(path))
+        # regenerating is the point of this script: chunks of an earlier run are replaced
+        # unless --resume keeps them
+        result = run_sweep(
+            cfg, out, resume=args.resume, overwrite=not args.resume, source=str(path)
+        )
         write_report(result)
         studies.append((cfg.name, result.degradation, out / "report.md"))
     report = write_combined_report(args.out_root / "combined", studies)

@@ -49,7 +49,17 @@ METRIC_COLUMNS = [
     "diverged",
     "divergence_time",
 ]
-STUDIES = ("default", "noise", "delay", "sampling", "solver")
+STUDIES = (
+    "default",
+    "noise",
+    "delay",
+    "sampling",
+    "solver",
+    "disturbance",
+    "uncertainty",
+    "actuator",
+    "jitter",
+)
 
 
 @pytest.fixture
@@ -133,7 +143,7 @@ def test_missing_file_and_bad_set_exit_2(tiny, tmp_path, capsys):
     assert cli.main(["sweep", str(tiny), "--set", "grid.seeds"]) == 2
     assert "expected key.path=value" in capsys.readouterr().err
     assert cli.main(["sweep", str(tiny), "--chunk-size", "0", "--out", str(tmp_path / "o")]) == 2
-    assert "outputs.chunk_size (from --set)" in capsys.readouterr().err
+    assert "argument --chunk-size: must be >= 1" in capsys.readouterr().err
 
 
 def test_installed_entry_point_rejects_without_traceback(tmp_path):

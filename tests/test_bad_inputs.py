@@ -1,0 +1,541 @@
+"""Bad input and faults, as a careless or hostile user would try them.
+
+Every row runs a subcommand in-process and asserts: exit status 2 (1 for an incomplete run,
+130 for an interrupt), a message on stderr that names the problem, no Python traceback, and
+that a finished result folder from an earlier run is byte-identical afterwards.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+from sweep_fixtures import TINY
+
+from hyperjax import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+# A very small sweep: 2 static combinations x 2 trajectories of 20 steps.
+MINI = """\
+name: mini
+design: {preset: paper, mu: 0.2}
+controllers: [hyperexponential]
+solvers: [{kind: exact}]
+simulation: {dt: 0.01, horizon: 0.2, sampling: [lyapunov, zoh]}
+grid:
+  x0: [[0.5, 0, 0]]
+  seeds: 2
+metrics: {tail_window: 0.05}
+outputs: {chunk_size: 2, traces: 0}
+"""
+
+
+def snapshot(folder: Path) -> dict:
+    """Every file under folder with its bytes (the lock file is the run's, not a result)."""
+    return {
+        p.relative_to(folder).as_posix(): p.read_bytes()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and p.name != ".hyperjax.lock"
+    }
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A finished mini sweep: (its config path, its output folder, the folder's bytes)."""
+    root = tmp_path_factory.mktemp("finished")
+    config = root / "mini.yaml"
+    config.write_text(MINI)
+    out = root / "out"
+    assert cli.main(["sweep", str(config), "--out", str(out), "--no-report"]) == 0
+    return config, out, snapshot(out)
+
+
+def write(tmp_path, text, name="cfg.yaml", mode="w"):
+    path = tmp_path / name
+    if isinstance(text, bytes):
+        path.write_bytes(text)
+    else:
+        path.write_text(textwrap.dedent(text))
+    return path
+
+
+def replaced(key: str, value: str) -> str:
+    """MINI with one section replaced by the YAML ``value`` (grid keys are merged in)."""
+    import yaml
+
+    data = yaml.safe_load(MINI)
+    new = yaml.safe_load(value)
+    if key == "grid":
+        data["grid"].update(new)
+    else:
+        data[key] = new
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+def run_cli(argv, capsys):
+    code = cli.main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.err + captured.out
+
+
+# (id, config text or bytes (None: the finished config), extra CLI args, expected substring)
+SWEEP_CASES = [
+    ("not utf-8", b"\xff\xfe\x00binary", [], "not a UTF-8 text file"),
+    ("latin-1", "name: caf\xe9\n".encode("latin-1"), [], "not a UTF-8 text file"),
+    ("yaml syntax", "grid: [1, 2\n", [], "YAML syntax error"),
+    ("empty file", "", [], "got an empty file"),
+    ("a list, not a mapping", "- 1\n- 2\n", [], "a config must be a YAML mapping"),
+    ("duplicate key", MINI + "name: again\n", [], "duplicate key"),
+    ("unknown section", MINI + "grids: {}\n", [], "grids (line"),
+    ("unknown grid key", replaced("grid", "{u_maximum: [1]}"), [], "grid.u_maximum"),
+    ("missing design", MINI.replace("design: {preset: paper, mu: 0.2}\n", ""), [], "design"),
+    ("mu out of range", replaced("design", "{preset: paper, mu: 1.5}"), [], "design.mu"),
+    ("paper preset for n=4", MINI + "plant: {n: 4}\n", [], "the paper's P, K are for n = 3"),
+    ("unknown controller", replaced("controllers", "[super_twisting]"), [], "controllers[0]"),
+    (
+        "unknown integrator",
+        replaced("simulation", "{dt: 0.01, horizon: 0.2, integrator: rk5}"),
+        [],
+        "simulation.integrator",
+    ),
+    ("negative dt", replaced("simulation", "{dt: -0.01, horizon: 0.2}"), [], "simulation.dt"),
+    (
+        "infinite horizon",
+        replaced("simulation", "{dt: 0.01, horizon: .inf}"),
+        [],
+        "simulation.horizon",
+    ),
+    (
+        "horizon not a multiple",
+        replaced("simulation", "{dt: 0.01, horizon: 0.205}"),
+        [],
+        "not a multiple of simulation.dt",
+    ),
+    (
+        "dt 1e-9: too many steps",
+        replaced("simulation", "{dt: 1.0e-9, horizon: 10.0}"),
+        [],
+        "steps per trajectory",
+    ),
+    (
+        "horizon 1e300",
+        replaced("simulation", "{dt: 0.01, horizon: 1.0e300}"),
+        [],
+        "steps per trajectory",
+    ),
+    (
+        "tail longer than horizon",
+        replaced("metrics", "{tail_window: 1.0}"),
+        [],
+        "shorter than the tail window",
+    ),
+    ("negative delay", replaced("grid", "{delay: [-0.01]}"), [], "grid.delay[0]"),
+    (
+        "delay longer than horizon",
+        replaced("grid", "{delay: [0.5]}"),
+        [],
+        "not shorter than the horizon",
+    ),
+    ("delay not a multiple", replaced("grid", "{delay: [0.015]}"), [], "not a multiple"),
+    ("NaN noise power", replaced("grid", "{noise_power: [.nan]}"), [], "grid.noise_power[0]"),
+    (
+        "negative noise power",
+        replaced("grid", "{noise_power: [-1.0e-5]}"),
+        [],
+        "grid.noise_power[0]",
+    ),
+    ("duplicate seeds", replaced("grid", "{seeds: [1, 1]}"), [], "duplicate value 1"),
+    ("seed out of int32", replaced("grid", "{seeds: [2147483648]}"), [], "grid.seeds[0]"),
+    ("seed count 2^31", replaced("grid", "{seeds: 2147483648}"), [], "a seed count of at most"),
+    (
+        "x0 of the wrong length",
+        replaced("grid", "{x0: [[0.5, 0]]}"),
+        [],
+        "an initial state needs plant.n = 3 entries",
+    ),
+    ("NaN x0", replaced("grid", "{x0: [[.nan, 0, 0]]}"), [], "grid.x0[0][0]"),
+    (
+        "v_min in solvers",
+        replaced("solvers", "[{kind: paper, v_min: [1.0e-6]}]"),
+        [],
+        "v_min is a grid axis now",
+    ),
+    ("v_min above 1", replaced("grid", "{v_min: [2.0]}"), [], "grid.v_min[0]"),
+    ("v_min zero", replaced("grid", "{v_min: [0.0]}"), [], "grid.v_min[0]"),
+    ("negative u_max", replaced("grid", "{u_max: [-1.0]}"), [], "grid.u_max[0]"),
+    ("u_max zero", replaced("grid", "{u_max: [0.0]}"), [], "grid.u_max[0]"),
+    ("NaN u_max", replaced("grid", "{u_max: [.nan]}"), [], "grid.u_max[0]"),
+    ("negative q_y", replaced("grid", "{quantization_y: [-0.1]}"), [], "grid.quantization_y[0]"),
+    ("negative q_u", replaced("grid", "{quantization_u: [-0.1]}"), [], "grid.quantization_u[0]"),
+    ("negative tau_a", replaced("grid", "{actuator_lag: [-0.01]}"), [], "grid.actuator_lag[0]"),
+    ("jitter 1", replaced("grid", "{sampling_jitter: [1.0]}"), [], "grid.sampling_jitter[0]"),
+    (
+        "negative jitter",
+        replaced("grid", "{sampling_jitter: [-0.1]}"),
+        [],
+        "grid.sampling_jitter[0]",
+    ),
+    ("input gain 0", replaced("grid", "{input_gain: [0.0]}"), [], "grid.input_gain[0]"),
+    ("gain scale negative", replaced("grid", "{gain_scale: [-1.0]}"), [], "grid.gain_scale[0]"),
+    (
+        "disturbance amplitude negative",
+        replaced("grid", "{input_disturbance_amplitude: [-1]}"),
+        [],
+        "grid.input_disturbance_amplitude[0]",
+    ),
+    (
+        "disturbance noise sample time 0",
+        replaced("grid", "{state_disturbance_noise_sample_time: [0]}"),
+        [],
+        "grid.state_disturbance_noise_sample_time[0]",
+    ),
+    (
+        "dA of the wrong shape",
+        MINI + "plant: {uncertainty: {delta_A: [[0, 1], [0, 0]]}}\n",
+        [],
+        "plant.uncertainty.delta_A",
+    ),
+    (
+        "dA box with NaN",
+        MINI + "plant: {uncertainty: {box: [[0, 0, 0], [0, .nan, 0], [0, 0, 0]]}}\n",
+        [],
+        "plant.uncertainty.box[1][1]",
+    ),
+    (
+        "uncertainty scale without a model",
+        replaced("grid", "{uncertainty_scale: [0, 1]}"),
+        [],
+        "plant.uncertainty, which is empty",
+    ),
+    (
+        "direction of the wrong length",
+        MINI + "plant: {state_disturbance_direction: [1, 0]}\n",
+        [],
+        "plant.state_disturbance_direction",
+    ),
+    (
+        "unknown context axis",
+        replaced("outputs", "{chunk_size: 2, traces: 0, context_axes: [foo]}"),
+        [],
+        "outputs.context_axes[0]",
+    ),
+    ("name ..", replaced("name", '".."'), [], "is not a folder name"),
+    ("name with a slash", replaced("name", '"a/b"'), [], "name"),
+    (
+        "exact solver with STEPs",
+        replaced("solvers", "[{kind: exact, steps_per_update: 2}]"),
+        [],
+        "steps_per_update applies only to kind: paper",
+    ),
+    (
+        "grid too large",
+        replaced("grid", "{x0: [[0.5, 0, 0]], seeds: 1000000, noise_power: [0, 1, 2]}"),
+        [],
+        "more than the limit of 2,000,000",
+    ),
+    (
+        "trajectory-steps too many",
+        replaced("simulation", "{dt: 1.0e-6, horizon: 9000.0}"),
+        ["--max-steps", "10000000000", "--set", "grid.seeds=1000"],
+        "trajectory-steps",
+    ),
+    (
+        "yaml alias bomb",
+        textwrap.dedent("""\
+        a: &a [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+        b: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a, *a]
+        c: &c [*b, *b, *b, *b, *b, *b, *b, *b, *b, *b]
+        d: &d [*c, *c, *c, *c, *c, *c, *c, *c, *c, *c]
+        e: &e [*d, *d, *d, *d, *d, *d, *d, *d, *d, *d]
+        f: &f [*e, *e, *e, *e, *e, *e, *e, *e, *e, *e]
+        g: [*f, *f, *f, *f, *f, *f, *f, *f, *f, *f]
+        """),
+        [],
+        "expands to more than",
+    ),
+    (
+        "figures config",
+        (ROOT / "configs" / "paper.yaml").read_text(),
+        [],
+        "this is a figures config; run `hyperjax figures",
+    ),
+    (
+        "tune config",
+        (ROOT / "configs" / "tune_delay_noise.yaml").read_text(),
+        [],
+        "this is a tune config; run `hyperjax tune",
+    ),
+    ("bad --set path", MINI, ["--set", "grid..seeds=2"], "empty key in the path"),
+    ("--set on a value", MINI, ["--set", "name.x=2"], "is a value, not a section"),
+    ("--set list index", MINI, ["--set", "controllers[5]=linear"], "no such list index"),
+    ("--chunk-size 0", MINI, ["--chunk-size", "0"], "must be >= 1"),
+    ("--max-trajectories 0", MINI, ["--max-trajectories", "0"], "must be >= 1"),
+    ("missing config", None, ["--missing"], "cannot read the config"),
+    ("config is a directory", None, ["--dir"], "is a directory, not a config file"),
+]
+
+
+@pytest.mark.parametrize("name,text,extra,expected", SWEEP_CASES, ids=[c[0] for c in SWEEP_CASES])
+def test_bad_sweep_input(name, text, extra, expected, tmp_path, capsys, finished):
+    config, out, before = finished
+    if "--missing" in extra:
+        path, extra = tmp_path / "missing.yaml", []
+    elif "--dir" in extra:
+        path, extra = tmp_path, []
+    else:
+        path = write(tmp_path, text)
+    for command in (["validate", path], ["sweep", path, "--out", out]):
+        argv = command + list(extra)
+        if command[0] == "validate" and "--chunk-size" in extra:
+            continue  # a sweep option
+        code, err = run_cli(argv, capsys)
+        assert code == 2, (name, command[0], err)
+        assert expected in err, (name, command[0], err)
+        assert "Traceback" not in err
+    assert snapshot(out) == before  # the earlier result folder is untouched
+
+
+# ---------------------------------------------------------------- output folders
+
+
+@pytest.mark.parametrize(
+    "case,expected",
+    [
+        ("file", "is a file, not a folder"),
+        ("under a file", "a parent of it is a file"),
+        ("rerun without --resume", "already holds"),
+        ("locked", "another hyperjax run is writing into this folder"),
+    ],
+)
+def test_bad_output_folder(case, expected, tmp_path, capsys, finished):
+    config, out, before = finished
+    target = out
+    if case == "file":
+        target = tmp_path / "f.txt"
+        target.write_text("keep me")
+    elif case == "under a file":
+        (tmp_path / "f.txt").write_text("keep me")
+        target = tmp_path / "f.txt" / "sub"
+    if case == "locked":
+        from hyperjax.io import FolderLock
+
+        with FolderLock(out):
+            code, err = run_cli(["sweep", config, "--out", out, "--no-report"], capsys)
+    else:
+        code, err = run_cli(["sweep", config, "--out", target, "--no-report"], capsys)
+    assert code == 2 and expected in err and "Traceback" not in err, err
+    assert snapshot(out) == before
+    if case in ("file", "under a file"):
+        assert (tmp_path / "f.txt").read_text() == "keep me"
+
+
+def test_unwritable_folder_and_full_disk(tmp_path, capsys, finished, monkeypatch):
+    """A writer that fails (no space, no permission) exits 2 before any chunk is computed."""
+    import hyperjax.io as hio
+
+    config, _, _ = finished
+    real_mkstemp = hio.tempfile.mkstemp
+
+    def no_space(*args, **kwargs):
+        if ".hyperjax-probe." in kwargs.get("prefix", ""):
+            raise OSError(28, "No space left on device")
+        return real_mkstemp(*args, **kwargs)
+
+    monkeypatch.setattr(hio.tempfile, "mkstemp", no_space)
+    code, err = run_cli(["sweep", config, "--out", tmp_path / "full", "--no-report"], capsys)
+    assert code == 2 and "the disk is full" in err and "Traceback" not in err, err
+    monkeypatch.undo()
+
+    def denied(*args, **kwargs):
+        if ".hyperjax-probe." in kwargs.get("prefix", ""):
+            raise PermissionError(13, "Permission denied")
+        return real_mkstemp(*args, **kwargs)
+
+    monkeypatch.setattr(hio.tempfile, "mkstemp", denied)
+    code, err = run_cli(["sweep", config, "--out", tmp_path / "ro", "--no-report"], capsys)
+    assert code == 2 and "cannot write there (Permission denied)" in err, err
+
+
+def test_disk_full_during_the_run_keeps_previous_results(tmp_path, capsys, finished, monkeypatch):
+    """A chunk write that fails mid-run: finished chunks stay, the old results stay."""
+    import hyperjax.sweep as sweep
+
+    config, out, before = finished
+    copy = tmp_path / "copy"
+    for rel, data in before.items():
+        (copy / rel).parent.mkdir(parents=True, exist_ok=True)
+        (copy / rel).write_bytes(data)
+    calls = {"n": 0}
+    real = sweep.write_atomic
+
+    def failing(path, data):
+        if Path(path).parent.name == "chunks" and Path(path).name.startswith("c"):
+            calls["n"] += 1
+            if calls["n"] == 2:
+                raise OSError(28, "No space left on device")
+        return real(path, data)
+
+    monkeypatch.setattr(sweep, "write_atomic", failing)
+    with pytest.raises(OSError):
+        cli.main(["sweep", str(config), "--out", str(copy), "--overwrite", "--no-report"])
+    monkeypatch.undo()
+    for name in ("results.csv", "summary.csv", "degradation.csv", "config.resolved.yaml"):
+        assert (copy / name).read_bytes() == before[name], name
+    # the next run resumes from the chunk that was written
+    assert cli.main(["sweep", str(config), "--out", str(copy), "--resume", "--no-report"]) == 0
+    assert (copy / "results.csv").read_bytes() == before["results.csv"]
+
+
+def test_corrupt_chunk_is_recomputed_on_resume(tmp_path, capsys, finished):
+    config, out, before = finished
+    copy = tmp_path / "copy"
+    for rel, data in before.items():
+        (copy / rel).parent.mkdir(parents=True, exist_ok=True)
+        (copy / rel).write_bytes(data)
+    chunk = sorted((copy / "chunks").glob("c*.csv"))[0]
+    chunk.write_text(chunk.read_text().replace("hyperexponential", "hyperexpanential", 1))
+    assert cli.main(["sweep", str(config), "--out", str(copy), "--resume", "--no-report"]) == 0
+    err = capsys.readouterr().err
+    assert "1 chunk files" in err and "recomputed" in err, err
+    assert (copy / "results.csv").read_bytes() == before["results.csv"]
+    assert chunk.read_bytes() == before[f"chunks/{chunk.name}"]
+
+
+def test_resume_after_a_config_change_says_nothing_is_reused(tmp_path, capsys, finished):
+    config, out, before = finished
+    copy = tmp_path / "copy"
+    for rel, data in before.items():
+        (copy / rel).parent.mkdir(parents=True, exist_ok=True)
+        (copy / rel).write_bytes(data)
+    argv = ["sweep", config, "--out", copy, "--resume", "--no-report", "--set", "grid.seeds=3"]
+    code, err = run_cli(argv, capsys)
+    assert code == 0, err
+    assert "reusing 0 of" in err and "the config changed, so nothing can be reused" in err, err
+
+
+def test_incomplete_assembly_fails_loudly(tmp_path, finished):
+    """An executor that loses a chunk: IncompleteResultsError, the old results untouched."""
+    from hyperjax.config import load_config
+    from hyperjax.errors import IncompleteResultsError
+    from hyperjax.executors import LocalExecutor
+    from hyperjax.sweep import run_sweep
+
+    class Lossy(LocalExecutor):
+        def map_chunks(self, p, chunks, log):
+            yield from list(super().map_chunks(p, chunks, log))[:-1]
+
+    config, out, before = finished
+    copy = tmp_path / "copy"
+    for rel, data in before.items():
+        (copy / rel).parent.mkdir(parents=True, exist_ok=True)
+        (copy / rel).write_bytes(data)
+    with pytest.raises(IncompleteResultsError, match="1 of 2 planned chunks are missing"):
+        run_sweep(load_config(config), copy, overwrite=True, executor=Lossy(), log=lambda m: None)
+    for name in ("results.csv", "summary.csv", "config.resolved.yaml"):
+        assert (copy / name).read_bytes() == before[name], name
+
+
+def test_two_concurrent_runs_into_one_folder(tmp_path, capsys, finished):
+    """While one run holds the folder, a second is refused with status 2 naming the holder."""
+    from hyperjax.io import FolderLock
+
+    config, _, _ = finished
+    target = tmp_path / "shared"
+    target.mkdir()
+    with FolderLock(target):
+        code, err = run_cli(["sweep", config, "--out", target, "--no-report"], capsys)
+        assert code == 2 and '"pid": ' in err and "another hyperjax run" in err, err
+        assert not (target / "chunks").exists()
+    assert cli.main(["sweep", str(config), "--out", str(target), "--no-report"]) == 0
+
+
+def test_kill_9_releases_the_lock(tmp_path, finished):
+    """flock dies with its process: a run killed while holding the folder leaves it usable."""
+    config, _, _ = finished
+    target = tmp_path / "killed"
+    target.mkdir()
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; from hyperjax.io import FolderLock; "
+            "l = FolderLock(sys.argv[1]).__enter__(); print('held', flush=True); time.sleep(60)",
+            str(target),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert holder.stdout.readline().strip() == "held"
+    holder.kill()
+    holder.wait(timeout=30)
+    assert cli.main(["sweep", str(config), "--out", str(target), "--no-report"]) == 0
+
+
+# ---------------------------------------------------------------- interrupts
+
+
+def _sweep_process(config, out, *extra):
+    env = {**os.environ, "HYPERJAX_CPU_DEVICES": "1"}
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hyperjax.cli",
+            "sweep",
+            str(config),
+            "--out",
+            str(out),
+            "--no-report",
+            *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+
+
+@pytest.fixture(scope="module")
+def tiny_reference(tmp_path_factory):
+    """The tiny sweep of the CLI tests, uninterrupted: its config and results.csv bytes."""
+    root = tmp_path_factory.mktemp("tiny")
+    config = root / "tiny.yaml"
+    config.write_text(TINY)
+    out = root / "out"
+    assert cli.main(["sweep", str(config), "--out", str(out), "--no-report"]) == 0
+    return config, (out / "results.csv").read_bytes()
+
+
+def _wait_for_chunks(out: Path, count: int, proc, timeout=120.0):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if len(list((out / "chunks").glob("c*.csv"))) >= count or proc.poll() is not None:
+            return
+        time.sleep(0.05)
+
+
+@pytest.mark.parametrize(
+    "sig,after_chunks", [(signal.SIGKILL, 2), (signal.SIGINT, 2), (signal.SIGINT, 0)]
+)
+def test_kill_and_interrupt_then_resume_is_byte_identical(
+    sig, after_chunks, tmp_path, tiny_reference
+):
+    config, reference = tiny_reference
+    out = tmp_path / "run"
+    proc = _sweep_process(config, out)
+    if after_chunks:
+        _wait_for_chunks(out, after_chunks, proc)
+    else:
+        time.sleep(1.0)  # during start-up, before JAX has compiled anything
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    if sig == signal.SIGINT and proc.returncode != 0:
+        assert proc.returncode == 130, err
+        assert "rerun the same command with --resume" in err and "Traceback" not in err, err
+    assert not (out / "results.csv").exists() or proc.returncode == 0
+    assert cli.main(["sweep", str(config), "--out", str(out), "--resume", "--no-report"]) == 0
+    assert (out / "results.csv").read_bytes() == reference
