@@ -117,3 +117,21 @@ def test_second_example_table():
     assert rows[1.0, 0].linear == pytest.approx(tail, rel=1e-2)
     # x0 = (0.5, 0, 0) starts inside x'Px < 1, where FT and HE are the same feedback
     assert rows[0.5, 0].finite_time == pytest.approx(rows[0.5, 0].hyperexponential, rel=1e-9)
+
+
+def test_perturbed_scenario_example_matches_the_numpy_reference():
+    """Block 2: a matched disturbance and saturation; checked against hyperjax.reference."""
+    from hyperjax.reference import reference_rollout
+
+    namespace, out = run_block(2)
+    tail_max, max_u = (float(v) for v in out.split())
+    ref = reference_rollout(
+        namespace["cfg"],
+        [0.5, 0.0, 0.0],
+        namespace["gains"],
+        input_disturbance=0.2,
+        u_max=2.0,
+    )
+    assert max_u <= 2.0
+    assert tail_max == pytest.approx(ref["tail_max_norm"], rel=1e-9)
+    assert max_u == pytest.approx(ref["max_abs_u"], rel=1e-9)
