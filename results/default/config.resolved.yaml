@@ -3,13 +3,14 @@ description: 'Quick study: the paper''s Example 2 (n = 3, P and K of Example 1, 
   hyperexponential and (as a reference) linear feedback, against measurement noise power, input delay
   and V sampling period, with the exact V solver and with Remark 1''s recurrent bisection (Vmin = 1e-6,
   one STEP per update).'
-plant: {n: 3}
+plant:
+  n: 3
+  uncertainty: {}
 design: {preset: paper, mu: 0.2}
 controllers: [linear, finite_time, hyperexponential]
 solvers:
 - {kind: exact, method: newton, iterations: 4}
 - kind: paper
-  v_min: [1.0e-06]
   steps_per_update: [1]
 simulation:
   dt: 0.001
@@ -26,10 +27,11 @@ grid:
   noise_sample_time: [0.001]
   delay: [0.0, 0.01, 0.05]
   sampling_period: [0.001, 0.01, 0.1]
+  v_min: [1.0e-06]
 metrics:
   tail_window: 2.0
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 180, traces: 3, trace_points: 300}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x2)', x64: true, date: '2026-12-12T07:28:32+00:00',
-  config_hash: 238e3cf328a23232, source: /work/main/configs/default.yaml}
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x1)', x64: true, date: '2026-12-14T20:04:45+00:00',
+  config_hash: d2ce1c80a8a2de75, source: /work/main/configs/default.yaml}

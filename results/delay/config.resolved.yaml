@@ -2,13 +2,14 @@ name: delay
 description: 'Input delay: the paper''s gains (mu = 0.2) under finite-time, hyperexponential and linear
   feedback, delay from 0 to 0.2 s (the paper''s Fig. 8 uses 0.05 s), five initial states, without noise
   and with noise power 1e-5; exact V and Remark 1''s solver (Vmin = 1e-6, one STEP per update).'
-plant: {n: 3}
+plant:
+  n: 3
+  uncertainty: {}
 design: {preset: paper, mu: 0.2}
 controllers: [linear, finite_time, hyperexponential]
 solvers:
 - {kind: exact, method: newton, iterations: 4}
 - kind: paper
-  v_min: [1.0e-06]
   steps_per_update: [1]
 simulation:
   dt: 0.001
@@ -28,10 +29,11 @@ grid:
   noise_sample_time: [0.001]
   delay: [0.0, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2]
   sampling_period: [0.001]
+  v_min: [1.0e-06]
 metrics:
   tail_window: 2.0
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 512, traces: 2, trace_points: 500}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x2)', x64: true, date: '2026-12-12T07:29:16+00:00',
-  config_hash: d2734a5d13ce6785, source: /work/main/configs/delay.yaml}
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x1)', x64: true, date: '2026-12-14T20:06:48+00:00',
+  config_hash: f95f3ff66760fb5b, source: /work/main/configs/delay.yaml}

@@ -2,13 +2,14 @@ name: noise
 description: 'Measurement noise: the paper''s gains (mu = 0.2) under finite-time, hyperexponential and
   linear feedback, noise power from 1e-7 to 1e-3 at sample times 1 ms and 10 ms, exact V and Remark 1''s
   solver (Vmin = 1e-6, one STEP per update), 10 seeds.'
-plant: {n: 3}
+plant:
+  n: 3
+  uncertainty: {}
 design: {preset: paper, mu: 0.2}
 controllers: [linear, finite_time, hyperexponential]
 solvers:
 - {kind: exact, method: newton, iterations: 4}
 - kind: paper
-  v_min: [1.0e-06]
   steps_per_update: [1]
 simulation:
   dt: 0.001
@@ -25,10 +26,11 @@ grid:
   noise_sample_time: [0.001, 0.01]
   delay: [0.0]
   sampling_period: [0.001]
+  v_min: [1.0e-06]
 metrics:
   tail_window: 2.0
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 512, traces: 2, trace_points: 500}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x2)', x64: true, date: '2026-12-12T07:28:58+00:00',
-  config_hash: 9cd56cd19432604e, source: /work/main/configs/noise.yaml}
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x1)', x64: true, date: '2026-12-14T20:06:03+00:00',
+  config_hash: ed4c790005d5ec86, source: /work/main/configs/noise.yaml}
