@@ -14,16 +14,36 @@ from __future__ import annotations
 import argparse
 import functools
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import jax.numpy as jnp
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-from pydantic import BaseModel, ConfigDict, Field, field_validator  # noqa: E402
+from pydantic import (  # noqa: E402
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    field_validator,
+    model_validator,
+)
 
 from hyperjax.batch import grid, metrics_frame, simulate  # noqa: E402
 from hyperjax.certify import certify  # noqa: E402
-from hyperjax.config import DesignConfig, is_close_multiple, read_config, steps_of, validate_model  # noqa: E402
+from hyperjax.config import (  # noqa: E402
+    MAX_SEED,
+    MAX_STEPS,
+    DesignConfig,
+    Finite,
+    NonNegative,
+    Positive,
+    _plain_name,
+    _unique,
+    is_close_multiple,
+    read_config,
+    steps_of,
+    validate_model,
+)
 from hyperjax.errors import ConfigError  # noqa: E402
 from hyperjax.figures import frame_markdown  # noqa: E402
 from hyperjax.gradients import SMOOTH_METRICS, objective_value, value_and_grad, with_parameters  # noqa: E402
@@ -43,21 +63,55 @@ class _Model(BaseModel):
 class ScenarioSet(_Model):
     """The perturbations the design must withstand (all combinations are simulated)."""
 
-    x0: list[list[float]] = [[0.5, 0.0, 0.0]]
-    seeds: list[int] = [0, 1, 2, 3]
-    noise_power: list[float] = [1e-5]
-    noise_sample_time: float = Field(1e-3, gt=0)
-    delay: list[float] = [0.05]
-    dt: float = Field(2e-3, gt=0)
-    horizon: float = Field(4.0, gt=0)
-    tail_window: float = Field(1.0, gt=0)
-    integrator: str = "exact"
+    x0: Annotated[list[Annotated[list[Finite], Field(min_length=1)]], Field(min_length=1)] = [
+        [0.5, 0.0, 0.0]
+    ]
+    seeds: Annotated[
+        list[Annotated[int, Field(ge=0, le=MAX_SEED)]],
+        Field(min_length=1),
+        AfterValidator(_unique),
+    ] = [0, 1, 2, 3]
+    noise_power: Annotated[list[NonNegative], Field(min_length=1)] = [1e-5]
+    noise_sample_time: Positive | None = None  # default: dt
+    delay: Annotated[list[NonNegative], Field(min_length=1)] = [0.05]
+    dt: Positive = 2e-3
+    horizon: Positive = 4.0
+    tail_window: Positive = 1.0
+    integrator: Literal["euler", "rk4", "exact"] = "exact"
     checkpoint_every: int = Field(0, ge=0)
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        problems = []
+        n = len(self.x0[0])
+        if any(len(x) != n for x in self.x0):
+            problems.append(f"every initial state needs the same length (the first has {n})")
+        if n != 3:
+            problems.append(f"initial states need n = 3 entries for the chain designs, got {n}")
+        if self.horizon / self.dt > MAX_STEPS:
+            problems.append(f"horizon / dt = {self.horizon / self.dt:.3g} steps is too many")
+        for name in ("horizon", "tail_window", "noise_sample_time"):
+            value = getattr(self, name) or self.dt
+            if not is_close_multiple(value, self.dt):
+                problems.append(f"{name} = {value!r} s is not a multiple of dt = {self.dt!r} s")
+        for d in self.delay:
+            if not is_close_multiple(d, self.dt):
+                problems.append(f"delay {d!r} s is not a multiple of dt = {self.dt!r} s")
+            if d >= self.horizon:
+                problems.append(f"delay {d!r} s is not shorter than the horizon {self.horizon!r} s")
+        if self.tail_window > self.horizon:
+            problems.append(
+                f"the tail window {self.tail_window!r} s is longer than the horizon "
+                f"{self.horizon!r} s"
+            )
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
 
 
 class Objective(_Model):
     metric: str = "tail_rms_norm"
-    reduce: str = "log_mean"
+    reduce: Literal["mean", "max", "log_mean"] = "log_mean"
 
     @field_validator("metric")
     @classmethod
@@ -74,7 +128,9 @@ class Optimizer(_Model):
 
 
 class TuneConfig(_Model):
-    name: str = "tune"
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]{1,100}$"), AfterValidator(_plain_name)] = (
+        "tune"
+    )
     kind: Literal["tune"] | None = None
     controller: Literal["finite_time", "hyperexponential", "hyperexponential_fixed_time"] = (
         "hyperexponential"
@@ -128,7 +184,7 @@ def build_problem(cfg: TuneConfig):
         gains=gains,
         seeds=s.seeds,
         noise_power=s.noise_power,
-        noise_hold_steps=[_steps(s.noise_sample_time, s.dt, "noise_sample_time")],
+        noise_hold_steps=[_steps(s.noise_sample_time or s.dt, s.dt, "noise_sample_time")],
         delay_steps=delays,
     )
     return rc, sc, table
@@ -259,9 +315,10 @@ def run_tune(config_path: str | Path, out: str | Path, log=print) -> pd.DataFram
     text = [
         f"# Tuning: {cfg.name}",
         "",
-        f"Controller {cfg.controller}, paper P, K; parameters tuned: {', '.join(cfg.parameters)}. "
+        f"Controller {cfg.controller}, design {_design(cfg).name}; "
+        f"parameters tuned: {', '.join(cfg.parameters)}. "
         f"Scenario set: x0 {s.x0}, noise power {s.noise_power} (sample time "
-        f"{s.noise_sample_time} s), delay {s.delay} s, seeds {s.seeds}; dt {s.dt}, horizon "
+        f"{s.noise_sample_time or s.dt} s), delay {s.delay} s, seeds {s.seeds}; dt {s.dt}, horizon "
         f"{s.horizon} s, tail window {s.tail_window} s, integrator {s.integrator}. Objective: "
         f"{cfg.objective.reduce} over the set of {cfg.objective.metric}.",
         "",

@@ -14,7 +14,6 @@ import time
 from pathlib import Path
 
 import pytest
-from sweep_fixtures import TINY
 
 from hyperjax import cli
 
@@ -499,12 +498,20 @@ def _sweep_process(config, out, *extra):
     )
 
 
+# Many small chunks of one cheap program pair, so that a signal lands between chunks.
+INTERRUPTED = (
+    MINI.replace("seeds: 2", "seeds: 12")
+    .replace("outputs: {chunk_size: 2, traces: 0}", "outputs: {chunk_size: 1, traces: 0}")
+    .replace("horizon: 0.2", "horizon: 2.0")
+)
+
+
 @pytest.fixture(scope="module")
 def tiny_reference(tmp_path_factory):
-    """The tiny sweep of the CLI tests, uninterrupted: its config and results.csv bytes."""
-    root = tmp_path_factory.mktemp("tiny")
-    config = root / "tiny.yaml"
-    config.write_text(TINY)
+    """A sweep of 24 one-trajectory chunks, uninterrupted: its config and results.csv bytes."""
+    root = tmp_path_factory.mktemp("interrupted")
+    config = root / "interrupted.yaml"
+    config.write_text(INTERRUPTED)
     out = root / "out"
     assert cli.main(["sweep", str(config), "--out", str(out), "--no-report"]) == 0
     return config, (out / "results.csv").read_bytes()
@@ -518,9 +525,9 @@ def _wait_for_chunks(out: Path, count: int, proc, timeout=120.0):
         time.sleep(0.05)
 
 
-@pytest.mark.parametrize(
-    "sig,after_chunks", [(signal.SIGKILL, 2), (signal.SIGINT, 2), (signal.SIGINT, 0)]
-)
+# SIGKILL mid-run, and SIGINT during start-up (where JAX's gc callback used to swallow it);
+# a KeyboardInterrupt between chunks is tested in-process in tests/test_sweep.py
+@pytest.mark.parametrize("sig,after_chunks", [(signal.SIGKILL, 2), (signal.SIGINT, 0)])
 def test_kill_and_interrupt_then_resume_is_byte_identical(
     sig, after_chunks, tmp_path, tiny_reference
 ):
@@ -539,3 +546,80 @@ def test_kill_and_interrupt_then_resume_is_byte_identical(
     assert not (out / "results.csv").exists() or proc.returncode == 0
     assert cli.main(["sweep", str(config), "--out", str(out), "--resume", "--no-report"]) == 0
     assert (out / "results.csv").read_bytes() == reference
+
+
+# ---------------------------------------------------------------- tune and figures
+
+TUNE = (ROOT / "configs" / "tune_delay_noise.yaml").read_text()
+
+
+def tune_with(section: str, key: str, value: str) -> str:
+    import yaml
+
+    data = yaml.safe_load(TUNE)
+    target = data if section == "" else data[section]
+    target[key] = yaml.safe_load(value)
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+TUNE_CASES = [
+    ("unknown controller", tune_with("", "controller", "sliding"), "controller"),
+    ("unknown integrator", tune_with("scenarios", "integrator", "rk5"), "scenarios.integrator"),
+    ("unknown reduce", tune_with("objective", "reduce", "median"), "objective.reduce"),
+    ("kinked metric", tune_with("objective", "metric", "max_abs_u"), "smooth metric"),
+    ("negative delay", tune_with("scenarios", "delay", "[-0.05]"), "scenarios.delay[0]"),
+    ("infinite horizon", tune_with("scenarios", "horizon", ".inf"), "scenarios.horizon"),
+    ("x0 of the wrong length", tune_with("scenarios", "x0", "[[0.5, 0]]"), "n = 3 entries"),
+    (
+        "tail longer than horizon",
+        tune_with("scenarios", "tail_window", "9.0"),
+        "longer than the horizon",
+    ),
+    (
+        "NaN noise power",
+        tune_with("scenarios", "noise_power", "[.nan]"),
+        "scenarios.noise_power[0]",
+    ),
+    (
+        "delay longer than horizon",
+        tune_with("scenarios", "delay", "[6.0]"),
+        "not shorter than the horizon",
+    ),
+    ("duplicate seeds", tune_with("scenarios", "seeds", "[1, 1]"), "duplicate value 1"),
+    ("name ..", tune_with("", "name", '".."'), "is not a folder name"),
+    ("unknown parameter", tune_with("", "parameters", "[gamma]"), "parameters"),
+    (
+        "a sweep config",
+        (ROOT / "configs" / "default.yaml").read_text(),
+        "this is a sweep config; run `hyperjax sweep",
+    ),
+    ("not utf-8", b"\xff\xfe\x00", "not a UTF-8 text file"),
+]
+
+
+@pytest.mark.parametrize("name,text,expected", TUNE_CASES, ids=[c[0] for c in TUNE_CASES])
+def test_bad_tune_input(name, text, expected, tmp_path, capsys):
+    path = write(tmp_path, text, "tune.yaml")
+    out = tmp_path / "out"
+    code, err = run_cli(["tune", path, "--out", out], capsys)
+    assert code == 2, (name, err)
+    assert expected in err and "Traceback" not in err, (name, err)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "target,expected",
+    [
+        ("dir", "is a directory, not a config file"),
+        ("sweep", "this is a sweep config; run `hyperjax sweep"),
+        ("missing", "cannot read the config"),
+    ],
+)
+def test_bad_figures_input(target, expected, tmp_path, capsys):
+    path = {
+        "dir": tmp_path,
+        "sweep": ROOT / "configs" / "default.yaml",
+        "missing": tmp_path / "nope.yaml",
+    }[target]
+    code, err = run_cli(["figures", path, "--out", tmp_path / "fig"], capsys)
+    assert code == 2 and expected in err and "Traceback" not in err, err
