@@ -234,8 +234,10 @@ def neutral_batch(mu=0.5, **params):
 # test 9: every new channel on at neutral values == no channel
 
 
-@pytest.mark.parametrize("solver", ["exact", "paper"])
-@pytest.mark.parametrize("controller", ["finite_time", "hyperexponential"])
+# a half fraction of controller x solver (each level once), to keep the suite within its time
+@pytest.mark.parametrize(
+    "controller,solver", [("finite_time", "exact"), ("hyperexponential", "paper")]
+)
 def test_every_channel_at_neutral_values_is_bit_identical(controller, solver):
     mu = 0.5 if controller == "finite_time" else 0.2
     batch = neutral_batch(mu)

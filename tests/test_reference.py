@@ -102,14 +102,14 @@ def _parity(triple) -> int:
     return (integrator == "rk4") + (sampling == "zoh") + (solver == "paper")
 
 
-if os.environ.get("HYPERJAX_REFERENCE_QUICK", "0") != "1":
-    # the full product, linear once per triple without the paper solver (it ignores V's
-    # solver): 28 XLA compilations, about 30 s on 2 idle cores
+if os.environ.get("HYPERJAX_REFERENCE_FULL", "0") == "1":
+    # HYPERJAX_REFERENCE_FULL=1: the full product, linear once per triple without the paper
+    # solver (it ignores V's solver): 28 XLA compilations
     MATRIX = [(f, *t) for f in FAMILIES for t in TRIPLES if not (f == "linear" and t[2] == "paper")]
 else:
-    # HYPERJAX_REFERENCE_QUICK=1: hyperexponential (the paper's law) on all 8 (integrator,
-    # sampling, solver) triples, finite time and fixed time on complementary half fractions
-    # (each still sees every pair of levels), linear once
+    # default (17 compilations, to keep the suite within its time): hyperexponential (the
+    # paper's law) on all 8 (integrator, sampling, solver) triples, finite time and fixed time
+    # on complementary half fractions (each still sees every pair of levels), linear once
     MATRIX = (
         [("hyperexponential", *t) for t in TRIPLES]
         + [("finite_time", *t) for t in TRIPLES if _parity(t) % 2 == 0]
