@@ -49,17 +49,18 @@ METRIC_COLUMNS = [
     "diverged",
     "divergence_time",
 ]
-STUDIES = (
-    "default",
-    "noise",
-    "delay",
-    "sampling",
-    "solver",
-    "disturbance",
-    "uncertainty",
-    "actuator",
-    "jitter",
-)
+def _run_all_studies() -> tuple[str, ...]:
+    """The study list of sweeps/run_all.py (one list of the committed studies)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "sweeps" / "run_all.py"
+    spec = importlib.util.spec_from_file_location("run_all", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.STUDIES
+
+
+STUDIES = _run_all_studies()
 
 
 @pytest.fixture
