@@ -1,0 +1,1003 @@
+#!/usr/bin/env python
+"""Mutation check: plant realistic one-line bugs, one at a time, and see which tests catch them.
+
+A script, not a test module (pytest collects test_*.py only, and nothing here is named test_*):
+
+    python tests/mutation_check.py                 # every mutant; prints a table and the score
+    python tests/mutation_check.py --list          # the mutants, their files and test selections
+    python tests/mutation_check.py --check         # only whether each mutant still applies
+    python tests/mutation_check.py --only NAME     # one mutant (repeat, or a glob: 'noise_*')
+    python tests/mutation_check.py --all-failures  # run each selection in full (no -x) and list
+                                                   # every failing test (the planted-bug matrix)
+    python tests/mutation_check.py --only NAME --tests tests/test_x.py  # another selection
+
+The repository's ``hyperjax/``, ``tests/``, ``configs/`` and ``pyproject.toml`` (and, for
+the tests that read them, ``README.md``, ``docs/``, ``sweeps/``) are copied once into a
+temporary folder (without __pycache__; bytecode is not written there, so a mutated
+source is never shadowed by a stale .pyc). Each mutant is one (file, old, new) replacement:
+``old`` must occur exactly once in the pristine file, otherwise the mutant is reported as
+'not applicable' (stale: the code moved on) instead of silently passing. The mutated copy is
+tested with ``python -m pytest -x -q -p no:xdist -o addopts= SELECTION`` run inside the copy
+with PYTHONPATH set to it, so the copy's hyperjax is the one imported (checked before the
+run). Before the mutants, the union of all selections runs once on the unmutated copy: tests
+that already fail there are deselected for every mutant (and listed), so a failure that is not
+the mutant's never counts as a catch.
+
+Statuses: caught (a selected test failed), survived (all selected tests passed), timeout
+(counted as caught: a hang is detected), error (pytest could not run the selection: counted
+as caught, flagged), not applicable (old text not found exactly once; excluded from the score).
+Score = caught / (caught + survived).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import fnmatch
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+COPIED = ("hyperjax", "tests", "configs", "pyproject.toml")
+# also copied when present: small files some tests read (the README's examples, run_all.py)
+EXTRA = ("README.md", "docs", "sweeps")
+
+
+@dataclass(frozen=True)
+class Mutant:
+    """One planted bug: replace ``old`` (exactly once in ``file``) by ``new``."""
+
+    name: str
+    file: str
+    old: str
+    new: str
+    tests: tuple[str, ...]
+    what: str
+
+
+# ------------------------------------------------------------------ test selections
+
+NS = "tests/test_noise_streams.py"
+GS = "tests/test_integrators_gain_scale.py"
+CH = "tests/test_channels.py"
+RO = "tests/test_rollout.py"
+SO = "tests/test_solvers.py"
+CT = "tests/test_controllers.py"
+LY = "tests/test_lyapunov.py"
+PL = "tests/test_plant.py"
+PO = "tests/test_plant_object.py"
+CE = "tests/test_certify.py"
+CF = "tests/test_config.py"
+SW = "tests/test_sweep.py"
+RF = "tests/test_reference.py"
+
+
+def ref_matrix(*ids: str) -> tuple[str, ...]:
+    return tuple(f"{RF}::test_matrix_matches_jax[{i}]" for i in ids)
+
+
+REF_METRICS = ref_matrix(
+    "hyperexponential-euler-lyapunov-exact",
+    "finite_time-euler-zoh-paper",
+    "linear-rk4-lyapunov-exact",
+)
+SWEEP_TABLES = (
+    f"{SW}::test_summary_excludes_diverged_from_statistics",
+    f"{SW}::test_degradation_relative_and_he_over_ft",
+    f"{SW}::test_steps_per_update_baseline_is_the_largest",
+)
+CHANNEL_FILE = (CH,)
+
+C = "hyperjax/channels.py"
+R = "hyperjax/rollout.py"
+ME = "hyperjax/metrics.py"
+S = "hyperjax/solvers.py"
+I = "hyperjax/ilf.py"  # noqa: E741
+CO = "hyperjax/controllers.py"
+P = "hyperjax/plant.py"
+A = "hyperjax/axes.py"
+ST = "hyperjax/stats.py"
+CG = "hyperjax/config.py"
+CR = "hyperjax/certify.py"
+LV = "hyperjax/lyapunov.py"
+B = "hyperjax/batch.py"
+
+# ------------------------------------------------------------------ the mutants
+
+MUTANTS: tuple[Mutant, ...] = (
+    # ---- the five named by the audit
+    Mutant(
+        "noise_seed_half",
+        C,
+        "return (jax.random.PRNGKey(sc.seed), std)",
+        "return (jax.random.PRNGKey(sc.seed // 2), std)",
+        (NS,),
+        "measurement noise keyed by PRNGKey(seed // 2): seeds 2m and 2m+1 share a stream",
+    ),
+    Mutant(
+        "noise_seed_shifted_copies",
+        C,
+        'noise = std * block_normal(key, k, sc.params["noise_hold_steps"], (ctx.n,), ctx.dtype)',
+        "noise = std * block_normal(jax.random.PRNGKey(0), k + sc.seed * "
+        'sc.params["noise_hold_steps"], sc.params["noise_hold_steps"], (ctx.n,), ctx.dtype)',
+        (NS,),
+        "every seed's noise is one stream shifted by seed blocks",
+    ),
+    Mutant(
+        "noise_components_identical",
+        C,
+        "return jax.random.normal(jax.random.fold_in(key, k // hold), shape, dtype=dtype)",
+        "return jnp.broadcast_to(jax.random.normal(jax.random.fold_in(key, k // hold), (), "
+        "dtype=dtype), shape)",
+        (NS,),
+        "one draw broadcast to all n noise components",
+    ),
+    Mutant(
+        "exact_noise_ignores_gain_scale",
+        R,
+        "bk = gains.gain_scale * gains.K",
+        "bk = gains.K",
+        (GS,),
+        "exact frozen-loop step: the noise forcing uses K, not gain_scale K",
+    ),
+    Mutant(
+        "lyapunov_c6_rho_power_mu",
+        LV,
+        "rho ** (1.0 + gains.mu)",
+        "rho**gains.mu",
+        (LY,),
+        "C6's right-hand side with rho^mu instead of rho^(1 + mu)",
+    ),
+    # ---- channels.py: the noise model (the planted bugs of test_noise_streams.py)
+    Mutant(
+        "noise_block_not_folded",
+        C,
+        "jax.random.fold_in(key, k // hold)",
+        "jax.random.fold_in(key, 0)",
+        (NS,),
+        "block index not folded in: one draw for the whole horizon",
+    ),
+    Mutant(
+        "noise_block_shifted_by_seed",
+        C,
+        'noise = std * block_normal(key, k, sc.params["noise_hold_steps"], (ctx.n,), ctx.dtype)',
+        "noise = std * block_normal(key, k + sc.seed * sc.params["
+        '"noise_hold_steps"], sc.params["noise_hold_steps"], (ctx.n,), ctx.dtype)',
+        (NS,),
+        "block index k // hold + seed (keys still per seed)",
+    ),
+    Mutant(
+        "noise_variance_p",
+        C,
+        'std = jnp.sqrt(sc.params["noise_power"] / (sc.params["noise_hold_steps"] * ctx.dt))',
+        'std = jnp.sqrt(sc.params["noise_power"])',
+        (NS,),
+        "variance p instead of p / t_c",
+    ),
+    Mutant(
+        "noise_variance_ignores_hold",
+        C,
+        'std = jnp.sqrt(sc.params["noise_power"] / (sc.params["noise_hold_steps"] * ctx.dt))',
+        'std = jnp.sqrt(sc.params["noise_power"] / ctx.dt)',
+        (NS,),
+        "variance p / dt: t_c taken as dt whatever the hold",
+    ),
+    Mutant(
+        "noise_hold_plus_one",
+        C,
+        "jax.random.fold_in(key, k // hold)",
+        "jax.random.fold_in(key, k // (hold + 1))",
+        (NS,),
+        "held one step too long",
+    ),
+    Mutant(
+        "noise_hold_phase",
+        C,
+        "jax.random.fold_in(key, k // hold)",
+        "jax.random.fold_in(key, (k + 1) // hold)",
+        (NS,),
+        "block boundaries one step early (first block hold - 1 steps)",
+    ),
+    Mutant(
+        "disturbance_key_unsalted",
+        C,
+        "key = jax.random.fold_in(jax.random.PRNGKey(sc.seed), jnp.uint32(self.salt))",
+        "key = jax.random.PRNGKey(sc.seed)",
+        (NS,),
+        "disturbance noise drawn from the measurement noise's key",
+    ),
+    Mutant(
+        "disturbance_salts_equal",
+        C,
+        "_SALT_STATE_DISTURBANCE = 0xFFFFFFFD",
+        "_SALT_STATE_DISTURBANCE = 0xFFFFFFFE",
+        (NS,),
+        "input and state disturbances share one noise stream",
+    ),
+    Mutant(
+        "disturbance_variance_ignores_hold",
+        C,
+        'std = jnp.sqrt(p[f"{name}_noise_power"] / (p[f"{name}_noise_hold_steps"] * ctx.dt))',
+        'std = jnp.sqrt(p[f"{name}_noise_power"] / ctx.dt)',
+        (NS,),
+        "disturbance noise variance p / dt whatever its hold",
+    ),
+    # ---- channels.py: the other channels
+    Mutant(
+        "disturbance_at_step_start",
+        C,
+        "t = (k + 0.5) * ctx.dt",
+        "t = k * ctx.dt",
+        (f"{CH}::test_sinusoidal_disturbance_steady_state_amplitude",),
+        "the sinusoid evaluated at the start of the step, not its middle",
+    ),
+    Mutant(
+        "input_disturbance_sign",
+        C,
+        "return signal._replace(d=signal.d + d), state",
+        "return signal._replace(d=signal.d - d), state",
+        (f"{CH}::test_constant_matched_disturbance_settles_at_closed_form",),
+        "matched disturbance subtracted",
+    ),
+    Mutant(
+        "state_disturbance_direction_ignored",
+        C,
+        'signal._replace(w=signal.w + sc.params["state_disturbance_direction"] * w)',
+        "signal._replace(w=signal.w + w)",
+        (f"{CH}::test_state_disturbance_with_direction_settles_at_closed_form",),
+        "state disturbance pushed along every axis",
+    ),
+    Mutant(
+        "quantizer_floor",
+        C,
+        "return jnp.where(q > 0, safe * jnp.round(v / safe), v)",
+        "return jnp.where(q > 0, safe * jnp.floor(v / safe), v)",
+        (f"{CH}::test_control_and_measurement_quantisers_are_on_the_lattice",),
+        "quantiser truncates instead of rounding (error up to q)",
+    ),
+    Mutant(
+        "saturation_one_sided",
+        C,
+        "return jnp.clip(signal, -u_max, u_max), state",
+        "return jnp.minimum(signal, u_max), state",
+        (f"{CH}::test_saturation_bounds_applied_control_and_is_neutral_above_max",),
+        "saturation clips the upper side only",
+    ),
+    Mutant(
+        "delay_off_by_one",
+        C,
+        "return jnp.where(k >= d, buffer[(k - d) % depth], 0.0), buffer",
+        "return jnp.where(k > d, buffer[(k - d) % depth], 0.0), buffer",
+        (GS, f"{RO}::test_delay_shifts_applied_control"),
+        "the delayed control starts one step late",
+    ),
+    Mutant(
+        "actuator_lag_mean_is_end_value",
+        C,
+        "mean = signal + (state - signal) * (-jnp.expm1(-ratio) / ratio)",
+        "mean = signal + (state - signal) * decay",
+        (f"{CH}::test_actuator_lag_is_exact_over_the_step_and_first_order_in_tau",),
+        "the plant gets the lag's end value instead of its mean over the step",
+    ),
+    Mutant(
+        "jitter_sample_late",
+        C,
+        "is_sample = k >= next_k",
+        "is_sample = k > next_k",
+        (f"{CH}::test_sampling_jitter_intervals_statistics_and_determinism",),
+        "jittered update instants one step late (intervals one step longer)",
+    ),
+    Mutant(
+        "periodic_sampling_phase",
+        C,
+        "return (k % h) == 0, state",
+        "return ((k + 1) % h) == 0, state",
+        (GS, f"{RO}::test_delay_shifts_applied_control"),
+        "periodic updates at the end of each period (no update at k = 0)",
+    ),
+    Mutant(
+        "uncertainty_input_gain_ignored",
+        C,
+        'return A + sc.params["delta_A"], B * sc.params["input_gain"]',
+        'return A + sc.params["delta_A"], B',
+        (f"{CH}::test_model_uncertainty_neutral_input_gain_and_exact_perturbed_plant",),
+        "input-gain uncertainty not applied",
+    ),
+    # ---- rollout.py
+    Mutant(
+        "frozen_loop_time_scale",
+        R,
+        "tau = jnp.exp(level.delta * level.s) * dt",
+        "tau = jnp.exp(level.s) * dt",
+        (f"{RO}::test_exact_frozen_loop_matches_scipy_expm_with_noise", GS),
+        "frozen loop's time scale l instead of l^delta",
+    ),
+    Mutant(
+        "exact_closed_loop_ignores_gain_scale",
+        R,
+        "@ (gains.gain_scale * gains.K)[None, :]",
+        "@ gains.K[None, :]",
+        (GS,),
+        "A + B K of the frozen loop without gain_scale",
+    ),
+    Mutant(
+        "rk4_stages_ignore_noise",
+        R,
+        "lambda xx: config.plant.rhs(xx, apply_level(level, xx + noise, gains)), x, dt",
+        "lambda xx: config.plant.rhs(xx, apply_level(level, xx, gains)), x, dt",
+        ref_matrix("hyperexponential-rk4-lyapunov-exact"),
+        "rk4 stages evaluate the law without the held noise",
+    ),
+    Mutant(
+        "zoh_not_held",
+        R,
+        'u_computed = u_held if config.sampling == "zoh" else u_now',
+        "u_computed = u_now",
+        (GS,),
+        "zoh sampling computes the control every step (lyapunov in disguise)",
+    ),
+    Mutant(
+        "nan_not_flagged",
+        R,
+        "bad = ~jnp.all(jnp.isfinite(x_next)) | (norm_next > config.divergence_bound)",
+        "bad = norm_next > config.divergence_bound",
+        (
+            f"{RO}::test_no_nan_for_zero_huge_and_unstable_cases",
+            f"{RF}::test_divergence_flag_and_freeze_match_jax",
+        ),
+        "a non-finite state is not flagged as diverged",
+    ),
+    Mutant(
+        "trace_time_step_start",
+        R,
+        "t_next = (k + 1) * dt",
+        "t_next = k * dt",
+        (f"{CH}::test_sinusoidal_disturbance_steady_state_amplitude", *REF_METRICS[:1]),
+        "time stamps (and first-passage times) at the step's start",
+    ),
+    # ---- metrics.py: each metric's update
+    Mutant(
+        "tail_max_whole_horizon",
+        ME,
+        "lambda m, v: jnp.where(_live_tail(v), jnp.maximum(m, v.norm_next), m)",
+        "lambda m, v: jnp.where(v.live, jnp.maximum(m, v.norm_next), m)",
+        REF_METRICS,
+        "tail max over the whole horizon",
+    ),
+    Mutant(
+        "tail_rms_normalisation",
+        ME,
+        "finalize=lambda m, f: jnp.sqrt(m / f.tail_steps)",
+        "finalize=lambda m, f: jnp.sqrt(m) / f.tail_steps",
+        REF_METRICS,
+        "tail RMS divided outside the square root",
+    ),
+    Mutant(
+        "first_hit_is_last_hit",
+        ME,
+        "jnp.where(v.live & (v.norm_next <= v.eps) & jnp.isinf(m), v.t_next, m)",
+        "jnp.where(v.live & (v.norm_next <= v.eps), v.t_next, m)",
+        (*REF_METRICS, f"{RO}::test_example1_sampled_ft_decreases_v_and_converges_exactly"),
+        "first-passage time overwritten at every later passage",
+    ),
+    Mutant(
+        "integral_rectangle_rule",
+        ME,
+        "m + 0.5 * v.dt * (v.norm_prev**2 + v.norm_next**2)",
+        "m + v.dt * v.norm_next**2",
+        REF_METRICS,
+        "integral of |x|^2 by the right rectangle rule instead of trapezoids",
+    ),
+    Mutant(
+        "max_abs_u_signed",
+        ME,
+        "return jnp.max(jnp.abs(u))",
+        "return jnp.max(u)",
+        REF_METRICS,
+        "max |u| takes the signed maximum",
+    ),
+    Mutant(
+        "total_variation_counts_first_jump",
+        ME,
+        "jnp.where(v.live & (v.k > 0), m + _u_abs_sum(v.u - v.u_prev), m)",
+        "jnp.where(v.live, m + _u_abs_sum(v.u - v.u_prev), m)",
+        REF_METRICS,
+        "total variation counts the jump from 0 to u_0",
+    ),
+    Mutant(
+        "final_log_v_unsampled",
+        ME,
+        "lambda m, v: jnp.where(v.live & v.is_sample, v.log_v, m)",
+        "lambda m, v: jnp.where(v.live, v.log_v, m)",
+        (
+            *REF_METRICS,
+            *ref_matrix("hyperexponential-euler-zoh-exact", "finite_time-rk4-zoh-exact"),
+        ),
+        "final ln V taken at non-update steps too",
+    ),
+    Mutant(
+        "min_log_v_is_max",
+        ME,
+        "jnp.minimum(m, jnp.where(v.live & v.is_sample, v.log_v, m))",
+        "jnp.maximum(m, jnp.where(v.live & v.is_sample, v.log_v, m))",
+        REF_METRICS,
+        "min ln V keeps the maximum",
+    ),
+    Mutant(
+        "divergence_time_last",
+        ME,
+        "lambda m, v: jnp.where(v.newly, v.t_next, m)",
+        "lambda m, v: jnp.where(v.diverged, v.t_next, m)",
+        (
+            f"{RO}::test_no_nan_for_zero_huge_and_unstable_cases",
+            f"{RF}::test_divergence_flag_and_freeze_match_jax",
+        ),
+        "divergence time overwritten after the divergence",
+    ),
+    Mutant(
+        "soft_tail_max_unnormalised",
+        ME,
+        "finalize=lambda m, f: jnp.exp((m - jnp.log(float(f.tail_steps))) / SOFT_MAX_POWER)",
+        "finalize=lambda m, f: jnp.exp(m / SOFT_MAX_POWER)",
+        REF_METRICS,
+        "soft tail max is a power sum, not a power mean",
+    ),
+    Mutant(
+        "time_above_eps_inverted",
+        ME,
+        "jax.nn.sigmoid(jnp.log(v.norm_next / v.eps) / SMOOTH_PASSAGE_WIDTH)",
+        "jax.nn.sigmoid(jnp.log(v.eps / v.norm_next) / SMOOTH_PASSAGE_WIDTH)",
+        REF_METRICS,
+        "smooth time above eps counts the time below",
+    ),
+    # ---- solvers.py
+    Mutant(
+        "bisection_direction",
+        S,
+        "below = _log_form(mid, x, P, w)[0] < 0.0",
+        "below = _log_form(mid, x, P, w)[0] > 0.0",
+        (f"{SO}::test_exact_root_matches_50_digit_reference",),
+        "bisection keeps the wrong half",
+    ),
+    Mutant(
+        "newton_bracket_update",
+        S,
+        "hi = jnp.where(below, hi, s)",
+        "hi = jnp.where(below, s, hi)",
+        (
+            f"{SO}::test_newton_matches_bisection_to_1e12_over_all_scales",
+            f"{SO}::test_exact_root_matches_50_digit_reference",
+        ),
+        "safeguarded Newton shrinks the bracket from the wrong end",
+    ),
+    Mutant(
+        "paper_solver_no_vmin_floor",
+        S,
+        "a = jnp.maximum(state.a, v_min)",
+        "a = state.a",
+        (
+            f"{SO}::test_paper_solver_caps_gain_by_vmin",
+            f"{SO}::test_paper_solver_follows_remark_1_as_printed",
+        ),
+        "Remark 1's floor Vmin not applied to a",
+    ),
+    Mutant(
+        "paper_solver_geometric_midpoint",
+        S,
+        "c = 0.5 * (a + b)",
+        "c = jnp.sqrt(a * b)",
+        (f"{SO}::test_paper_solver_follows_remark_1_as_printed",),
+        "Remark 1's midpoint taken geometric",
+    ),
+    Mutant(
+        "implicit_derivative_sign",
+        S,
+        "ds = jnp.where(is_zero, 0.0, -dF / jnp.where(is_zero, 1.0, dF_ds))",
+        "ds = jnp.where(is_zero, 0.0, dF / jnp.where(is_zero, 1.0, dF_ds))",
+        (f"{SO}::test_log_v_derivatives_match_central_differences",),
+        "implicit-function derivative of s with the wrong sign",
+    ),
+    # ---- ilf.py
+    Mutant(
+        "log_rho_missing_e_minus_1",
+        I,
+        "return jnp.log(jax.nn.softplus(LOG_E_MINUS_1 - log_v))",
+        "return jnp.log(jax.nn.softplus(-log_v))",
+        (
+            f"{SO}::test_exact_root_matches_50_digit_reference",
+            f"{CT}::test_control_continuous_across_boundary",
+        ),
+        "rho(V) = ln(1 + 1/V) instead of ln(1 + (e - 1)/V)",
+    ),
+    Mutant(
+        "dilate_drops_sign",
+        I,
+        "return jnp.where(x == 0.0, 0.0, jnp.sign(x) * jnp.exp(log_abs + w * s))",
+        "return jnp.where(x == 0.0, 0.0, jnp.exp(log_abs + w * s))",
+        (f"{CT}::test_linear_feedback_is_kx", f"{PL}::test_dilation_identities"),
+        "dilation loses the sign of x",
+    ),
+    Mutant(
+        "he_outer_branch_weights",
+        I,
+        "return jnp.where(outer, jnp.ones_like(q), q)",
+        "return q",
+        (
+            *ref_matrix("hyperexponential-euler-lyapunov-exact"),
+            f"{SO}::test_log_v_continuous_across_unit_ellipsoid",
+        ),
+        "HE outer ILF Q2 dilated with q instead of unit weights",
+    ),
+    # ---- controllers.py
+    Mutant(
+        "ft_level_sign",
+        CO,
+        "return GainLevel(-finite_log_v, q, gains.mu, log_v)",
+        "return GainLevel(finite_log_v, q, gains.mu, log_v)",
+        (
+            f"{CT}::test_ft_and_he_feedbacks_coincide_inside_ellipsoid",
+            f"{CT}::test_finite_time_decrease",
+        ),
+        "finite-time gain level l = V instead of 1 / V",
+    ),
+    Mutant(
+        "law_exponent_assumes_unit_last_weight",
+        CO,
+        "jnp.exp((level.delta - level.w[-1]) * level.s)",
+        "jnp.exp((level.delta - 1.0) * level.s)",
+        (f"{CT}::test_corollary1_outer_branch_commutes_and_decreases",),
+        "l^(delta - 1) instead of l^(delta - w_n): wrong on Corollary 1's outer branch",
+    ),
+    Mutant(
+        "fixed_time_outer_delta_sign",
+        CO,
+        "jnp.where(outer, -gains.nu, gains.mu)",
+        "jnp.where(outer, gains.nu, gains.mu)",
+        (f"{CT}::test_corollary1_outer_branch_commutes_and_decreases",),
+        "Corollary 1's outer time-scale exponent +nu instead of -nu",
+    ),
+    # ---- plant.py
+    Mutant(
+        "chain_propagator_factorial",
+        P,
+        "Gamma += Ak @ G * dt ** (k + 1) / math.factorial(k + 1)",
+        "Gamma += Ak @ G * dt ** (k + 1) / math.factorial(k)",
+        (f"{PO}::test_held_input_propagator_of_the_chain_is_the_exact_series", GS),
+        "held-input Gamma of the chain with k! instead of (k + 1)!",
+    ),
+    Mutant(
+        "jnp_weights_off_by_one",
+        P,
+        "return 1.0 + (n - jnp.arange(1, n + 1)) * mu",
+        "return 1.0 + (n - jnp.arange(n)) * mu",
+        (f"{PL}::test_dilation_identities", f"{CT}::test_finite_time_decrease"),
+        "traceable weights q_i = 1 + (n - i + 1) mu",
+    ),
+    Mutant(
+        "expm_jax_no_factorials",
+        P,
+        "term = (term @ X) / j",
+        "term = term @ X",
+        (f"{PO}::test_expm_jax_against_scipy_and_40_digit_reference",),
+        "Taylor terms of expm_jax without 1 / j!",
+    ),
+    Mutant(
+        "fixed_time_weights_shift",
+        P,
+        "return 1.0 + np.arange(n) * nu",
+        "return 1.0 + np.arange(1, n + 1) * nu",
+        (f"{PL}::test_fixed_time_weights_commutation", f"{CE}::test_fixed_time_requirement"),
+        "Corollary 1's weights p_i = 1 + i nu",
+    ),
+    # ---- axes.py: neutral values and baseline rules
+    Mutant(
+        "u_max_baseline_min",
+        A,
+        'baseline="max",\n        channel="saturation",',
+        'baseline="min",\n        channel="saturation",',
+        SWEEP_TABLES,
+        "saturation's unperturbed level taken as the smallest u_max",
+    ),
+    Mutant(
+        "neutral_baseline_farthest",
+        A,
+        "return min(vals, key=lambda v: (abs(v - ref), v))",
+        "return max(vals, key=lambda v: (abs(v - ref), v))",
+        SWEEP_TABLES,
+        "baseline 'neutral' picks the level farthest from neutral",
+    ),
+    Mutant(
+        "v_min_neutral",
+        A,
+        "neutral=1e-6,",
+        "neutral=1e-9,",
+        (f"{SW}::test_example_points", f"{CF}::test_valid_config_fills_defaults"),
+        "default Vmin 1e-9 instead of Remark 1's 1e-6",
+    ),
+    Mutant(
+        "default_disturbance_direction",
+        A,
+        'out["state_disturbance_direction"] = np.eye(n)[-1]',
+        'out["state_disturbance_direction"] = np.eye(n)[0]',
+        (
+            f"{CH}::test_state_disturbance_with_direction_settles_at_closed_form",
+            f"{RF}::test_reference_defaults_follow_leaf_defaults",
+        ),
+        "default state disturbance direction e_1 instead of e_n",
+    ),
+    Mutant(
+        "time_neutral_leaf_zero",
+        A,
+        "return 1 if self.neutral is None else int(round(self.neutral / dt))",
+        "return 0 if self.neutral is None else int(round(self.neutral / dt))",
+        (f"{RO}::test_single_scenario_helper_and_validation", GS),
+        "neutral sample time / hold of 0 steps instead of one",
+    ),
+    # ---- stats.py
+    Mutant(
+        "summary_includes_diverged",
+        ST,
+        'ok = g[~g["diverged"].astype(bool)]',
+        "ok = g",
+        (f"{SW}::test_summary_excludes_diverged_from_statistics",),
+        "summary statistics over diverged trajectories too",
+    ),
+    Mutant(
+        "degradation_reference_includes_diverged",
+        ST,
+        'ref = sl[(sl[axis] == base[axis]) & ~sl["diverged"].astype(bool)]',
+        "ref = sl[sl[axis] == base[axis]]",
+        SWEEP_TABLES,
+        "unperturbed median over diverged trajectories too",
+    ),
+    Mutant(
+        "degradation_relative_inverted",
+        ST,
+        '"relative": med / ref_med if ref_med != 0 else float("nan"),',
+        '"relative": ref_med / med if med != 0 else float("nan"),',
+        SWEEP_TABLES,
+        "relative degradation inverted",
+    ),
+    Mutant(
+        "degradation_nan_not_baseline",
+        ST,
+        "at_base = {a: g[a].isna() | (g[a] == base[a]) for a in axes}",
+        "at_base = {a: g[a] == base[a] for a in axes}",
+        SWEEP_TABLES,
+        "a not-applicable (NaN) axis does not count as at its baseline",
+    ),
+    Mutant(
+        "summary_p90_is_p10",
+        ST,
+        'row[f"{m}_p90"] = _quantile(v, 0.9)',
+        'row[f"{m}_p90"] = _quantile(v, 0.1)',
+        SWEEP_TABLES,
+        "p90 column holds the 10th percentile",
+    ),
+    Mutant(
+        "vs_finite_time_inverted",
+        ST,
+        'np.where(out["_ft"] != 0, out["median"] / out["_ft"], np.nan)',
+        'np.where(out["median"] != 0, out["_ft"] / out["median"], np.nan)',
+        SWEEP_TABLES,
+        "HE / FT ratio inverted",
+    ),
+    # ---- config.py: bounds
+    Mutant(
+        "config_plant_order_bound",
+        CG,
+        'n: int = Field(3, ge=2, description="chain length (plant order) >= 2")',
+        'n: int = Field(3, ge=1, description="chain length (plant order) >= 2")',
+        (f"{CF}::test_rejections_name_key_path_and_line",),
+        "plant.n = 1 accepted",
+    ),
+    Mutant(
+        "config_mu_bound",
+        CG,
+        "mu: float = Field(gt=0, le=1,",
+        "mu: float = Field(gt=0, le=2,",
+        (f"{CF}::test_mu_out_of_range",),
+        "mu = 1.5 accepted",
+    ),
+    Mutant(
+        "config_delay_equal_horizon",
+        CG,
+        "if d >= sim.horizon:",
+        "if d > sim.horizon:",
+        (f"{CF}::test_rejections_name_key_path_and_line",),
+        "a delay equal to the horizon accepted",
+    ),
+    Mutant(
+        "config_chunk_size_zero",
+        CG,
+        'chunk_size: int = Field(512, ge=1, description="trajectories per chunk',
+        'chunk_size: int = Field(512, ge=0, description="trajectories per chunk',
+        (CF,),
+        "outputs.chunk_size = 0 accepted (the plan's chunk loop then fails)",
+    ),
+    # ---- certify.py
+    Mutant(
+        "certify_unsymmetrised_lyapunov_sum",
+        CR,
+        "S = -_sym(P @ A_cl + A_cl.T @ P)",
+        "S = -_sym(P @ A_cl)",
+        (
+            f"{CE}::test_paper_gains_certified",
+            f"{CE}::test_rates_match_scipy_generalized_eigenvalues",
+        ),
+        "Lyapunov sum P A_cl + A_cl' P halved",
+    ),
+    Mutant(
+        "certify_largest_generalized_eig",
+        CR,
+        "return float(np.linalg.eigvalsh(_sym(C))[0])",
+        "return float(np.linalg.eigvalsh(_sym(C))[-1])",
+        (CE,),
+        "rate from the largest generalized eigenvalue instead of the smallest",
+    ),
+    Mutant(
+        "certify_floor_unscaled",
+        CR,
+        "return self.tol * max(1.0, self.P_max_eig)",
+        "return self.tol",
+        (CE,),
+        "eigenvalue floor not scaled by lambda_max(P)",
+    ),
+    # ---- batch.py: seeds per trajectory (the sweep's chunks)
+    Mutant(
+        "grid_seed_from_x0_index",
+        B,
+        'seed=jnp.asarray(table["seed"].to_numpy(), dtype=jnp.int32)',
+        'seed=jnp.asarray(table["x0_index"].to_numpy(), dtype=jnp.int32)',
+        (NS,),
+        "every trajectory of a grid point gets the same seed",
+    ),
+)
+
+
+# ------------------------------------------------------------------ machinery
+
+
+def select(names: list[str] | None) -> list[Mutant]:
+    if not names:
+        return list(MUTANTS)
+    picked = []
+    for pattern in names:
+        hits = [m for m in MUTANTS if fnmatch.fnmatchcase(m.name, pattern)]
+        if not hits:
+            sys.exit(f"no mutant matches {pattern!r}; see --list")
+        picked += [m for m in hits if m not in picked]
+    return picked
+
+
+def make_copy(dest: Path) -> None:
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", ".pytest_cache")
+    for name in COPIED + EXTRA:
+        src = ROOT / name
+        if name in EXTRA and not src.exists():
+            continue
+        if src.is_dir():
+            shutil.copytree(src, dest / name, ignore=ignore)
+        else:
+            shutil.copy2(src, dest / name)
+
+
+def environment(copy: Path) -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(copy) + (
+        os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else ""
+    )
+    env["PYTHONDONTWRITEBYTECODE"] = "1"
+    env.pop("PYTEST_ADDOPTS", None)
+    return env
+
+
+def check_import(copy: Path, env: dict) -> None:
+    out = subprocess.run(
+        [sys.executable, "-c", "import hyperjax; print(hyperjax.__file__)"],
+        cwd=copy,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    if not Path(out).resolve().is_relative_to(copy.resolve()):
+        sys.exit(f"the copy's hyperjax is not the one imported: {out}")
+
+
+FAILED_RE = re.compile(r"^(FAILED|ERROR) (\S+)")
+
+
+def pytest(copy: Path, env: dict, tests, *, stop_first: bool, deselect=(), timeout=900):
+    """Return (rc, seconds, failing node ids, tail of the output); rc None on timeout."""
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:xdist", "-o", "addopts=", "-rfE"]
+    cmd += ["-p", "no:cacheprovider"]
+    if stop_first:
+        cmd.append("-x")
+    for node in deselect:
+        cmd += ["--deselect", node]
+    cmd += list(tests)
+    t0 = time.perf_counter()
+    try:
+        proc = subprocess.run(
+            cmd, cwd=copy, env=env, capture_output=True, text=True, timeout=timeout
+        )
+    except subprocess.TimeoutExpired:
+        return None, time.perf_counter() - t0, [], "timeout"
+    text = proc.stdout + proc.stderr
+    failing = [m.group(2) for line in text.splitlines() if (m := FAILED_RE.match(line))]
+    return proc.returncode, time.perf_counter() - t0, failing, text[-3000:]
+
+
+def collect(copy: Path, env: dict, selections) -> set[str]:
+    """Node ids that pytest collects from the files the selections name."""
+    files = sorted({sel.split("::")[0] for sel in selections})
+    cmd = [sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:xdist"]
+    cmd += ["-o", "addopts=", "-p", "no:cacheprovider", *files]
+    out = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, text=True).stdout
+    return {line.strip() for line in out.splitlines() if "::" in line}
+
+
+def resolve(selection: str, collected: set[str]) -> bool:
+    """Whether a selection (file, test, or parametrized node id) still names a test."""
+    return any(covers(selection, node) for node in collected)
+
+
+def covers(selection: str, node: str) -> bool:
+    """Whether a selected path or node id includes a node id."""
+    return (
+        node == selection or node.startswith(selection + "::") or node.startswith(selection + "[")
+    )
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", action="append", help="mutant name or glob (repeatable)")
+    ap.add_argument("--list", action="store_true", help="list the mutants and exit")
+    ap.add_argument("--check", action="store_true", help="only check that each mutant applies")
+    ap.add_argument("--all-failures", action="store_true", help="no -x: list every failing test")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the unmutated run")
+    ap.add_argument("--keep", action="store_true", help="keep the temporary copy")
+    ap.add_argument("--timeout", type=float, default=900.0, help="seconds per pytest run")
+    ap.add_argument(
+        "--tests", nargs="+", help="run these test paths / node ids for every selected mutant"
+    )
+    args = ap.parse_args(argv)
+    mutants = select(args.only)
+    if args.tests:
+        mutants = [dataclasses.replace(m, tests=tuple(args.tests)) for m in mutants]
+
+    if args.list:
+        for m in mutants:
+            print(f"{m.name}\n    {m.file}: {m.what}\n    tests: {' '.join(m.tests)}")
+        print(f"{len(mutants)} mutants")
+        return 0
+
+    tmp = Path(tempfile.mkdtemp(prefix="hyperjax-mutants-"))
+    copy = tmp / "repo"
+    copy.mkdir()
+    make_copy(copy)
+    env = environment(copy)
+    pristine = {m.file: (copy / m.file).read_text() for m in mutants}
+    applicable = {m.name: pristine[m.file].count(m.old) for m in mutants}
+    if args.check:
+        collected = collect(copy, env, {t for m in mutants for t in m.tests})
+        bad = 0
+        for m in mutants:
+            count = applicable[m.name]
+            lost = [t for t in m.tests if not resolve(t, collected)]
+            bad += count != 1 or bool(lost)
+            ok = "ok  " if count == 1 and not lost else "N/A "
+            print(f"{ok} {m.name:45s} {m.file} (old text x{count})")
+            for t in lost:
+                print(f"       stale selection: {t}")
+        shutil.rmtree(tmp, ignore_errors=True)
+        return 1 if bad else 0
+
+    check_import(copy, env)
+    print(f"copy: {copy}", flush=True)
+    # selections whose tests were renamed or removed upstream are dropped (and listed); a
+    # mutant left with none is 'not applicable'
+    collected = collect(copy, env, {t for m in mutants for t in m.tests})
+    stale = sorted({t for m in mutants for t in m.tests if not resolve(t, collected)})
+    for sel in stale:
+        print(f"  stale selection (no such test now), dropped: {sel}")
+    mutants = [
+        dataclasses.replace(m, tests=tuple(t for t in m.tests if t not in stale)) for m in mutants
+    ]
+    deselect: list[str] = []
+    if not args.no_baseline:
+        union = list(dict.fromkeys(t for m in mutants if applicable[m.name] == 1 for t in m.tests))
+        rc, secs, failing, tail = pytest(
+            copy, env, union, stop_first=False, timeout=4 * args.timeout
+        )
+        print(f"baseline (unmutated, {len(union)} selections): rc={rc} in {secs:.0f} s", flush=True)
+        if rc not in (0, 1):
+            print(tail)
+            sys.exit("the unmutated baseline could not run; fix the selections first")
+        deselect = failing
+        for node in failing:
+            print(f"  baseline failure, deselected for every mutant: {node}")
+
+    rows = []
+    for m in mutants:
+        target = copy / m.file
+        if applicable[m.name] != 1 or not m.tests:
+            why = f"old text found {applicable[m.name]}x" if m.tests else "no selected test left"
+            rows.append((m, "not applicable", 0.0, why))
+            print(f"{m.name:45s} not applicable ({why})", flush=True)
+            continue
+        mutated = pristine[m.file].replace(m.old, m.new, 1)
+        try:
+            compile(mutated, m.file, "exec")
+        except SyntaxError as exc:
+            rows.append((m, "invalid", 0.0, f"syntax error: {exc}"))
+            continue
+        target.write_text(mutated)
+        try:
+            drop = [d for d in deselect if any(covers(t, d) for t in m.tests)]
+            rc, secs, failing, tail = pytest(
+                copy,
+                env,
+                m.tests,
+                stop_first=not args.all_failures,
+                deselect=drop,
+                timeout=args.timeout,
+            )
+        finally:
+            target.write_text(pristine[m.file])
+        if rc is None:
+            status, detail = "timeout", "pytest timed out"
+        elif rc == 0:
+            status, detail = "survived", ""
+        elif rc == 1:
+            status, detail = (
+                "caught",
+                ", ".join(failing) if args.all_failures else (failing or [""])[0],
+            )
+        else:
+            status, detail = (
+                "error",
+                f"pytest rc={rc}: " + " | ".join(tail.strip().splitlines()[-3:]),
+            )
+        rows.append((m, status, secs, detail))
+        print(f"{m.name:45s} {status:9s} {secs:6.1f} s  {detail[:150]}", flush=True)
+        if args.all_failures:
+            for node in failing:
+                print(f"    fails: {node}", flush=True)
+
+    if not args.keep:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print_table(rows)
+    return 0
+
+
+def print_table(rows) -> None:
+    print()
+    print(f"{'mutant':45s} {'file':24s} {'status':15s} {'time':>7s}  detail")
+    print("-" * 120)
+    for m, status, secs, detail in rows:
+        print(f"{m.name:45s} {m.file:24s} {status:15s} {secs:6.1f}s  {detail[:200]}")
+    counted = [r for r in rows if r[1] not in ("not applicable", "invalid")]
+    caught = sum(r[1] in ("caught", "timeout", "error") for r in counted)
+    survived = [r[0].name for r in counted if r[1] == "survived"]
+    na = [r[0].name for r in rows if r[1] in ("not applicable", "invalid")]
+    print("-" * 120)
+    total = len(counted)
+    score = caught / total if total else float("nan")
+    print(f"score: {caught}/{total} caught = {score:.1%}; not applicable: {len(na)}")
+    if survived:
+        print("survived: " + ", ".join(survived))
+    if na:
+        print("not applicable: " + ", ".join(na))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
