@@ -321,9 +321,6 @@ AXIS_LIST: tuple[AxisSpec, ...] = (
 
 AXES: dict[str, AxisSpec] = {a.name: a for a in AXIS_LIST}
 AXES_BY_LEAF: dict[str, AxisSpec] = {a.leaf: a for a in AXIS_LIST}
-# Leaves of the Scenario that are not plain axis values: dA (uncertainty_scale times the
-# plant.uncertainty model, sampled per trajectory) and the state disturbance's direction.
-EXTRA_LEAVES = ("delta_A", "state_disturbance_direction")
 
 
 @dataclass(frozen=True)
@@ -437,7 +434,6 @@ __all__ = [
     "AXES",
     "AXES_BY_LEAF",
     "AXIS_LIST",
-    "EXTRA_LEAVES",
     "STATIC_AXES",
     "AxisSpec",
     "StaticAxis",

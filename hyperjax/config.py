@@ -869,11 +869,6 @@ def validate_model(model, data: Any, *, source: str, lines: dict, kind: str):
         raise
 
 
-def check_time_multiple(problems, path: Path_, seconds: float, dt: float, *, at_least_dt: bool):
-    """Add a problem unless ``seconds`` is a multiple of dt (and at least dt when asked)."""
-    _check_multiple(problems, path, seconds, dt, at_least_dt=at_least_dt)
-
-
 def load_config(
     path: str | Path, overrides: Sequence[str] = (), limits: Limits | None = None
 ) -> SweepConfig:

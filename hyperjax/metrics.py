@@ -289,16 +289,6 @@ def metrics_frame(metrics: Metrics, eps: Sequence[float]):
     return pd.DataFrame(cols)
 
 
-def column_title(column: str) -> str:
-    """Return the report title of a metric column (per-eps columns name their threshold)."""
-    if column in METRIC_SPECS:
-        return METRIC_SPECS[column].title
-    for s in METRICS:
-        if s.per_eps and column.startswith(s.name + "_"):
-            return s.title.replace("eps", column[len(s.name) + 1 :])
-    return column
-
-
 __all__ = [
     "DEGRADATION_METRICS",
     "KINKED_METRICS",
@@ -314,7 +304,6 @@ __all__ = [
     "MetricSpec",
     "Metrics",
     "StepView",
-    "column_title",
     "finalize",
     "initial",
     "metric_columns",
