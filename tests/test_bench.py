@@ -4,9 +4,13 @@ import csv
 import math
 import os
 
+import jax
+import jax.numpy as jnp
+import numpy as np
 import pytest
 
 from hyperjax import bench, cli
+from hyperjax.batch import simulate
 
 
 def test_quick_benchmark_writes_csv(tmp_path, capsys):
@@ -14,33 +18,28 @@ def test_quick_benchmark_writes_csv(tmp_path, capsys):
     assert bench.main(["--quick", "--out", str(out)]) == 0
     with out.open() as fh:
         reader = csv.DictReader(fh)
-        assert tuple(reader.fieldnames[:11]) == (
-            "case",
-            "batch",
-            "steps",
-            "compile_s",
-            "run_s_median",
-            "traj_steps_per_s",
-            "speedup_vs_naive_jax",
-            "speedup_vs_numpy",
-            "peak_rss_mb",
-            "device",
-            "jax_version",
-        )
+        assert tuple(reader.fieldnames) == bench.COLUMNS
         rows = list(reader)
     cases = {r["case"] for r in rows}
     assert {"he_exact", "he_paper", "ft_sampled", "he_noise_delay"} <= cases
-    assert any(c.startswith("naive_jax:") for c in cases)
+    assert {"honest_jax:hyperexponential", "naive_jax:hyperexponential"} <= cases
     assert any(c.startswith("numpy_reference:") for c in cases)
     assert {int(r["batch"]) for r in rows if r["case"] == "he_exact"} == set(bench.QUICK_SWEEP)
     for r in rows:
         assert int(r["batch"]) <= 16 and int(r["steps"]) <= 50
         tps = float(r["traj_steps_per_s"])
-        assert math.isfinite(tps) and tps > 0
-        assert float(r["peak_rss_mb"]) > 0
-        if not r["case"].startswith(("naive_jax:", "numpy_reference:")):
-            assert float(r["speedup_vs_naive_jax"]) > 0 and float(r["speedup_vs_numpy"]) > 0
-    assert "traj-steps/s" in capsys.readouterr().out
+        assert math.isfinite(tps) and tps > 0 and float(r["ns_per_step_core"]) > 0
+        assert float(r["peak_rss_mb"]) > 0 and r["date"] and "cores" in r["machine"]
+        if r["section"] == "case":
+            for col in ("speedup_vs_honest_jax", "speedup_vs_naive_jax", "speedup_vs_numpy"):
+                assert float(r[col]) > 0
+        else:
+            assert r["section"] == "baseline"
+    # the floor is printed and written for the standard case at its largest batch
+    floors = {int(r["batch"]): r["floor_ns"] for r in rows if r["case"] == "he_exact"}
+    assert float(floors[max(floors)]) > 0 and floors[min(floors)] == ""
+    text = capsys.readouterr().out
+    assert "traj-steps/s" in text and "arithmetic floor" in text and "per Newton it" in text
 
 
 def test_case_subset_and_bad_case(tmp_path, capsys):
@@ -64,7 +63,17 @@ def test_parser_is_reusable_by_the_cli():
 
 # ------------------------------------------------- bad arguments: exit 2 before any timing
 
-MEASURING = ("measure_case", "measure_naive", "measure_numpy", "_measure_isolated", "_time_calls")
+MEASURING = (
+    "measure_case",
+    "measure_naive",
+    "measure_honest",
+    "measure_numpy",
+    "_measure_isolated",
+    "_time_calls",
+    "precision_study",
+    "device_check",
+    "scaling_rows",
+)
 
 
 @pytest.fixture
@@ -95,6 +104,7 @@ BAD_NUMBERS = [
     (["--repeats", "1.5"], "--repeats", "integer >= 1"),
     (["--naive-batch", "0"], "--naive-batch", ">= 1"),
     (["--numpy-trajectories", "0"], "--numpy-trajectories", ">= 1"),
+    (["--device-batch", "0"], "--device-batch", ">= 1"),
 ]
 
 
@@ -197,6 +207,9 @@ def fake_measurements(monkeypatch, tmp_path):
         bench, "measure_naive", lambda fam, b, steps, *_: fake_row(f"naive_jax:{fam}", b, steps)
     )
     monkeypatch.setattr(
+        bench, "measure_honest", lambda fam, b, steps, *_: fake_row(f"honest_jax:{fam}", b, steps)
+    )
+    monkeypatch.setattr(
         bench,
         "measure_numpy",
         lambda case, m, steps: fake_row(f"numpy_reference:{case.name}", m, steps),
@@ -233,3 +246,168 @@ def test_help_says_quick_writes_nothing(capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "writes no CSV unless --out is given" in text
     assert "results/bench.csv for a full run" in text
+
+
+# ------------------------------------------------------------------ the cost model's counts
+
+
+def compiled_text(fn, *args):
+    return jax.jit(fn).lower(*args).compile().as_text()
+
+
+def test_hlo_counts_of_a_known_function():
+    """5 loop iterations of exp/log over [8, 3], a divide by a traced array, a row max."""
+
+    def f(x, y):
+        x = jax.lax.fori_loop(0, 5, lambda i, v: jnp.exp(v) * 0.5 + jnp.log(v), x)
+        return x / y, jnp.max(x, axis=1)
+
+    x, y = jnp.full((8, 3), 0.5), jnp.full((8, 3), 2.0)
+    counts = bench.hlo_loop_counts(compiled_text(f, x, y), batch=8)
+    assert counts.steps == 5 and counts.inner is None
+    step, total = counts.step.ops, counts.total.ops
+    assert step["exponential"] == 3 and step["log"] == 3 and step["multiply"] == 3
+    assert total["exponential"] == 15 and total["log"] == 15
+    assert total["divide"] == 3  # per trajectory: 3 elements of the [8, 3] quotient
+    assert total["maximum"] == 2  # the reducer runs 3 - 1 times per row
+    assert counts.total.by_class()["exp"] == 15 and counts.step.kernels >= 1
+
+
+def test_hlo_counts_multiply_nested_trip_counts():
+    def f(x):
+        def outer(i, v):
+            v = jax.lax.fori_loop(0, 3, lambda j, w: jnp.exp(-w), v)
+            return jnp.log1p(v)
+
+        return jax.lax.fori_loop(0, 7, outer, x)
+
+    counts = bench.hlo_loop_counts(compiled_text(f, jnp.full((4, 2), 0.5)), batch=4)
+    assert (counts.steps, counts.inner_trips) == (7, 3)
+    assert counts.inner.ops["exponential"] == 2
+    assert counts.step.ops["exponential"] == 6 and counts.step.ops["log-plus-one"] == 2
+    assert counts.total.ops["exponential"] == 42
+    costs = {"exp": 2.0, "log1p": 5.0}
+    assert bench.floor_ns(counts.step, costs) == pytest.approx(6 * 2.0 + 2 * 5.0)
+
+
+def test_op_costs_are_measured_for_every_priced_class():
+    costs = bench.measure_op_costs(size=256, iterations=4, repeats=1)
+    assert set(costs) == set(bench.SHOWN_CLASSES)
+    assert all(math.isfinite(v) and v >= 0 for v in costs.values())
+
+
+# ------------------------------------------- the honest baseline against the engine
+
+
+@pytest.fixture(scope="module")
+def tiny_standard_case():
+    """The standard case at 8 trajectories and 20 steps (the device check's tiny size)."""
+    case = bench.CASES["he_exact"]
+    metrics, _ = simulate(case.config(20), bench.scenarios(case, 8))
+    return metrics
+
+
+def test_honest_baseline_agrees_with_the_engine(tiny_standard_case):
+    """Written differently (matmuls, bisection on ln l): same trajectories to ~1e-12."""
+    g = bench._gains()
+    out = bench.honest_batch(
+        jnp.asarray(bench.initial_states(8)), g.P, g.K, g.mu, family="hyperexponential", steps=20
+    )
+    norm, integral, u_max, tail_max = out
+    m = tiny_standard_case
+    np.testing.assert_allclose(norm, m.final_norm, rtol=1e-10)
+    np.testing.assert_allclose(integral, m.integral_norm2, rtol=1e-10)
+    np.testing.assert_allclose(u_max, m.max_abs_u, rtol=1e-10)
+    np.testing.assert_allclose(tail_max, m.tail_max_norm, rtol=1e-10)
+    # inside and outside x'Px < 1 both occur (both branches of the HE law are compared)
+    x0 = bench.initial_states(8)
+    inside = np.einsum("bi,ij,bj->b", x0, np.asarray(g.P), x0) < 1.0
+    assert inside.any() and not inside.all()
+
+
+def test_device_check_on_cpu_at_a_tiny_size(tiny_standard_case, tmp_path, capsys):
+    out = tmp_path / "dev.csv"
+    argv = ["--device-check", "--device-batch", "8", "--device-steps", "20", "--repeats", "1"]
+    assert bench.main([*argv, "--out", str(out)]) == 0
+    with out.open() as fh:
+        (row,) = list(csv.DictReader(fh))
+    assert row["section"] == "device_check" and int(row["batch"]) == 8
+    assert float(row["traj_steps_per_s"]) > 0 and float(row["compile_s"]) >= 0
+    # CPU devices report no memory stats: the process's peak RSS, said so
+    assert "process peak RSS" in row["notes"]
+    assert "peak memory" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ float32 study
+
+
+def test_precision_study_compares_float32_with_float64():
+    overrides = [
+        "controllers=[hyperexponential]",
+        "solvers=[{kind: exact}]",
+        "simulation.horizon=0.02",
+        "metrics.tail_window=0.01",
+        "grid={x0: [[1.0, 0, 0], [0.5, 0, 0]], seeds: 1}",
+        "outputs.chunk_size=2",
+    ]
+    rows, seconds = bench.precision_study(bench.PRECISION_CONFIG, overrides)
+    by = {r["metric"]: r for r in rows}
+    assert set(seconds) == {"float64", "float32"}
+    for metric in ("final_norm", "tail_max_norm", "integral_norm2"):
+        # float32 really ran (rounding shows) and stays within its precision over 20 steps
+        assert 0 < by[metric]["max_rel_err"] < 1e-4, (metric, by[metric])
+        assert by[metric]["trajectories"] == 2 and by[metric]["mismatch"] == 0
+    assert any(m.startswith("first_hit_time") for m in by)
+
+
+# ------------------------------------------------- CSV sections and the scaling rows
+
+
+def test_csv_keeps_the_sections_a_run_did_not_produce(tmp_path):
+    out = tmp_path / "bench.csv"
+    bench.write_csv([{"section": "case", "case": "a"}, {"section": "baseline", "case": "b"}], out)
+    bench.write_csv([{"section": "order", "case": "order:n=2"}], out)
+    bench.write_csv([{"section": "case", "case": "a2"}], out)
+    with out.open() as fh:
+        assert [(r["section"], r["case"]) for r in csv.DictReader(fh)] == [
+            ("baseline", "b"),
+            ("order", "order:n=2"),
+            ("case", "a2"),
+        ]
+    out.write_text("case,batch\nold,1\n")  # the format before sections: replaced
+    bench.write_csv([{"section": "case", "case": "new"}], out)
+    with out.open() as fh:
+        assert [r["case"] for r in csv.DictReader(fh)] == ["new"]
+
+
+def test_scaling_rows_cover_order_horizon_batch_and_dask(monkeypatch):
+    seen = []
+
+    def fake_case(case, b, steps, *_):
+        seen.append((case.n, b, steps))
+        return fake_row(case.name, b, steps)
+
+    monkeypatch.setattr(bench, "measure_case", fake_case)
+    monkeypatch.setattr(
+        bench, "dask_chunk_overhead", lambda chunks, steps: fake_row("dask_chunk_overhead", 2, 10)
+    )
+    rows = bench.scaling_rows(quick=True, repeats=1, budget_s=1.0, isolate=False)
+    sections = [r["section"] for r in rows]
+    assert sections.count("order") == len(bench.QUICK_ORDERS)
+    assert sections.count("horizon") == len(bench.QUICK_HORIZONS)
+    assert sections.count("batch") == len(bench.QUICK_BATCHES) and sections[-1] == "dask"
+    assert {n for n, _, _ in seen[: len(bench.QUICK_ORDERS)]} == set(bench.QUICK_ORDERS)
+    assert [r["case"] for r in rows if r["section"] == "horizon"] == [
+        f"horizon:steps={k}" for k in bench.QUICK_HORIZONS
+    ]
+
+
+def test_chain_designs_exist_for_every_order_of_the_scaling_axis():
+    for n in (8,):  # the largest order (LMIHypC is feasible for the smaller ones too)
+        P, K = bench.chain_design(n)
+        assert P.shape == (n, n) and K.shape == (n,)
+        assert np.all(np.linalg.eigvalsh(P) > 0)
+        # the closed loop A + BK of the chain is Hurwitz
+        A = np.eye(n, k=1)
+        A[-1] += K
+        assert np.max(np.linalg.eigvals(A).real) < 0
