@@ -10,6 +10,11 @@ inequalities in (P, K) that can be checked by eigenvalues alone:
 
 with ``A_cl = A + B K``. The largest admissible a (gamma) is the smallest generalized
 eigenvalue of ``S = -(P A_cl + A_cl' P)`` relative to P (to ``HP + PH``).
+
+For a general controllable plant the inequalities are those of its canonical form
+(``hyperjax.canonical``): (A, B) = (A_c, B_c), m chains of lengths ``blocks``, K [m, n], and
+H, Hbar the block weights of ``hyperjax.plant.weights`` / ``fixed_time_weights``. With
+``blocks`` None (or one block) it is the chain of n integrators.
 """
 
 from __future__ import annotations
@@ -20,8 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hyperjax.canonical import block_chain
 from hyperjax.errors import CertificateError, InvalidParameterError
 from hyperjax.plant import (
+    check_blocks,
     check_finite,
     check_mu,
     check_nu,
@@ -38,7 +45,7 @@ REQUIREMENTS = ("finite_time", "hyperexponential", "fixed_time")
 
 @dataclass(frozen=True)
 class Certificate:
-    """Eigenvalue certificate of a pair (P, K) for the chain of integrators.
+    """Eigenvalue certificate of a pair (P, K) for the chain of integrators or a block chain.
 
     Attributes:
         P_min_eig: lambda_min(P).
@@ -51,6 +58,7 @@ class Certificate:
         mu: homogeneity degree used for H.
         nu: Corollary 1's parameter used for Hbar, or None.
         tol: eigenvalues must exceed tol * max(1, P_max_eig), rates must exceed tol.
+        blocks: block lengths of the canonical form certified, or None for the chain.
     """
 
     P_min_eig: float
@@ -62,6 +70,7 @@ class Certificate:
     mu: float
     nu: float | None
     tol: float
+    blocks: tuple[int, ...] | None = None
 
     @property
     def _eig_floor(self) -> float:
@@ -144,15 +153,16 @@ def _check_what(what: Iterable[str]) -> tuple[str, ...]:
     return names
 
 
-def check_gain_pair(P: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Validate and return (P symmetrised [n, n], K [n]) as float64 arrays.
+def check_gain_pair(P: np.ndarray, K: np.ndarray, m: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Validate and return (P symmetrised [n, n], K [n] or [m, n]) as float64 arrays.
 
     Args:
         P: [n, n] symmetric matrix (relative asymmetry <= 1e-9), n >= 2, finite.
-        K: [n] or [1, n] gain row, finite.
+        K: [n] or [1, n] gain row (m = 1), or [m, n] gain matrix (m inputs), finite.
+        m: number of inputs.
 
     Returns:
-        (P, K) with P = (P + P') / 2 and K flattened to [n].
+        (P, K) with P = (P + P') / 2 and K flattened to [n] (m = 1) or [m, n].
     """
     P = check_finite("P", P)
     if P.ndim != 2 or P.shape[0] != P.shape[1] or P.shape[0] < 2:
@@ -168,6 +178,13 @@ def check_gain_pair(P: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarra
             f"(scale {scale:.3g})"
         )
     K = check_finite("K", K)
+    if m > 1:
+        if K.shape != (m, n):
+            raise InvalidParameterError(
+                f"K must have shape [m, n] = [{m}, {n}] (one row per input) to match P "
+                f"[{n}, {n}], got shape {K.shape}"
+            )
+        return 0.5 * (P + P.T), K
     if K.shape not in ((n,), (1, n)):
         raise InvalidParameterError(
             f"K must have shape [{n}] or [1, {n}] to match P [{n}, {n}], got shape {K.shape}"
@@ -191,16 +208,24 @@ def _min_generalized_eig(S: np.ndarray, N: np.ndarray) -> float:
 
 
 def certify(
-    P: np.ndarray, K: np.ndarray, mu: float, nu: float | None = None, tol: float = 1e-9
+    P: np.ndarray,
+    K: np.ndarray,
+    mu: float,
+    nu: float | None = None,
+    tol: float = 1e-9,
+    *,
+    blocks=None,
 ) -> Certificate:
     """Certify (P, K) against the FT, HE and (optionally) Corollary 1 inequalities.
 
     Args:
         P: [n, n] symmetric Lyapunov matrix (P = X^-1).
-        K: [n] or [1, n] feedback gain (K = Y X^-1), A_cl = A + B K.
-        mu: homogeneity degree in (0, 1], H = diag(1 + (n - i) mu).
+        K: [n] or [1, n] feedback gain (K = Y X^-1), A_cl = A + B K; [m, n] with m blocks.
+        mu: homogeneity degree in (0, 1], H = diag(1 + (n - i) mu) (per block with blocks).
         nu: Corollary 1's parameter > 0, Hbar = diag(1 + (i - 1) nu), or None to skip.
         tol: >= 0; eigenvalues must exceed tol * max(1, lambda_max(P)), rates must exceed tol.
+        blocks: block lengths (n_1..n_m) of the canonical form (A_c, B_c) certified
+            (``hyperjax.canonical``); None: the chain of n integrators.
 
     Returns:
         Certificate with the minimum eigenvalues and the two largest admissible rates.
@@ -211,7 +236,14 @@ def certify(
         >>> c.valid, round(c.finite_time_rate, 4)
         (True, 1.2762)
     """
-    P, K = check_gain_pair(P, K)
+    blocks = None if blocks is None else check_blocks(blocks)
+    if blocks is not None and len(blocks) == 1:
+        blocks = None  # one block is the chain
+    P, K = check_gain_pair(P, K, 1 if blocks is None else len(blocks))
+    if blocks is not None and sum(blocks) != P.shape[0]:
+        raise InvalidParameterError(
+            f"blocks {blocks} sum to {sum(blocks)}, but P is [{P.shape[0]}, {P.shape[0]}]"
+        )
     mu = check_mu(mu)
     nu = None if nu is None else check_nu(nu)
     try:
@@ -222,11 +254,16 @@ def certify(
         raise InvalidParameterError(f"tol must be a finite number >= 0, got {tol!r}")
     n = P.shape[0]
 
+    structure = n if blocks is None else blocks
     eig_P = np.linalg.eigvalsh(P)
-    H = weight_matrix(n, mu)
+    H = weight_matrix(structure, mu)
     N = _sym(H @ P + P @ H)
     hp_min = float(np.linalg.eigvalsh(N)[0])
-    A_cl = closed_loop_matrix(K)
+    if blocks is None:
+        A_cl = closed_loop_matrix(K)
+    else:
+        A_c, B_c = block_chain(blocks)
+        A_cl = A_c + B_c @ K
     S = -_sym(P @ A_cl + A_cl.T @ P)
 
     # Generalized eigenvalues need a positive definite "denominator"; otherwise no rate exists.
@@ -235,7 +272,7 @@ def certify(
 
     ft_min: float | None = None
     if nu is not None:
-        Hbar = np.diag(fixed_time_weights(n, nu))
+        Hbar = np.diag(fixed_time_weights(structure, nu))
         ft_min = float(np.linalg.eigvalsh(_sym(Hbar @ P + P @ Hbar))[0])
 
     return Certificate(
@@ -248,4 +285,5 @@ def certify(
         mu=mu,
         nu=nu,
         tol=tol,
+        blocks=blocks,
     )

@@ -33,7 +33,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from hyperjax.ilf import Family, Gains, dilate, fold_sum, log_rho
+from hyperjax.ilf import Family, Gains, dilate, fold_sum, log_rho, weight_structure
 from hyperjax.plant import jnp_fixed_time_weights, jnp_weights
 
 
@@ -52,7 +52,7 @@ class GainLevel(NamedTuple):
 
 def gain_level(family: Family, log_v: jnp.ndarray, outer: jnp.ndarray, gains: Gains) -> GainLevel:
     """Return the GainLevel of ``family`` for ln V [] on the branch ``outer`` [] (bool)."""
-    n = gains.K.shape[-1]
+    n = weight_structure(gains)
     q = jnp_weights(n, gains.mu)
     zero = jnp.zeros_like(log_v)
     finite_log_v = jnp.where(jnp.isfinite(log_v), log_v, 0.0)

@@ -1,6 +1,7 @@
-"""LMI gain designs for the chain of integrators (cvxpy; design time, never under jit).
+"""LMI gain designs for the chain of integrators and for the block chains of the canonical
+form of any controllable plant (cvxpy; design time, never under jit).
 
-All three designs solve, in X = X' [n, n] and Y [1, n],
+All three designs solve, in X = X' [n, n] and Y [m, n] (m = 1 for the chain),
 
 - decay:          ``sym(A X + X A' + B Y + Y' B') + rate * W(X) <= -margin I``, with
   ``W(X) = X`` (finite time) or ``W(X) = X H + H X`` (hyperexponential, Theorem 5, LMIHypC);
@@ -10,6 +11,12 @@ All three designs solve, in X = X' [n, n] and Y [1, n],
   X >= I; conservative, the attained |K| is often well below k) and ``X <= kappa I`` (so
   cond(P) <= kappa);
 - Corollary 1 only: ``X Hbar + Hbar X >= margin I``, ``Hbar = diag(1 + (i - 1) nu)``.
+
+With ``blocks = (n_1, .., n_m)`` (the controllability indices of ``hyperjax.canonical``),
+(A, B) is the block chain (A_c, B_c), H and Hbar carry the block weights
+(``hyperjax.plant.weights`` / ``fixed_time_weights``), the gain bound reads
+``[[X, Y'], [Y, k^2 I_m]] >= margin I`` (so the spectral norm |K|_2 <= k) and K = Y X^-1 is
+[m, n]: the gain of the law v = K(V) z in canonical coordinates.
 
 The paper's decay inequality is non-strict; it is imposed with the same margin so that solver
 round-off cannot cost the certified rate. P = X^-1 and K = Y X^-1 are returned only after
@@ -27,10 +34,12 @@ from dataclasses import dataclass, replace
 import cvxpy as cp
 import numpy as np
 
+from hyperjax.canonical import block_chain
 from hyperjax.certify import Certificate, certify
 from hyperjax.errors import InvalidParameterError, LMIInfeasibleError, LMISolverError
 from hyperjax.plant import (
     chain_matrices,
+    check_blocks,
     check_mu,
     check_nu,
     check_order,
@@ -68,6 +77,18 @@ class _Spec:
     cond_bound: float | None
     margin: float
     with_hbar: bool = True
+    blocks: tuple[int, ...] | None = None  # None: the chain of n integrators
+
+    @property
+    def structure(self) -> int | tuple[int, ...]:
+        return self.n if self.blocks is None else self.blocks
+
+    @property
+    def m(self) -> int:
+        return 1 if self.blocks is None else len(self.blocks)
+
+    def plant_name(self) -> str:
+        return f"n={self.n}" if self.blocks is None else f"blocks={self.blocks}"
 
     def describe(self) -> str:
         parts = ["X >= I"]
@@ -102,13 +123,13 @@ class _Problem:
 
     def __init__(self, spec: _Spec) -> None:
         self.spec = spec
-        n, margin = spec.n, spec.margin
-        A, B = chain_matrices(n)
-        H = weight_matrix(n, spec.mu)
+        n, m, margin = spec.n, spec.m, spec.margin
+        A, B = chain_matrices(n) if spec.blocks is None else block_chain(spec.blocks)
+        H = weight_matrix(spec.structure, spec.mu)
         eye = np.eye(n)
         self.rate = cp.Parameter(nonneg=True)
         self.X = cp.Variable((n, n), symmetric=True)
-        self.Y = cp.Variable((1, n))
+        self.Y = cp.Variable((m, n))
         X, Y = self.X, self.Y
         XH = _sym(X @ H + H @ X)
         weight = X if spec.kind == "finite_time" else XH
@@ -119,12 +140,12 @@ class _Problem:
             X >> eye,
         ]
         if spec.gain_bound is not None:
-            block = cp.bmat([[X, Y.T], [Y, np.array([[spec.gain_bound**2]])]])
-            cons.append(_sym(block) >> margin * np.eye(n + 1))
+            block = cp.bmat([[X, Y.T], [Y, spec.gain_bound**2 * np.eye(m)]])
+            cons.append(_sym(block) >> margin * np.eye(n + m))
         if spec.cond_bound is not None:
             cons.append(X << spec.cond_bound * eye)
         if spec.kind == "hyperexponential_fixed_time" and spec.with_hbar:
-            Hbar = np.diag(fixed_time_weights(n, spec.nu))
+            Hbar = np.diag(fixed_time_weights(spec.structure, spec.nu))
             cons.append(_sym(X @ Hbar + Hbar @ X) >> margin * eye)
         self.problem = cp.Problem(cp.Minimize(0), cons)
 
@@ -158,12 +179,13 @@ class _Problem:
         if status in _INFEASIBLE:
             return _Outcome(False, status, used)
         X = _sym(np.asarray(self.X.value, dtype=np.float64))
-        Y = np.asarray(self.Y.value, dtype=np.float64).reshape(1, -1)
-        P = _sym(np.linalg.inv(X))
-        K = np.linalg.solve(X, Y.T).reshape(-1)  # K = Y X^-1 with X symmetric
         spec = self.spec
+        Y = np.asarray(self.Y.value, dtype=np.float64).reshape(spec.m, -1)
+        P = _sym(np.linalg.inv(X))
+        K = np.linalg.solve(X, Y.T).T  # K = Y X^-1 with X symmetric
+        K = K.reshape(-1) if spec.blocks is None else K
         nu = spec.nu if spec.kind == "hyperexponential_fixed_time" and spec.with_hbar else None
-        cert = certify(P, K, spec.mu, nu=nu)
+        cert = certify(P, K, spec.mu, nu=nu, blocks=spec.blocks)
         problems = _check(cert, K, spec, rate)
         if problems:
             return _Outcome(False, status, used, rejected="; ".join(problems))
@@ -181,7 +203,7 @@ def _check(cert: Certificate, K: np.ndarray, spec: _Spec, rate: float) -> list[s
     attained = cert.finite_time_rate if spec.kind == "finite_time" else cert.hyperexponential_rate
     if not attained >= rate * (1.0 - CHECK_RTOL):
         problems.append(f"certified rate {attained:.6g} < design rate {rate:.6g}")
-    gain = float(np.linalg.norm(K))
+    gain = float(np.linalg.norm(K, 2 if K.ndim == 2 else None))
     if spec.gain_bound is not None and gain > spec.gain_bound * (1.0 + CHECK_RTOL):
         problems.append(f"|K|_2 = {gain:.6g} exceeds gain_bound={spec.gain_bound:g}")
     if spec.cond_bound is not None and cert.P_min_eig > 0:
@@ -218,8 +240,16 @@ def _validate(
     cond_bound: float | None,
     solver: str,
     margin: float,
+    blocks=None,
 ) -> tuple[_Spec, float | None, float, str]:
     n = check_order(n)
+    if blocks is not None:
+        blocks = check_blocks(blocks)
+        if sum(blocks) != n:
+            raise InvalidParameterError(
+                f"blocks {blocks} must sum to n = {n} (the block lengths of the canonical form)"
+            )
+        blocks = None if len(blocks) == 1 else blocks  # one block is the chain
     mu = check_mu(mu)
     nu = check_nu(nu) if kind == "hyperexponential_fixed_time" else None
     rate = _positive("rate", rate, allow_none=True)
@@ -237,7 +267,7 @@ def _validate(
             "limit with the gain): give gain_bound (|K|_2 <= gain_bound) or cond_bound "
             "(cond(X) <= cond_bound), or fix rate"
         )
-    spec = _Spec(n, mu, kind, nu, gain_bound, cond_bound, margin)
+    spec = _Spec(n, mu, kind, nu, gain_bound, cond_bound, margin, blocks=blocks)
     return spec, rate, DEFAULT_MAX_RATE if max_rate is None else max_rate, solver.upper()
 
 
@@ -249,11 +279,11 @@ def _diagnose(spec: _Spec, rate: float, solver: str, status: str) -> str:
     """Name the constraint set that makes the problem infeasible at this rate."""
     sym = "a" if spec.kind == "finite_time" else "gamma"
     bounded = spec.gain_bound is not None or spec.cond_bound is not None
-    head = f"{spec.kind} LMI (n={spec.n}, mu={spec.mu:g}) is infeasible ({status}): "
+    head = f"{spec.kind} LMI ({spec.plant_name()}, mu={spec.mu:g}) is infeasible ({status}): "
     if spec.kind == "hyperexponential_fixed_time":
         without = replace(spec, with_hbar=False)
         if _is_feasible(without, rate, solver):
-            p = fixed_time_weights(spec.n, spec.nu)
+            p = fixed_time_weights(spec.structure, spec.nu)
             return head + (
                 f"LMIHypC alone is feasible at gamma={rate:g} with {spec.describe()}, so the "
                 f"Corollary 1 set X Hbar + Hbar X >= {spec.margin:g} I (nu={spec.nu:g}, "
@@ -301,8 +331,8 @@ def _design(spec: _Spec, rate: float | None, max_rate: float, solver: str) -> De
         raise rejected[0].solver_error(spec.kind, rejected[1])
     if lo is None:
         raise LMIInfeasibleError(
-            f"{spec.kind} LMI (n={spec.n}, mu={spec.mu:g}) is infeasible for every rate down "
-            f"to {r * 10.0:g} with {spec.describe()}; relax the bound"
+            f"{spec.kind} LMI ({spec.plant_name()}, mu={spec.mu:g}) is infeasible for every "
+            f"rate down to {r * 10.0:g} with {spec.describe()}; relax the bound"
         )
     for _ in range(MAX_BISECTIONS):
         if hi - lo <= BISECTION_RTOL * hi:
@@ -326,7 +356,7 @@ def _record(spec: _Spec, rate: float, out: _Outcome, name: str) -> Design:
         nu=spec.nu,
         solver_status=f"{out.solver}:{out.status}",
         certificate=out.certificate,
-        name=f"{name}, n={spec.n}, mu={spec.mu:g}",
+        name=f"{name}, {spec.plant_name()}, mu={spec.mu:g}",
         gain_bound=spec.gain_bound,
         cond_bound=spec.cond_bound,
     )
@@ -342,6 +372,7 @@ def design_finite_time(
     cond_bound: float | None = None,
     solver: str = "CLARABEL",
     margin: float = 1e-6,
+    blocks=None,
 ) -> Design:
     """Design (P, K) from the finite-time LMI ``A X + X A' + B Y + Y' B' + a X <= 0``.
 
@@ -354,9 +385,11 @@ def design_finite_time(
         cond_bound: kappa > 1 imposing I <= X <= kappa I.
         solver: SDP solver tried first; SCS is the fallback.
         margin: > 0, the explicit margin of every strict inequality.
+        blocks: block lengths (n_1..n_m) of a canonical form (``hyperjax.canonical``),
+            summing to n; None: the chain. K is then [m, n] (the law v = K(V) z).
 
     Returns:
-        Design with P [n, n], K [n], rate = a, rate_kind "finite_time", certified.
+        Design with P [n, n], K [n] (or [m, n]), rate = a, rate_kind "finite_time", certified.
 
     Example:
         >>> d = design_finite_time(3, 0.5, gain_bound=10.0)
@@ -364,7 +397,7 @@ def design_finite_time(
         True
     """
     spec, rate, max_rate, solver = _validate(
-        n, mu, "finite_time", None, rate, max_rate, gain_bound, cond_bound, solver, margin
+        n, mu, "finite_time", None, rate, max_rate, gain_bound, cond_bound, solver, margin, blocks
     )
     return _design(spec, rate, max_rate, solver)
 
@@ -379,6 +412,7 @@ def design_hyperexponential(
     cond_bound: float | None = None,
     solver: str = "CLARABEL",
     margin: float = 1e-6,
+    blocks=None,
 ) -> Design:
     """Design (P, K) from LMIHypC (Theorem 5): ``... + gamma (X H + H X) <= 0``.
 
@@ -391,9 +425,12 @@ def design_hyperexponential(
         cond_bound: kappa > 1 imposing I <= X <= kappa I.
         solver: SDP solver tried first; SCS is the fallback.
         margin: > 0, the explicit margin of every strict inequality.
+        blocks: block lengths (n_1..n_m) of a canonical form (``hyperjax.canonical``),
+            summing to n; None: the chain. K is then [m, n] (the law v = K(V) z).
 
     Returns:
-        Design with P [n, n], K [n], rate = gamma, rate_kind "hyperexponential", certified.
+        Design with P [n, n], K [n] (or [m, n]), rate = gamma, rate_kind "hyperexponential",
+        certified.
 
     Example:
         >>> d = design_hyperexponential(3, 0.2, rate=0.3)
@@ -401,7 +438,17 @@ def design_hyperexponential(
         True
     """
     spec, rate, max_rate, solver = _validate(
-        n, mu, "hyperexponential", None, rate, max_rate, gain_bound, cond_bound, solver, margin
+        n,
+        mu,
+        "hyperexponential",
+        None,
+        rate,
+        max_rate,
+        gain_bound,
+        cond_bound,
+        solver,
+        margin,
+        blocks,
     )
     return _design(spec, rate, max_rate, solver)
 
@@ -417,6 +464,7 @@ def design_hyperexponential_fixed_time(
     cond_bound: float | None = None,
     solver: str = "CLARABEL",
     margin: float = 1e-6,
+    blocks=None,
 ) -> Design:
     """Design (P, K) from Corollary 1: LMIHypC plus ``X Hbar + Hbar X > 0``.
 
@@ -432,9 +480,11 @@ def design_hyperexponential_fixed_time(
         cond_bound: kappa > 1 imposing I <= X <= kappa I.
         solver: SDP solver tried first; SCS is the fallback.
         margin: > 0, the explicit margin of every strict inequality.
+        blocks: block lengths (n_1..n_m) of a canonical form (``hyperjax.canonical``),
+            summing to n; None: the chain. K is then [m, n] (the law v = K(V) z).
 
     Returns:
-        Design with P [n, n], K [n], rate = gamma, nu, rate_kind
+        Design with P [n, n], K [n] (or [m, n]), rate = gamma, nu, rate_kind
         "hyperexponential_fixed_time", certified including Hbar P + P Hbar > 0.
 
     Example:
@@ -453,5 +503,6 @@ def design_hyperexponential_fixed_time(
         cond_bound,
         solver,
         margin,
+        blocks,
     )
     return _design(spec, rate, max_rate, solver)

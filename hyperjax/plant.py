@@ -80,32 +80,95 @@ def chain_matrices(n: int) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-def weights(n: int, mu: float) -> np.ndarray:
-    """Return the homogeneity weights q_i = 1 + (n - i) mu, i = 1..n, as a [n] array."""
-    n = check_order(n)
+def check_blocks(blocks) -> tuple[int, ...]:
+    """Return block lengths (n_1, ..., n_m) as a tuple of ints >= 1 summing to n >= 2, else raise.
+
+    A weight structure is either the chain length n (an int, one block) or these lengths (the
+    controllability indices of ``hyperjax.canonical``).
+    """
+    try:
+        out = tuple(int(b) for b in blocks)
+    except (TypeError, ValueError):
+        raise InvalidParameterError(
+            f"blocks must be a sequence of integer block lengths >= 1, got {blocks!r}"
+        ) from None
+    if not out or any(b < 1 or b != v for b, v in zip(out, blocks, strict=True)) or sum(out) < 2:
+        raise InvalidParameterError(
+            f"blocks must be integer block lengths >= 1 with a sum n >= 2, got {blocks!r}"
+        )
+    return out
+
+
+def _structure(structure) -> int | tuple[int, ...]:
+    """An int chain length n, or a tuple of block lengths (one block: the chain's n)."""
+    if isinstance(structure, (int, np.integer)) and not isinstance(structure, bool):
+        return check_order(structure)
+    if isinstance(structure, (tuple, list)):
+        blocks = check_blocks(structure)
+        return blocks[0] if len(blocks) == 1 else blocks
+    return check_order(structure)  # raises with the chain-length message
+
+
+def weights(n, mu: float) -> np.ndarray:
+    """Return the homogeneity weights as a [n] array.
+
+    Args:
+        n: the chain length (q_i = 1 + (n - i) mu, i = 1..n) or block lengths (n_1..n_m):
+            q_{j,i} = 1 + (n_j - i) mu in block j, every block's last weight 1.
+        mu: homogeneity degree in (0, 1].
+    """
+    n = _structure(n)
     mu = check_mu(mu)
+    if isinstance(n, tuple):
+        return np.concatenate([1.0 + (nj - np.arange(1, nj + 1)) * mu for nj in n])
     return 1.0 + (n - np.arange(1, n + 1)) * mu
 
 
-def fixed_time_weights(n: int, nu: float) -> np.ndarray:
-    """Return Corollary 1's weights p_i = 1 + (i - 1) nu, i = 1..n, as a [n] array."""
-    n = check_order(n)
+def fixed_time_weights(n, nu: float) -> np.ndarray:
+    """Return Corollary 1's weights as a [n] array.
+
+    Args:
+        n: the chain length (p_i = 1 + (i - 1) nu) or block lengths (n_1..n_m):
+            p_{j,i} = 1 + (N - n_j + i - 1) nu with N = max n_j, so that every block ends on
+            the same weight 1 + (N - 1) nu (``Dbar(l) B_c = l^(1 + (N-1) nu) B_c``) and steps
+            by nu inside a block (``Dbar(l) A_c = l^-nu A_c Dbar(l)``).
+        nu: Corollary 1's weight increment > 0.
+    """
+    n = _structure(n)
     nu = check_nu(nu)
+    if isinstance(n, tuple):
+        top = max(n)
+        return np.concatenate([1.0 + (top - nj + np.arange(nj)) * nu for nj in n])
     return 1.0 + np.arange(n) * nu
 
 
-def weight_matrix(n: int, mu: float) -> np.ndarray:
-    """Return H = diag(q) [n, n]."""
+def weight_matrix(n, mu: float) -> np.ndarray:
+    """Return H = diag(q) [n, n] for a chain length n or block lengths (see ``weights``)."""
     return np.diag(weights(n, mu))
 
 
-def jnp_weights(n: int, mu: jnp.ndarray) -> jnp.ndarray:
-    """Traceable q(mu) for a dynamic mu: [n] array (no validation, for use under jit)."""
+def jnp_weights(n, mu: jnp.ndarray) -> jnp.ndarray:
+    """Traceable q(mu) for a dynamic mu: [n] array (no validation, for use under jit).
+
+    n: the chain length (int) or a tuple of block lengths (static).
+    """
+    if isinstance(n, tuple):
+        if len(n) == 1:
+            return jnp_weights(n[0], mu)
+        return jnp.concatenate([1.0 + (nj - jnp.arange(1, nj + 1)) * mu for nj in n])
     return 1.0 + (n - jnp.arange(1, n + 1)) * mu
 
 
-def jnp_fixed_time_weights(n: int, nu: jnp.ndarray) -> jnp.ndarray:
-    """Traceable p(nu) for a dynamic nu: [n] array (no validation, for use under jit)."""
+def jnp_fixed_time_weights(n, nu: jnp.ndarray) -> jnp.ndarray:
+    """Traceable p(nu) for a dynamic nu: [n] array (no validation, for use under jit).
+
+    n: the chain length (int) or a tuple of block lengths (static), as ``fixed_time_weights``.
+    """
+    if isinstance(n, tuple):
+        if len(n) == 1:
+            return jnp_fixed_time_weights(n[0], nu)
+        top = max(n)
+        return jnp.concatenate([1.0 + (top - nj + jnp.arange(nj)) * nu for nj in n])
     return 1.0 + jnp.arange(n) * nu
 
 

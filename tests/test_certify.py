@@ -177,3 +177,18 @@ def test_bad_tol_and_requirement_names() -> None:
         certify(PAPER_P, PAPER_K, 0.5, tol=-1.0)
     with pytest.raises(InvalidParameterError, match="allowed"):
         certify(PAPER_P, PAPER_K, 0.5).require("exponential")
+
+
+def test_eigenvalue_floor_scales_with_the_largest_eigenvalue_of_p():
+    """The eigenvalue floor is tol * max(1, lambda_max(P)), not tol.
+
+    lambda_min(P) = 1e-7 next to lambda_max(P) = 1e4 is below the floor 1e-9 * 1e4 = 1e-5 (an
+    unscaled floor of 1e-9 would accept it); with lambda_max(P) = 1 the floor is 1e-9 and
+    lambda_min(P) = 1e-8 passes.
+    """
+    cert = certify(np.diag([1e4, 1.0, 1e-7]), PAPER_K, 0.5)
+    assert cert.P_min_eig == pytest.approx(1e-7, rel=1e-9)
+    messages = cert.failures()
+    assert any("P > 0 fails" in m and "1e-05" in m for m in messages), messages
+    unit = certify(np.diag([1.0, 1e-4, 1e-8]), PAPER_K, 0.5)
+    assert not any("P > 0 fails" in m for m in unit.failures())
