@@ -16,10 +16,13 @@ The schema (every section but ``design`` has defaults)::
     design: {preset: paper, mu: 0.2}            # the paper's P, K (n = 3), or an LMI design:
     #       {lmi: hyperexponential | finite_time | hyperexponential_fixed_time,
     #        mu: 0.2, rate: 0.3 | gain_bound: 10 | cond_bound: 100, max_rate:, nu: 0.5}
+    #       a list of such sections, or mu: [0.2, 0.5], is the design axis (columns design, mu;
+    #       every design runs in the same compiled program)
     controllers: [linear, finite_time, hyperexponential, hyperexponential_fixed_time]
     solvers:                       # V solvers (static: each entry, each steps_per_update compiles)
       - {kind: exact, iterations: 64}
       - {kind: paper, v_min: [1.0e-6, 1.0e-9], steps_per_update: [1, 4]}
+      #  paper also takes recursion: combined (Q1 / Q2, default) | printed (D(rho(V)) always)
     simulation: {dt: 0.001, horizon: 10.0, integrator: [euler], sampling: [lyapunov, zoh],
                  precision: float64}
     grid:                          # dynamic axes (one compiled program serves all of them)
@@ -64,7 +67,9 @@ from pydantic import ValidationError as _ValidationError
 
 from hyperjax import __version__
 from hyperjax.axes import AXES, AXIS_LIST, AxisSpec, UncertaintyModel
-from hyperjax.errors import ConfigError
+from hyperjax.canonical import CanonicalForm, canonical_form
+from hyperjax.errors import ConfigError, HyperjaxError
+from hyperjax.plant import LinearPlant, chain
 from hyperjax.solvers import DEFAULT_NEWTON_ITERATIONS
 
 CONTROLLERS = ("linear", "finite_time", "hyperexponential", "hyperexponential_fixed_time")
@@ -301,21 +306,97 @@ class UncertaintySection(_Section):
 
 
 class PlantConfig(_Section):
-    """plant: the chain of integrators, its uncertainty model, the state disturbance direction."""
+    """plant: the chain of n integrators, or x' = A x + B u (y = C x) given as matrices; its
+    uncertainty model, the state disturbance direction.
 
-    n: int = Field(3, ge=2, description="chain length (plant order) >= 2")
+    With A and B the controller works in the plant's canonical form (``hyperjax.canonical``):
+    z = T^-1 y, v = K(V) z, u = F z + G v; a pair that is already the chain is the chain.
+    """
+
+    n: int = Field(3, ge=2, description="chain length (plant order) >= 2; with A: len(A)")
+    A: Matrix | None = Field(None, description="state matrix [n, n] (with B; else the chain)")
+    B: Matrix | None = Field(None, description="input matrix [n, m], independent columns")
+    C: Matrix | None = Field(None, description="output matrix [p, n] (recorded, optional)")
     uncertainty: UncertaintySection = Field(default_factory=UncertaintySection)
     state_disturbance_direction: Annotated[list[Finite], Field(min_length=1)] | None = Field(
         None, description="direction [n] of the state disturbance w in x' (default e_n)"
     )
 
+    @model_validator(mode="after")
+    def _order_from_a(self):
+        # n follows A (its shape and the pair are checked with key paths in _check_plant)
+        if self.A is not None and "n" not in self.model_fields_set and len(self.A) >= 2:
+            self.n = len(self.A)
+        return self
+
+    def linear_plant(self) -> LinearPlant:
+        """Return the simulated nominal plant: chain(n), or LinearPlant.of(A, B)."""
+        if self.A is None:
+            return chain(self.n)
+        return LinearPlant.of(self.A, self.B)
+
+    def canonical(self) -> CanonicalForm | None:
+        """Return the plant's canonical form, or None for the chain (its own form)."""
+        plant = self.linear_plant()
+        return None if plant.is_chain else canonical_form(plant)
+
+    @property
+    def blocks(self) -> tuple[int, ...] | None:
+        """Controllability indices of a plant of several inputs (None: one chain)."""
+        cf = self.canonical()
+        return None if cf is None or cf.m == 1 else cf.indices
+
+
+def _check_plant(cfg: SweepConfig, problems: _Problems) -> None:
+    """Check plant.A, .B, .C: shapes, that B goes with A, controllability (key paths)."""
+    pl = cfg.plant
+    if pl.A is None and pl.B is None:
+        if pl.C is not None:
+            problems.add(("plant", "C"), "C needs the plant's A and B (the chain has no C here)")
+        return
+    if pl.A is None or pl.B is None:
+        missing = "A" if pl.A is None else "B"
+        problems.add(
+            ("plant", missing), f"give both plant.A and plant.B (plant.{missing} is missing)"
+        )
+        return
+    n = len(pl.A)
+    if n < 2 or any(len(row) != n for row in pl.A):
+        problems.add(
+            ("plant", "A"),
+            f"A must be a square matrix [n, n] with n >= 2, got {n} rows of lengths "
+            f"{sorted({len(r) for r in pl.A})}",
+        )
+        return
+    if "n" in pl.model_fields_set and pl.n != n:
+        problems.add(("plant", "n"), f"n = {pl.n} but A is [{n}, {n}]; drop n or make them agree")
+    widths = sorted({len(r) for r in pl.B})
+    if len(pl.B) != n or len(widths) != 1:
+        problems.add(
+            ("plant", "B"),
+            f"B must be a matrix [n, m] = [{n}, m] (one row per state), got {len(pl.B)} rows of "
+            f"lengths {widths}",
+        )
+        return
+    if pl.C is not None and any(len(row) != n for row in pl.C):
+        problems.add(("plant", "C"), f"C must be a matrix [p, n] = [p, {n}]")
+    try:
+        canonical_form(pl.linear_plant())
+    except HyperjaxError as exc:
+        problems.add(("plant", "B"), str(exc))
+
 
 class DesignConfig(_Section):
     """design: the gains, from a preset or an LMI design (exactly one of ``preset``, ``lmi``)."""
 
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.=+ -]{1,60}$")] | None = Field(
+        None, description="label in the tables (default: the source and mu)"
+    )
     preset: Literal["paper"] | None = Field(None, description="'paper': Example 1's P, K (n = 3)")
     lmi: Literal["finite_time", "hyperexponential", "hyperexponential_fixed_time"] | None = None
-    mu: float = Field(gt=0, le=1, allow_inf_nan=False, description="homogeneity degree in (0, 1]")
+    mu: _levels(Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]) = Field(
+        description="homogeneity degree in (0, 1]; a list is a sweep axis (one design per level)"
+    )
     nu: Positive | None = Field(
         None, description="Corollary 1's nu (fixed-time weights); default 1"
     )
@@ -349,6 +430,22 @@ class DesignConfig(_Section):
             raise ValueError("lmi: hyperexponential_fixed_time needs 'nu' (Corollary 1)")
         return self
 
+    def choices(self) -> list[DesignChoice]:
+        """One DesignChoice per level of mu, labelled ``name`` or by its source and mu."""
+        source = self.preset or self.lmi
+        base = self.name if self.name is not None else source
+        several = len(self.mu) > 1 or self.name is None
+        return [DesignChoice(f"{base} mu={mu:g}" if several else base, self, mu) for mu in self.mu]
+
+
+@dataclass(frozen=True)
+class DesignChoice:
+    """One level of the design axis: its label, its ``design:`` entry and its mu."""
+
+    label: str
+    section: DesignConfig
+    mu: float
+
 
 class SolverSpec(_Section):
     """One V-solver entry: ``exact`` (method, iterations) or ``paper`` (v_min, steps_per_update)."""
@@ -366,6 +463,11 @@ class SolverSpec(_Section):
     steps_per_update: _levels(Annotated[int, Field(ge=1)]) | None = Field(
         None, description="paper: STEPs per V update, a static axis (default [1])"
     )
+    recursion: Literal["combined", "printed"] | None = Field(
+        None,
+        description="paper: compare the family's combined ILF (Q1 / Q2, default) or"
+        " D(rho(V)) for every V as Remark 1 prints it",
+    )
 
     @model_validator(mode="after")
     def _fill(self):
@@ -374,7 +476,7 @@ class SolverSpec(_Section):
                 "v_min is a grid axis now: move it to grid.v_min (it applies to the paper solver)"
             )
         if self.kind == "exact":
-            wrong = [k for k in ("steps_per_update",) if getattr(self, k) is not None]
+            wrong = [k for k in ("steps_per_update", "recursion") if getattr(self, k) is not None]
             if wrong:
                 verb = "apply" if len(wrong) > 1 else "applies"
                 raise ValueError(f"{' and '.join(wrong)} {verb} only to kind: paper")
@@ -387,6 +489,7 @@ class SolverSpec(_Section):
                 verb = "apply" if len(wrong) > 1 else "applies"
                 raise ValueError(f"{' and '.join(wrong)} {verb} only to kind: exact")
             self.steps_per_update = [1] if self.steps_per_update is None else self.steps_per_update
+            self.recursion = self.recursion or "combined"
         return self
 
 
@@ -479,7 +582,9 @@ class SweepConfig(_Section):
     ) = Field(None, description="a plain folder name (letters, digits, _ . -; not . or ..)")
     description: str = ""
     plant: PlantConfig = Field(default_factory=PlantConfig)
-    design: DesignConfig
+    design: Annotated[list[DesignConfig], BeforeValidator(_as_list), Field(min_length=1)] = Field(
+        description="one design section, or a list of them (the design axis)"
+    )
     controllers: _levels(Literal[CONTROLLERS]) = ["finite_time", "hyperexponential"]
     solvers: Annotated[list[SolverSpec], BeforeValidator(_as_list), Field(min_length=1)] = Field(
         default_factory=lambda: [SolverSpec(kind="exact")]
@@ -496,6 +601,10 @@ class SweepConfig(_Section):
     _set_axes: frozenset = PrivateAttr(default=frozenset())
 
     # ---- derived quantities (valid after validate_cross_fields)
+
+    def designs(self) -> list[DesignChoice]:
+        """The levels of the design axis, in config order (each entry's mu levels in turn)."""
+        return [c for d in self.design for c in d.choices()]
 
     def steps_of(self, seconds: float) -> int:
         """Return a time [s] in steps (it was checked to be a multiple of dt)."""
@@ -650,9 +759,22 @@ def validate_cross_fields(
     """Check the rules that involve several keys; fill defaults that depend on dt and n."""
     limits = limits or Limits()
     lines = problems.lines
+    _check_plant(cfg, problems)
+    problems.raise_if_any()  # every later check reads plant.n
     n, dt, sim, grid = cfg.plant.n, cfg.simulation.dt, cfg.simulation, cfg.grid
-    if cfg.design.preset == "paper" and n != 3:
-        problems.add(("design", "preset"), f"the paper's P, K are for n = 3, but plant.n = {n}")
+    labels: dict[str, int] = {}
+    for i, d in enumerate(cfg.design):
+        where = ("design", i) if len(cfg.design) > 1 else ("design",)
+        if d.preset == "paper" and n != 3:
+            problems.add((*where, "preset"), f"the paper's P, K are for n = 3, but plant.n = {n}")
+        for choice in d.choices():
+            if choice.label in labels:
+                problems.add(
+                    (*where, "name"),
+                    f"design label {choice.label!r} is also design entry {labels[choice.label]}'s;"
+                    " give each entry a distinct 'name'",
+                )
+            labels[choice.label] = i
     if grid.x0 is None:
         grid.x0 = [[1.0] + [0.0] * (n - 1)]
     for i, x0 in enumerate(grid.x0):
@@ -792,6 +914,7 @@ KINDS = {
     "sweep": ("hyperjax sweep", ("grid", "controllers", "solvers", "simulation", "design")),
     "figures": ("hyperjax figures", ("example1", "example2", "fig6", "fig7", "fig8", "claims")),
     "tune": ("hyperjax tune", ("scenarios", "objective", "optimizer", "parameters")),
+    "worstcase": ("hyperjax worstcase", ("loop", "search", "margins", "exponents")),
 }
 
 
@@ -934,6 +1057,7 @@ def is_close_multiple(seconds: float, dt: float) -> bool:
 __all__ = [
     "CONTROLLERS",
     "ConfigError",
+    "DesignChoice",
     "DesignConfig",
     "GridConfig",
     "MetricsConfig",

@@ -106,7 +106,7 @@ class _SweepSpec:
     token: str  # config hash + a per-run suffix (a design passed to run_sweep is not hashed)
     hash: str
     config: dict
-    design: object
+    design: list  # the plan's Designs, one per level of the design axis
 
     def __hash__(self) -> int:
         return hash(self.token)
@@ -306,7 +306,7 @@ class DaskExecutor(Executor):
                 return
             self._check_workers(log)
             token = f"{p.hash}-{uuid.uuid4().hex[:8]}"
-            spec = _SweepSpec(token, p.hash, resolved_dict(p.config), p.design)
+            spec = _SweepSpec(token, p.hash, resolved_dict(p.config), p.design_objects)
             spec_ref = self.client.submit(_hold, spec, key=f"hyperjax-spec-{token}")
             for chunk in chunks:
                 c, k, start, stop = chunk

@@ -18,6 +18,7 @@ under hyperexponential control V reaches 1e-(10^12) (MATH.md point 2).
 
 from __future__ import annotations
 
+import functools
 import math
 from enum import StrEnum
 from typing import NamedTuple
@@ -55,6 +56,45 @@ class Gains(NamedTuple):
     nu: jnp.ndarray
     gain_scale: jnp.ndarray
 
+    # block lengths of the canonical form the design is for (None: one chain of length n).
+    # Not a field: a class attribute of the type ``with_blocks`` returns, so it is static
+    # under jit and vmap (the pytree keeps the type), like a static field of an equinox Module.
+    blocks = None
+
+
+@functools.cache
+def _block_gains_type(blocks: tuple[int, ...]) -> type:
+    return type(
+        "BlockGains",
+        (Gains,),
+        {
+            "__slots__": (),
+            "__doc__": f"Gains of a design for the block chain of lengths {blocks}.",
+            "blocks": blocks,
+            "__reduce__": lambda self: (with_blocks, (Gains(*self), self.blocks)),
+        },
+    )
+
+
+def with_blocks(gains: Gains, blocks) -> Gains:
+    """Return ``gains`` marked with the block lengths (n_1..n_m) of its weights (static).
+
+    One block (or None) is the chain: plain Gains, whose weights come from n alone.
+
+    Example:
+        >>> g = with_blocks(make_gains(P, K, 0.5), (3, 1))   # doctest: +SKIP
+        >>> g.blocks                                         # doctest: +SKIP
+        (3, 1)
+    """
+    if blocks is None or len(blocks) == 1:
+        return Gains(*gains)
+    return _block_gains_type(tuple(int(b) for b in blocks))(*gains)
+
+
+def weight_structure(gains: Gains) -> int | tuple[int, ...]:
+    """Return the static weight structure of a design: n (the chain) or its block lengths."""
+    return gains.blocks if gains.blocks is not None else gains.K.shape[-1]
+
 
 def make_gains(P, K, mu, nu=1.0, gain_scale=1.0) -> Gains:
     """Build Gains as float arrays (no validation; validate at the boundary with plant.check_*)."""
@@ -85,6 +125,26 @@ def fold_sum(terms: jnp.ndarray) -> jnp.ndarray:
     for i in range(1, terms.shape[-1]):
         total = total + terms[..., i]
     return total
+
+
+def fold_max(terms: jnp.ndarray) -> jnp.ndarray:
+    """Return the max over the last axis element by element (NaN if any entry is NaN).
+
+    The same value as jnp.max, written as a chain of jnp.maximum so that XLA fuses it into
+    its consumers instead of emitting a separate reduction kernel (inner loops of the step).
+    """
+    top = terms[..., 0]
+    for i in range(1, terms.shape[-1]):
+        top = jnp.maximum(top, terms[..., i])
+    return top
+
+
+def fold_min(terms: jnp.ndarray) -> jnp.ndarray:
+    """Return the min over the last axis element by element (the fusable jnp.min)."""
+    low = terms[..., 0]
+    for i in range(1, terms.shape[-1]):
+        low = jnp.minimum(low, terms[..., i])
+    return low
 
 
 def quadratic_form(z: jnp.ndarray, P: jnp.ndarray) -> jnp.ndarray:
@@ -137,7 +197,7 @@ def log_v_of_rho(log_l: jnp.ndarray) -> jnp.ndarray:
 
 def branch_weights(family: Family, outer: jnp.ndarray, gains: Gains) -> jnp.ndarray:
     """Return the ILF weights [n] of the active branch (outer: the V > 1 branch)."""
-    n = gains.K.shape[-1]
+    n = weight_structure(gains)
     q = jnp_weights(n, gains.mu)
     if family == Family.HYPEREXPONENTIAL:
         return jnp.where(outer, jnp.ones_like(q), q)
@@ -184,8 +244,57 @@ def ilf_value(family: Family, log_v: jnp.ndarray, x: jnp.ndarray, gains: Gains) 
     return quadratic_form(z, gains.P) - 1.0
 
 
+def _pow2(k: jnp.ndarray, dtype) -> jnp.ndarray:
+    """Return 2^k exactly for an int k in the normal exponent range of ``dtype``.
+
+    Written as the bits of 2^k (biased exponent, zero mantissa): jnp.ldexp lowers to a
+    ``power`` op, which cost ~10 ns per call in the rollout step (8 calls per step).
+    """
+    info = jnp.finfo(dtype)
+    bits = jnp.int64 if info.bits == 64 else jnp.int32
+    biased = jnp.asarray(k).astype(bits) + (info.maxexp - 1)
+    return jax.lax.bitcast_convert_type(biased << info.nmant, dtype)
+
+
+def pow2_normalize(x: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Return (x_hat, e) with x = x_hat 2^e exactly and max|x_hat| in [0.5, 1) (x_hat = 0 at 0).
+
+    Scaling by a power of two is exact, so forms of x_hat equal those of x times 4^-e to the
+    last bit (no overflow at 1e300, no underflow at 1e-300). jnp.frexp and jnp.ldexp return
+    wrong results for subnormal numbers, so a subnormal max|x| is first lifted by
+    2^(nmant + 2) (exact) and the scaling is two multiplications by normal powers of two.
+
+    Args:
+        x: [n] vector.
+    Returns:
+        ([n] x_hat, [] int32 e).
+    """
+    info = jnp.finfo(x.dtype)
+    lift = info.nmant + 2
+    m = fold_max(jnp.abs(x))
+    sub = m < info.tiny
+    _, e = jnp.frexp(jnp.where(sub, m * _pow2(lift, x.dtype), m))
+    e = jnp.where(sub, e - lift, e)
+    half = -e // 2
+    x_hat = x * _pow2(half, x.dtype) * _pow2(-e - half, x.dtype)
+    return x_hat, e
+
+
+def pow2_scale(v: jnp.ndarray, e: jnp.ndarray) -> jnp.ndarray:
+    """Return v 2^e by two multiplications by normal powers of two (exact unless v 2^e is not)."""
+    half = e // 2
+    return v * _pow2(half, v.dtype) * _pow2(e - half, v.dtype)
+
+
 def outer_region(family: Family, x: jnp.ndarray, gains: Gains) -> jnp.ndarray:
-    """Return True where x' P x >= 1 for the two-branch families, False otherwise."""
+    """Return True where x' P x >= 1 for the two-branch families, False otherwise.
+
+    The form is taken of x scaled by a power of two and compared with the scaled threshold
+    4^-e: x' P x itself overflows for |x| above ~1e154 (inf - inf gives NaN, read as inner).
+    """
     if family in (Family.HYPEREXPONENTIAL, Family.HYPEREXPONENTIAL_FIXED_TIME):
-        return quadratic_form(x, gains.P) >= 1.0
+        x_hat, e = pow2_normalize(x)
+        two_e = pow2_scale(jnp.ones((), x.dtype), e)
+        # x'P x = form(x_hat) 2^e 2^e bit for bit; an overflow or underflow there is >= 1 or < 1
+        return quadratic_form(x_hat, gains.P) * two_e * two_e >= 1.0
     return jnp.zeros((), dtype=bool)

@@ -42,7 +42,9 @@ class StepView(NamedTuple):
     newly: diverged in this step; diverged: flag after it; in_tail: the step ends in the tail
     window; norm_prev / norm_next: |x| at the start / end (norm_next held at the last live
     value); u: applied control [] or [m]; u_prev: the previous live applied control;
-    is_sample: a V update happened; log_v: ln V computed at this update; eps: thresholds.
+    is_sample: a V update happened; log_v: ln V computed at this update; eps: thresholds;
+    at_floor: the held V is at its solver's floor Vmin after this step (always False for a
+    solver without a floor); log_gain: ln l of the held gain level.
     """
 
     k: jnp.ndarray
@@ -59,12 +61,15 @@ class StepView(NamedTuple):
     is_sample: jnp.ndarray
     log_v: jnp.ndarray
     eps: jnp.ndarray
+    at_floor: jnp.ndarray
+    log_gain: jnp.ndarray
 
 
 class FinalView(NamedTuple):
-    """What finalisation may use: the tail window's length in steps."""
+    """What finalisation may use: the tail window's and the run's lengths in steps."""
 
     tail_steps: int
+    steps: int
 
 
 @dataclass(frozen=True)
@@ -229,6 +234,35 @@ METRICS: tuple[MetricSpec, ...] = (
         gradient="smooth",
     ),
 )
+
+# Remark 1's floor: when the held V first sits at Vmin, the gain l it leaves the controller
+# with, and the share of the run spent there (the regime in which an ILF controller is a
+# fixed-gain linear loop); inf / NaN / 0 for runs that never reach it and for exact V.
+FLOOR_METRICS: tuple[MetricSpec, ...] = (
+    MetricSpec(
+        "floor_time",
+        "time V reaches Vmin",
+        "s",
+        lambda i: jnp.full((), jnp.inf, dtype=i.zero.dtype),
+        lambda m, v: jnp.where(v.live & v.at_floor & jnp.isinf(m), v.t_next, m),
+    ),
+    MetricSpec(
+        "floor_gain",
+        "gain l at Vmin",
+        "",
+        lambda i: jnp.full((), jnp.nan, dtype=i.zero.dtype),
+        lambda m, v: jnp.where(v.live & v.at_floor & jnp.isnan(m), jnp.exp(v.log_gain), m),
+    ),
+    MetricSpec(
+        "floor_fraction",
+        "fraction of the run at Vmin",
+        "",
+        lambda i: i.zero,
+        lambda m, v: jnp.where(v.live & v.at_floor, m + 1.0, m),
+        finalize=lambda m, f: m / f.steps,
+    ),
+)
+METRICS = METRICS + FLOOR_METRICS
 
 METRIC_SPECS: dict[str, MetricSpec] = {s.name: s for s in METRICS}
 

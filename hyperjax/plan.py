@@ -28,7 +28,7 @@ import pandas as pd
 from hyperjax.axes import AXES, axis_column_names
 from hyperjax.batch import grid, simulate
 from hyperjax.config import SweepConfig, config_hash
-from hyperjax.errors import ConfigError, HyperjaxError
+from hyperjax.errors import ConfigError, HyperjaxError, InvalidParameterError
 from hyperjax.ilf import Gains, make_gains
 from hyperjax.metrics import metrics_frame
 from hyperjax.rollout import RolloutConfig, Scenario
@@ -86,8 +86,8 @@ class Plan:
 
     Attributes:
         config: the validated config.
-        design: the gain Design (P, K, mu, ...).
-        gains: Gains used by every trajectory.
+        designs: (label, Design) per level of the design axis, in config order.
+        gains: Gains of each design, in the same order.
         combos: static combinations, in output order.
         tables: per combo, its grid as a table (one row per trajectory, physical units).
         scenarios: per combo, the batched Scenario of its grid.
@@ -96,8 +96,8 @@ class Plan:
     """
 
     config: SweepConfig
-    design: object
-    gains: Gains
+    designs: list[tuple[str, object]]
+    gains: list[Gains]
     combos: list[Combo]
     tables: list[pd.DataFrame]
     scenarios: list[Scenario]
@@ -109,25 +109,44 @@ class Plan:
     def trajectories(self) -> int:
         return sum(len(t) for t in self.tables)
 
+    @property
+    def design_objects(self) -> list:
+        """The Designs alone (what a worker needs to rebuild this plan)."""
+        return [d for _, d in self.designs]
 
-def build_design(cfg: SweepConfig):
-    """Return the Design named by ``cfg.design`` (preset or LMI); errors become ConfigError."""
-    return design_of(cfg.design, cfg.plant.n)
+
+def build_designs(cfg: SweepConfig) -> list[tuple[str, object]]:
+    """Return (label, Design) per level of the design axis; errors become ConfigError."""
+    blocks = cfg.plant.blocks
+    return [(c.label, design_of(c.section, cfg.plant.n, c.mu, blocks)) for c in cfg.designs()]
 
 
-def design_of(d, n: int):
+def design_of(d, n: int, mu: float | None = None, blocks: tuple[int, ...] | None = None):
     """Return the Design of a ``design:`` section (DesignConfig) for plant order n.
 
     The paper's preset or a certified LMI design; every ``hyperjax`` front door that needs
-    gains (sweep, tune) builds them here. Errors become ConfigError naming the section.
+    gains (sweep, tune) builds them here. ``mu`` picks one level of the section's mu (default:
+    its only one). ``blocks``: the controllability indices of a plant of several inputs (the
+    LMIs of its canonical form, K [m, n]); None: one chain of n (the chain, or any
+    controllable single-input plant in canonical coordinates). Errors become ConfigError
+    naming the section.
     """
+    if mu is None:
+        if len(d.mu) != 1:
+            raise ConfigError(f"design: one design needs one mu, got {d.mu}")
+        mu = d.mu[0]
     if d.preset == "paper" and n != 3:
         raise ConfigError(f"design: the paper's P, K are for n = 3, but the plant has n = {n}")
+    if d.preset == "paper" and blocks is not None:
+        raise ConfigError(
+            f"design: the paper's P, K are for one chain of 3, but the plant's canonical form "
+            f"has blocks {blocks}; use an LMI design (design: {{lmi: hyperexponential, ...}})"
+        )
     try:
         if d.preset == "paper":
             from hyperjax.presets import paper_design
 
-            return paper_design(d.mu)
+            return paper_design(mu)
         from hyperjax import lmi
 
         bounds = {
@@ -137,10 +156,10 @@ def design_of(d, n: int):
             "cond_bound": d.cond_bound,
         }
         if d.lmi == "finite_time":
-            return lmi.design_finite_time(n, d.mu, **bounds)
+            return lmi.design_finite_time(n, mu, **bounds, blocks=blocks)
         if d.lmi == "hyperexponential":
-            return lmi.design_hyperexponential(n, d.mu, **bounds)
-        return lmi.design_hyperexponential_fixed_time(n, d.mu, d.nu, **bounds)
+            return lmi.design_hyperexponential(n, mu, **bounds, blocks=blocks)
+        return lmi.design_hyperexponential_fixed_time(n, mu, d.nu, **bounds, blocks=blocks)
     except HyperjaxError as exc:
         raise ConfigError(f"design: {exc}") from None
 
@@ -173,7 +192,7 @@ def _variants(cfg: SweepConfig, controller: str) -> list[_Variant]:
             out.append(_Variant("exact", i, spec.iterations, None, solver))
         else:
             for k in spec.steps_per_update:
-                solver = make_solver("paper", steps_per_update=k)
+                solver = make_solver("paper", steps_per_update=k, recursion=spec.recursion)
                 out.append(_Variant("paper", i, None, k, solver))
     return out
 
@@ -184,8 +203,11 @@ def applies(axis: str, solver: str) -> bool:
     return kinds is None or solver in kinds
 
 
-def _grid(cfg: SweepConfig, gains: Gains, solver: str):
+def _grid(cfg: SweepConfig, gains: list[Gains], labels: list[str], solver: str):
     """Return (Scenario, axis table) of the dynamic grid for one solver kind.
+
+    The design axis (one Gains per label) is the outermost dynamic axis: every design runs in
+    the same compiled program.
 
     Every axis of the config is crossed in; an axis that does not apply to this solver kind
     (Vmin outside the paper solver) is held at one level and written as NaN.
@@ -210,7 +232,7 @@ def _grid(cfg: SweepConfig, gains: Gains, solver: str):
     direction = cfg.plant.state_disturbance_direction
     scen, axes = grid(
         x0=cfg.grid.x0,
-        gains=gains,
+        gains=list(gains),
         seeds=cfg.grid.seeds,
         table_axes=extra,
         delta_A=(lambda row: model.sample(n, row.uncertainty_scale, row.seed)) if extra else None,
@@ -229,8 +251,11 @@ def _grid(cfg: SweepConfig, gains: Gains, solver: str):
             table[name] = col
         if spec.steps_column:
             table[spec.steps_column] = col
+    d_index = axes["design"].to_numpy()
     table = pd.DataFrame(
         {
+            "design": np.asarray(labels, dtype=object)[d_index],
+            "mu": np.asarray([float(g.mu) for g in gains])[d_index],
             **{c: table[c] for c in axis_column_names(levels)},
             "x0_index": axes["x0_index"],
             **{f"x0_{i + 1}": axes[f"x0_{i + 1}"] for i in range(n)},
@@ -268,7 +293,8 @@ def plan(cfg: SweepConfig, design=None) -> Plan:
 
     Args:
         cfg: validated config.
-        design: a Design to use instead of building ``cfg.design`` (tests, notebooks).
+        design: a Design, or a list of Designs (one per level of the config's design axis),
+            to use instead of building ``cfg.design`` (tests, notebooks, workers).
     Returns:
         Plan.
 
@@ -276,9 +302,24 @@ def plan(cfg: SweepConfig, design=None) -> Plan:
         >>> p = plan(load_config("configs/default.yaml"))                    # doctest: +SKIP
         >>> len(p.combos), p.trajectories                                   # doctest: +SKIP
     """
-    design = build_design(cfg) if design is None else design
-    nu = cfg.design.nu if cfg.design.nu is not None else (design.nu or 1.0)
-    gains = make_gains(design.P, design.K, design.mu, nu=nu)
+    choices = cfg.designs()
+    if design is None:
+        designs = build_designs(cfg)
+    else:
+        given = list(design) if isinstance(design, list | tuple) else [design]
+        if len(given) == len(choices):
+            designs = [(c.label, d) for c, d in zip(choices, given, strict=True)]
+        elif len(given) == 1:
+            designs = [(getattr(given[0], "name", "given"), given[0])]
+            choices = choices[:1]
+        else:
+            raise InvalidParameterError(
+                f"plan: {len(given)} designs given for a config with {len(choices)} design levels"
+            )
+    gains = []
+    for c, (_, d) in zip(choices, designs, strict=True):
+        nu = c.section.nu if c.section.nu is not None else (d.nu or 1.0)
+        gains.append(make_gains(d.P, d.K, d.mu, nu=nu))
     combos, tables, scenarios = [], [], []
     grids: dict[str, tuple] = {}  # one grid per solver kind (axes that apply differ)
     statics = list(itertools.product(cfg.simulation.sampling, cfg.simulation.integrator))
@@ -299,6 +340,8 @@ def plan(cfg: SweepConfig, design=None) -> Plan:
                     tail_steps=cfg.tail_steps,
                     divergence_bound=cfg.metrics.divergence_bound,
                     channels=cfg.channels,
+                    plant=cfg.plant.linear_plant(),
+                    canonical=cfg.plant.canonical(),
                 )
                 combo = Combo(
                     len(combos),
@@ -312,7 +355,7 @@ def plan(cfg: SweepConfig, design=None) -> Plan:
                     rollout,
                 )
                 if var.solver not in grids:
-                    grids[var.solver] = _grid(cfg, gains, var.solver)
+                    grids[var.solver] = _grid(cfg, gains, [lab for lab, _ in designs], var.solver)
                 scen, axes = grids[var.solver]
                 combos.append(combo)
                 tables.append(_table(combo, axes))
@@ -324,7 +367,7 @@ def plan(cfg: SweepConfig, design=None) -> Plan:
             chunks.append((c, k, start, min(start + size, len(table))))
     return Plan(
         cfg,
-        design,
+        designs,
         gains,
         combos,
         tables,
@@ -348,4 +391,4 @@ def run_chunk(p: Plan, c: int, start: int, stop: int) -> pd.DataFrame:
     return pd.concat([rows, frame], axis=1)
 
 
-__all__ = ["Combo", "Plan", "build_design", "design_of", "plan", "run_chunk", "solver_label"]
+__all__ = ["Combo", "Plan", "build_designs", "design_of", "plan", "run_chunk", "solver_label"]

@@ -26,6 +26,9 @@ Step k (t_k = k dt):
 3. control: the family's law with V held: ``lyapunov`` sampling evaluates it at y_k every
    step, ``zoh`` evaluates it at the update instant and holds it. K [n] gives a scalar u, K
    [m, n] (an m-input plant) a vector u [m], every row with the same level l;
+   with ``config.canonical`` (a plant's canonical form) the V solver and the law run on
+   z = T^-1 y with the block weights q_{j,i} = 1 + (n_j - i) mu (p_{j,i} = 1 + (N - n_j + i
+   - 1) nu, N the longest block), and the computed control is u = F z + G v;
 4. actuator, in this order: delay (a ring buffer of ``max_delay_steps + 1`` computed controls;
    the one computed ``delay_steps`` earlier is applied, zero before that), quantiser
    ``q_u round(u / q_u)``, saturation ``clip(u, -u_max, u_max)``, first-order lag
@@ -91,6 +94,9 @@ class ReferenceGains(NamedTuple):
     mu: float
     nu: float
     gain_scale: float
+
+
+_TINY = np.finfo(np.float64).tiny  # the smallest normal float64
 
 
 def as_reference_gains(gains: Any) -> ReferenceGains:
@@ -159,13 +165,29 @@ def jittered_sample_mask(
 # ----------------------------------------------------------------------------- ILF and V
 
 
-def _weights(family: Family, outer: bool, n: int, mu: float, nu: float) -> list[float]:
+def _degrees(n: int, blocks) -> tuple[list[int], list[int], int]:
+    """Per coordinate: (steps to its block's end, steps from the longest block's start, N).
+
+    q = 1 + d mu and p = 1 + e nu; the chain is one block of length n (d = n - i, e = i - 1).
+    """
+    lengths = [n] if blocks is None else [int(b) for b in blocks]
+    top = max(lengths)
+    d, e = [], []
+    for nj in lengths:
+        for i in range(nj):
+            d.append(nj - 1 - i)
+            e.append(top - nj + i)
+    return d, e, top
+
+
+def _weights(family: Family, outer: bool, n: int, mu: float, nu: float, blocks=None):
     """Weights of the ILF branch: q inside (and for FT), ones (HE) or p (fixed time) outside."""
+    d, e, _ = _degrees(n, blocks)
     if outer and family == Family.HYPEREXPONENTIAL:
         return [1.0] * n
     if outer and family == Family.HYPEREXPONENTIAL_FIXED_TIME:
-        return [1.0 + i * nu for i in range(n)]
-    return [1.0 + (n - 1 - i) * mu for i in range(n)]
+        return [1.0 + i * nu for i in e]
+    return [1.0 + i * mu for i in d]
 
 
 def _log_form(log_abs: list[float], signs: list[float], P: list[list[float]], w, s: float):
@@ -274,8 +296,10 @@ def _log_l_of_v(family: Family, log_v: float) -> tuple[float, bool]:
 class _Ilf:
     """The family's ILF for one design: exact V and Remark 1's STEP, in Python floats."""
 
-    def __init__(self, family: Family, gains: ReferenceGains):
+    def __init__(self, family: Family, gains: ReferenceGains, blocks=None, printed=False):
         self.family = family
+        self.printed = printed  # Remark 1's STEP with D(rho(V)) for every V, as printed
+        self.blocks = blocks
         self.n = gains.K.shape[-1]
         self.P = gains.P
         self.Pl = gains.P.tolist()
@@ -284,7 +308,7 @@ class _Ilf:
         self.mu, self.nu = gains.mu, gains.nu
 
     def weights(self, outer: bool) -> list[float]:
-        return _weights(self.family, outer, self.n, self.mu, self.nu)
+        return _weights(self.family, outer, self.n, self.mu, self.nu, self.blocks)
 
     def xpx(self, y) -> float:
         return float(y @ self.P @ y)
@@ -311,6 +335,8 @@ class _Ilf:
     def _sign_q(self, v: float, log_abs, signs) -> float:
         """ln of x' D(l(v)) P D(l(v)) x: > 0 means the root V lies above v."""
         s, outer = _log_l_of_v(self.family, math.log(v))
+        if self.printed and outer:
+            s, outer = log_rho(math.log(v)), False  # Q1 continued past V = 1
         return _log_form(log_abs, signs, self.Pl, self.weights(outer), s)
 
     def paper_step(self, a: float, b: float, y, v_min: float) -> tuple[float, float]:
@@ -335,10 +361,13 @@ def _as_u(v):
     return float(v) if np.ndim(v) == 0 else np.asarray(v, dtype=np.float64)
 
 
-def control(family: Family, log_v: float, outer: bool, y: np.ndarray, g: ReferenceGains):
+def control(
+    family: Family, log_v: float, outer: bool, y: np.ndarray, g: ReferenceGains, blocks=None
+):
     """Return u of ``family`` for held ln V and branch ``outer`` at measurement y [n].
 
     A float for K [n]; an array [m] for K [m, n] (each row of K with the same level l).
+    ``blocks``: the block lengths of a canonical form (weights per block), None: the chain.
 
     Example:
         >>> g = as_reference_gains({"P": np.eye(2), "K": [-1.0, -2.0], "mu": 0.5})
@@ -349,14 +378,16 @@ def control(family: Family, log_v: float, outer: bool, y: np.ndarray, g: Referen
     if log_v == -math.inf:
         return _as_u(np.zeros(K.shape[:-1]))  # x = 0: V = 0, u = 0
     n = K.shape[-1]
+    d, e, top = _degrees(n, blocks)
     with np.errstate(all="ignore"):
         if family == Family.LINEAR or (family == Family.HYPEREXPONENTIAL and outer):
             return _as_u(K @ y)
         if family == Family.HYPEREXPONENTIAL_FIXED_TIME and outer:
-            p = 1.0 + np.arange(n) * g.nu
+            p = 1.0 + np.array(e) * g.nu
             dbar = np.exp(-p * log_v)  # Dbar(1/V)
-            return _as_u(np.exp((1.0 + n * g.nu) * log_v) * (K @ (dbar * y)))
-        q = 1.0 + (n - 1 - np.arange(n)) * g.mu
+            # every block ends on p = 1 + (N - 1) nu, so the exponent is 1 + N nu
+            return _as_u(np.exp((1.0 + top * g.nu) * log_v) * (K @ (dbar * y)))
+        q = 1.0 + np.array(d) * g.mu
         s = -log_v if family == Family.FINITE_TIME else log_rho(log_v)  # ln l
         return _as_u(np.exp((g.mu - 1.0) * s) * (K @ (np.exp(q * s) * y)))
 
@@ -692,7 +723,12 @@ def reference_rollout(
     delay_steps, v_min = p["delay_steps"], p["v_min"]
     q_y, q_u, u_max, tau_a = p["quantization_y"], p["quantization_u"], p["u_max"], p["actuator_lag"]
 
-    ilf = _Ilf(family, g)
+    cf = config.canonical
+    # with a canonical form the controller works in z = T^-1 y and applies u = F z + G v
+    blocks = None if cf is None or len(cf.indices) == 1 else cf.indices
+    if cf is not None:
+        t_inv, f_pre, g_pre = cf.T_inv, cf.F, cf.G
+    ilf = _Ilf(family, g, blocks, getattr(config.solver, "recursion", "") == "printed")
     paper = isinstance(config.solver, PaperSolver)
     chain = _is_chain(A_nom, B_nom)
     holds = (
@@ -700,6 +736,7 @@ def reference_rollout(
         or config.max_delay_steps > 0
         or any(on(c) for c in HOLDING_CHANNELS)
         or not chain
+        or cf is not None
     )
     # the simulated plant: nominal A, B perturbed by the uncertainty leaves (neutral: 0 and 1)
     A_sim = A_nom + p["delta_A"]
@@ -744,6 +781,8 @@ def reference_rollout(
     first_hit = [0.0 if norm <= e else math.inf for e in eps]
     final_log_v = min_log_v = math.inf
     divergence_time = math.inf
+    floor_time, floor_gain, floor_steps = math.inf, math.nan, 0  # Remark 1's Vmin floor
+    has_floor = paper and family != Family.LINEAR
     names = ("t", "x", "u_applied", "u_computed", "log_v", "noise", "y", "sample", "d", "w")
     rec = {k: [] for k in names} if trace else {}
 
@@ -751,18 +790,22 @@ def reference_rollout(
         # 1. measurement
         nk = noise[k]
         y = _quantize(x + nk, q_y)
+        z = y if cf is None else t_inv @ y
         # 2. sampling and the V solver
         is_sample = bool(samples[k])
         if is_sample:
             if paper and family != Family.LINEAR:
                 for _ in range(config.solver.steps_per_update):
-                    pa, pb = ilf.paper_step(pa, pb, y, v_min)
-                log_v_i = math.log(pb) if np.any(y) else -math.inf
-                outer_i = ilf.outer(y)
+                    pa, pb = ilf.paper_step(pa, pb, z, v_min)
+                log_v_i = math.log(pb) if np.any(z) else -math.inf
+                outer_i = ilf.outer(z)
             else:
-                log_v_i, outer_i = ilf.exact_log_v(y)
+                log_v_i, outer_i = ilf.exact_log_v(z)
         # 3. control
-        u_now = control(family, log_v_i, outer_i, y, g)
+        u_now = control(family, log_v_i, outer_i, z, g, blocks)
+        if cf is not None:
+            u_now = _as_u(f_pre @ z + g_pre @ np.reshape(u_now, (m,)))
+            u_now = float(u_now[0]) if u_shape == () else u_now
         if is_sample:
             u_held = u_now
         u_computed = u_held if config.sampling == "zoh" else u_now
@@ -812,6 +855,9 @@ def reference_rollout(
                 growth, kick = _augmented_expm(a_cl, forcing, math.exp(delta * s) * dt)
                 x_next = (growth @ (dil * x) + kick) / dil
 
+        # XLA on CPU flushes subnormal results to zero: so does the reference, so that a
+        # finite-time collapse reaches x = 0 at the same step in both
+        x_next = np.where(np.abs(x_next) < _TINY, 0.0, x_next)
         # 8. divergence and metrics
         norm_next = _norm(x_next)
         bad = not math.isfinite(norm_next) or norm_next > config.divergence_bound
@@ -839,6 +885,11 @@ def reference_rollout(
             if is_sample:
                 final_log_v = log_v_i
                 min_log_v = min(min_log_v, log_v_i)
+            if has_floor and math.isfinite(log_v_i) and log_v_i <= math.log(v_min):
+                floor_steps += 1
+                if floor_time == math.inf:
+                    floor_time = t_next
+                    floor_gain = math.exp(_level(family, log_v_i, outer_i, g, n)[0])
         if trace:
             rec["t"].append(t_next)
             rec["x"].append(x.copy())
@@ -865,6 +916,9 @@ def reference_rollout(
         "divergence_time": divergence_time,
         "soft_tail_max_norm": _power_mean(tail_pow, config.tail_steps),
         "time_above_eps": np.array(above),
+        "floor_time": floor_time,
+        "floor_gain": floor_gain,
+        "floor_fraction": floor_steps / steps,
     }
     if trace:
         out["trace"] = {

@@ -106,6 +106,8 @@ def _context_label(row, multi: dict[str, bool]) -> str:
     parts = [solver_label(row["solver"], None if along_spu else row.get("steps_per_update"))]
     if multi.get("solver_spec") and row["solver"] != "none":
         parts[0] += f" #{int(row['solver_spec'])}"
+    if multi.get("design"):
+        parts.insert(0, str(row["design"]))
     if multi.get("sampling"):
         parts.append(str(row["sampling"]))
     if multi.get("integrator"):
@@ -120,7 +122,7 @@ def _context_label(row, multi: dict[str, bool]) -> str:
 def _multi(df: pd.DataFrame) -> dict[str, bool]:
     """Which context keys take several values (and so must appear in labels)."""
     out = {}
-    for k in ("sampling", "integrator", *[a for a in AXES if a != "v_min"]):
+    for k in ("sampling", "integrator", "design", *[a for a in AXES if a != "v_min"]):
         out[k] = df[k].nunique(dropna=True) > 1 if k in df else False
     paper = df[df["solver"] == "paper"] if "solver" in df else df.iloc[:0]
     exact = df[df["solver"] == "exact"] if "solver" in df else df.iloc[:0]
@@ -249,8 +251,9 @@ def plot_he_over_ft(
 ) -> bool:
     """Plot HE / FT median ratios against each axis; return False when there is nothing to plot.
 
-    With several metrics each gets a colour and each solver context a line style; with one
-    metric (the combined report) each study gets a colour instead.
+    With several metrics each metric gets a row of panels (one column per axis) and each solver
+    context a colour and line style, so the legend lists the contexts only; with one metric
+    (the combined report) there is one row and each study gets a colour instead.
     """
     d = degr[(degr["controller"] == "hyperexponential") & degr["vs_finite_time"].notna()]
     d = d[d["metric"].isin(metrics)].copy()
@@ -263,29 +266,27 @@ def plot_he_over_ft(
     d["_solver_ctx"] = _join_key(d, curve_context(d))
     contexts = {st: list(dict.fromkeys(d.loc[d["study"] == st, "_solver_ctx"])) for st in studies}
     by_study = len(metrics) == 1
+    rows = [m for m in metrics if (d["metric"] == m).any()] if not by_study else list(metrics)
+    n_entries = len(seen_estimate(d, metrics[:1]))
     fig = Figure(
-        figsize=(4.2 * len(axes_present), 4.0 + 0.13 * len(seen_estimate(d, metrics))),
+        figsize=(4.2 * len(axes_present), 0.4 + 2.6 * len(rows) + 0.13 * n_entries),
         layout="constrained",
     )
-    axs = np.atleast_1d(fig.subplots(1, len(axes_present)))
+    axs = np.asarray(fig.subplots(len(rows), len(axes_present), squeeze=False))
     multi = _multi(d)
     seen: dict[str, object] = {}
-    for ax, axis in zip(axs, axes_present, strict=True):
-        a = d[d["axis"] == axis]
-        a = a.assign(_ctx=_join_key(a, ["study", *curve_context(a)]))
-        for ctx in dict.fromkeys(a["_ctx"]):
-            for mi, metric in enumerate(metrics):
-                c = a[(a["_ctx"] == ctx) & (a["metric"] == metric)].sort_values("level")
-                if c.empty:
-                    continue
+    for ri, metric in enumerate(rows):
+        for ax, axis in zip(axs[ri], axes_present, strict=True):
+            a = d[(d["axis"] == axis) & (d["metric"] == metric)]
+            a = a.assign(_ctx=_join_key(a, ["study", *curve_context(a)]))
+            for ctx in dict.fromkeys(a["_ctx"]):
+                c = a[a["_ctx"] == ctx].sort_values("level")
                 first = c.iloc[0]
                 study = f"{first['study']}: " if first["study"] else ""
                 label = f"{study}{_context_label(first, multi)}"
-                if not by_study:
-                    label += f": {METRIC_TITLES[metric]}"
-                # one line style per context within its study, stable across panels
+                # one colour and line style per context within its study, stable across panels
                 ci = contexts[first["study"]].index(c["_solver_ctx"].iloc[0])
-                colour = f"C{studies.index(first['study']) if by_study else mi}"
+                colour = f"C{studies.index(first['study']) if by_study else ci}"
                 (line,) = ax.plot(
                     _plot_x(c["level"]),
                     c["vs_finite_time"],
@@ -296,29 +297,32 @@ def plot_he_over_ft(
                     markersize=4,
                 )
                 seen.setdefault(label, line)
-        ax.axhline(1.0, color="k", linewidth=0.8)
-        _set_xscale(ax, a["level"].to_numpy())
-        _set_yscale(ax, a["vs_finite_time"].to_numpy())
-        title, unit = axis_title(axis)
-        ax.set_xlabel(f"{title}{f' [{unit}]' if unit else ''}")
-        ax.set_ylabel(
-            "HE median / FT median" + (f" ({METRIC_TITLES[metrics[0]]})" if by_study else "")
-        )
-        ax.grid(True, which="both", alpha=0.3)
+            ax.axhline(1.0, color="k", linewidth=0.8)
+            _set_xscale(ax, d.loc[d["axis"] == axis, "level"].to_numpy())
+            _set_yscale(ax, a["vs_finite_time"].to_numpy())
+            title, unit = axis_title(axis)
+            ax.set_xlabel(f"{title}{f' [{unit}]' if unit else ''}")
+            ax.set_ylabel("HE / FT")
+            ax.set_title(METRIC_TITLES[metric], fontsize=9)
+            ax.grid(True, which="both", alpha=0.3)
     fig.legend(
         list(seen.values()),
         list(seen),
         loc="outside lower center",
         ncol=min(3, len(seen)),
-        fontsize=7,
+        fontsize=8,
     )
-    fig.suptitle(f"{title_prefix}Hyperexponential relative to finite time (below 1: HE better)")
+    fig.suptitle(f"{title_prefix}Hyperexponential median / finite-time median (below 1: HE better)")
     _save(fig, path)
     return True
 
 
 def plot_trace(traces: pd.DataFrame, example: int, path: Path) -> None:
-    """Plot |x|(t) (log scale) and ln V(t) (symmetric log) of one example point."""
+    """Plot |x|(t) and -ln V(t) (both on log scales) of one example point.
+
+    The linear controller has no V: it appears in the |x| panel only. -ln V is drawn where
+    V < 1 (ln V < 0), which is where the controllers part ways.
+    """
     t = traces[traces["example"] == example]
     fig = Figure(figsize=(12, 4.2), layout="constrained")
     ax_x, ax_v = fig.subplots(1, 2)
@@ -339,15 +343,18 @@ def plot_trace(traces: pd.DataFrame, example: int, path: Path) -> None:
             linestyle=_LINESTYLES[style[curve] % len(_LINESTYLES)],
         )
         ax_x.plot(c["t"], np.maximum(c["norm_x"], 1e-300), **kw)
-        ax_v.plot(c["t"], c["log_v"].where(np.isfinite(c["log_v"])), **kw)
+        if first["controller"] != "linear":
+            minus = -c["log_v"]
+            ax_v.plot(c["t"], minus.where(np.isfinite(minus) & (minus > 0)), **kw)
     ax_x.set_yscale("log")
     ax_x.set_ylabel("|x(t)|")
-    ax_v.set_yscale("symlog", linthresh=1.0)
-    ax_v.set_ylabel("ln V(t) (held sample)")
+    ax_v.set_yscale("log")
+    ax_v.set_ylabel("-ln V(t) (held sample; where V < 1)")
     for ax in (ax_x, ax_v):
         ax.set_xlabel("t [s]")
         ax.grid(True, which="both", alpha=0.3)
     ax_x.legend(fontsize=8)
+    ax_v.legend(fontsize=8)
     fig.suptitle(f"Example trajectory: {t['example_label'].iloc[0]}")
     _save(fig, path)
 
@@ -364,16 +371,14 @@ def _he_ft_sentence(degr: pd.DataFrame, axis: str, multi: dict) -> str:
     if he.empty or ft.empty:
         return f"The table gives each controller's median tail RMS |x| against the {title}."
     worst = worst_level(axis, he["level"])
+    # the FT curve of the same context (solver, design, sampling, integrator, context axes)
+    keys = [*curve_context(d), "steps_per_update"]
+    ft_at = ft[ft["level"] == worst]
+    ft_rel_of = dict(zip(_join_key(ft_at, keys), ft_at["relative"], strict=True))
+    he_at = he[he["level"] == worst]
     parts = []
-    for _, row in he[he["level"] == worst].iterrows():
-        match = ft[
-            (ft["level"] == worst)
-            & (ft["solver_spec"].astype(str) == str(row["solver_spec"]))
-            & (ft["sampling"] == row["sampling"])
-            & (ft["integrator"] == row["integrator"])
-            & (ft["noise_sample_time"] == row["noise_sample_time"])
-        ]
-        ft_rel = match["relative"].iloc[0] if len(match) else float("nan")
+    for key, (_, row) in zip(_join_key(he_at, keys), he_at.iterrows(), strict=True):
+        ft_rel = ft_rel_of.get(key, float("nan"))
         parts.append(
             f"{_ratio(row['vs_finite_time'])} with {_context_label(row, multi)} "
             f"(FT at {_ratio(ft_rel)} its unperturbed value, HE at "
@@ -444,7 +449,6 @@ def he_ft_table(degr: pd.DataFrame, multi: dict | None = None, study: str | None
 
 def _setup(result: SweepResult) -> str:
     cfg, p = result.plan.config, result.plan
-    d = p.design
     sim, g, m = cfg.simulation, cfg.grid, cfg.metrics
     solvers = []
     for spec in cfg.solvers:
@@ -462,11 +466,25 @@ def _setup(result: SweepResult) -> str:
     def levels(values, unit=""):
         return "{" + ", ".join(f"{v:g}" for v in values) + "}" + (f" {unit}" if unit else "")
 
-    P = np.array2string(np.asarray(d.P), precision=4, separator=", ").replace("\n", "")
-    K = np.array2string(np.asarray(d.K), precision=4, separator=", ")
+    design_lines = []
+    for _, d in p.designs:
+        P = np.array2string(np.asarray(d.P), precision=4, separator=", ").replace("\n", "")
+        K = np.array2string(np.asarray(d.K), precision=4, separator=", ")
+        design_lines.append(f"{d.name}; mu = {d.mu:g}; P = {P}; K = {K}")
+    if len(design_lines) == 1:
+        design_text = f"- **Design**: {design_lines[0]}."
+    else:
+        design_text = (
+            f"- **Designs** (the design axis, {len(design_lines)} levels; curves per design): "
+            + "; ".join(
+                f"**{label}**: {line}"
+                for (label, _), line in zip(p.designs, design_lines, strict=True)
+            )
+            + "."
+        )
     lines = [
-        f"- **Plant**: chain of {cfg.plant.n} integrators, x' = Ax + Bu.",
-        f"- **Design**: {d.name}; mu = {d.mu:g}; P = {P}; K = {K}.",
+        _plant_line(cfg),
+        design_text,
         f"- **Controllers**: {', '.join(cfg.controllers)}.",
         f"- **V solvers**: {'; '.join(solvers)}. "
         "The linear controller does not use V (solver 'none').",
@@ -492,6 +510,24 @@ def _setup(result: SweepResult) -> str:
         f"{p.trajectories} trajectories, {n_div} diverged.",
     ]
     return "\n".join(lines)
+
+
+def _plant_line(cfg) -> str:
+    """Setup line for the plant: the chain, or the user's (A, B) and its canonical form."""
+    canon = cfg.plant.canonical()
+    if canon is None:
+        return f"- **Plant**: chain of {cfg.plant.n} integrators, x' = Ax + Bu."
+
+    def mat(M) -> str:
+        return np.array2string(np.asarray(M), precision=4, separator=", ").replace("\n", "")
+
+    plant = cfg.plant.linear_plant()
+    return (
+        f"- **Plant**: x' = Ax + Bu with A = {mat(plant.A)}, B = {mat(plant.B)} (n = {plant.n}, "
+        f"m = {plant.m}); the controller works in its canonical form (controllability indices "
+        f"{', '.join(str(i) for i in canon.indices)}, cond(T) = {canon.cond_T:.3g}): "
+        "z = T^-1 y, v = K(V) z, u = F z + G v applied to the real plant."
+    )
 
 
 def _channel_lines(cfg) -> list[str]:

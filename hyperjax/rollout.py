@@ -41,9 +41,18 @@ import numpy as np
 from hyperjax import channels as ch
 from hyperjax import metrics as mt
 from hyperjax.axes import AXES_BY_LEAF, leaf_defaults
+from hyperjax.canonical import CanonicalForm
 from hyperjax.controllers import GainLevel, apply_level, gain_level
 from hyperjax.errors import InvalidParameterError
-from hyperjax.ilf import Family, Gains, dilate, fold_sum
+from hyperjax.ilf import (
+    Family,
+    Gains,
+    dilate,
+    fold_sum,
+    pow2_normalize,
+    pow2_scale,
+    with_blocks,
+)
 from hyperjax.metrics import Metrics
 from hyperjax.plant import (
     LinearPlant,
@@ -56,6 +65,8 @@ from hyperjax.plant import (
 from hyperjax.solvers import ExactSolver, PaperSolver, SolverState, VSolver
 
 INTEGRATORS = ("euler", "rk4", "exact")
+# a canonical form whose residual on the config's plant exceeds this belongs to another plant
+_CANONICAL_RTOL = 1e-8
 SAMPLING_MODES = ("lyapunov", "zoh")
 
 
@@ -80,6 +91,9 @@ class RolloutConfig:
         checkpoint_every: for reverse-mode gradients, rematerialise the scan in segments of
             this many steps (memory ~ steps / segment + segment instead of steps); 0: off.
         plant: the simulated nominal plant (default: the chain of n integrators).
+        canonical: None (the controller acts on the measurement y itself), or the plant's
+            canonical form (``hyperjax.canonical``): the controller computes z = T^-1 y, the
+            ILF law v = K(V) z with the block weights, and applies u = F z + G v to the plant.
         channels: the optional perturbation channels switched on (names from
             ``hyperjax.channels.OPTIONAL_CHANNELS``; noise and delay have their own fields).
     """
@@ -100,6 +114,7 @@ class RolloutConfig:
     checkpoint_every: int = 0
     plant: LinearPlant | None = None
     channels: tuple[str, ...] = ()
+    canonical: CanonicalForm | None = None
 
     def __post_init__(self):
         check_order(self.n)
@@ -111,6 +126,23 @@ class RolloutConfig:
             raise InvalidParameterError(
                 f"the plant has order {self.plant.n} but n = {self.n}; make them agree"
             )
+        if self.canonical is not None:
+            cf = self.canonical
+            if not isinstance(cf, CanonicalForm):
+                raise InvalidParameterError(
+                    f"canonical must be a hyperjax.canonical.CanonicalForm, got {cf!r}"
+                )
+            if cf.n != self.n or cf.m != self.plant.m:
+                raise InvalidParameterError(
+                    f"canonical is for n = {cf.n}, m = {cf.m}, but the plant has n = "
+                    f"{self.n}, m = {self.plant.m}; build it with canonical_form(plant)"
+                )
+            if cf.residuals(self.plant.A, self.plant.B) > _CANONICAL_RTOL:
+                raise InvalidParameterError(
+                    "canonical is not the canonical form of this plant (residual "
+                    f"{cf.residuals(self.plant.A, self.plant.B):.3g}); build it with "
+                    "canonical_form(plant)"
+                )
         names = tuple(sorted(set(self.channels)))
         unknown = [c for c in names if c not in ch.OPTIONAL_CHANNELS]
         if unknown:
@@ -177,7 +209,7 @@ class RolloutConfig:
         So it is under zoh sampling, with a delay line or any other holding channel, and on a
         plant other than the chain (the frozen-loop closed form needs the chain's homogeneity).
         """
-        return ch.holds_input(self) or not self.plant.is_chain
+        return ch.holds_input(self) or not self.plant.is_chain or self.canonical is not None
 
 
 class Scenario(NamedTuple):
@@ -275,13 +307,10 @@ class _Carry(NamedTuple):
 
 
 def _norm(x: jnp.ndarray) -> jnp.ndarray:
-    """Euclidean norm scaled by max|x_i| (no overflow at 1e300, no underflow at 1e-300)."""
-    m = jnp.max(jnp.abs(x))
-    safe = jnp.where(m > 0, m, 1.0)
-    scaled = x * (
-        1.0 / safe
-    )  # one reciprocal: XLA rewrites x / broadcast(m) differently under vmap
-    return jnp.where(m > 0, safe * jnp.sqrt(fold_sum(scaled * scaled)), 0.0)
+    """Return the Euclidean norm [] of x [n], scaled exactly by a power of two near max|x_i|."""
+    # a reciprocal 1 / max|x_i| is subnormal above ~4.5e307 and read |x| there as 0
+    x_hat, e = pow2_normalize(x)
+    return pow2_scale(jnp.sqrt(fold_sum(x_hat * x_hat)), e)
 
 
 def _rk4(f, x, dt):
@@ -313,28 +342,107 @@ def integrate_ode(
     return jnp.concatenate([y0[None], ys])
 
 
-class _Eigen(NamedTuple):
-    """Eigendecomposition of A + BK (complex), computed once per trajectory."""
-
-    vals: jnp.ndarray
-    vecs: jnp.ndarray
-    vecs_inv: jnp.ndarray
+# Squarings of the frozen-loop exponential: |A + BK| tau up to 2^63 (9e18) is resolved; past
+# that every mode of a Hurwitz closed loop has decayed below float64 and tau is capped there.
+_MAX_SQUARINGS = 64
 
 
-def _frozen_loop_step(x, noise, level: GainLevel, gains: Gains, eig: _Eigen, dt):
-    """Exact step of x' = Ax + B l^(delta-w_n) K D_w(l)(x + noise) with the level held."""
+class _FrozenLoop(NamedTuple):
+    """The closed loop of the frozen step, computed once per trajectory outside the scan.
+
+    M: [n + m, n + m] augmented matrix [[A + B K, B], [0, 0]] (K with gain_scale);
+    norm: [] max row sum of |M|; E: exp(M dt) when the gain level never changes (the linear
+    law), else None (the level's time scale l^delta changes at every update).
+    """
+
+    M: jnp.ndarray
+    norm: jnp.ndarray
+    E: jnp.ndarray | None
+
+
+def _matmul(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """Return a b [k, k] for small a, b [k, k] as a fused elementwise sum (3x faster in loops)."""
+    return fold_sum(jnp.swapaxes(a[:, :, None] * b[None, :, :], 1, 2))
+
+
+# 1 / j! for the degree-15 Taylor series of exp: 0.5^16 / 16! = 7e-19 truncation at |X| <= 1/2
+_INV_FACTORIALS = tuple(1.0 / math.factorial(j) for j in range(16))
+
+
+def _expm_tau(M: jnp.ndarray, norm: jnp.ndarray, tau: jnp.ndarray) -> jnp.ndarray:
+    """Return exp(M tau) [k, k] for M [k, k] (norm: [] its max row sum) and a scalar tau >= 0.
+
+    Scaling and squaring, exact for any M (no eigenvectors, so a defective closed loop is as
+    accurate as a normal one): the degree-15 Taylor series of X = M tau 2^-j, |X| <= 1/2, by
+    Paterson-Stockmeyer (6 products), then j squarings, as many as this tau needs (a fixed
+    count of masked squarings, so that the step has a reverse-mode derivative).
+    """
+    cap = 0.5 * 2.0**_MAX_SQUARINGS / jnp.maximum(norm, jnp.finfo(M.dtype).tiny)
+    tau = jnp.minimum(tau, cap)
+    t = jnp.maximum(norm * tau, jnp.finfo(M.dtype).tiny)
+    j = jnp.clip(jnp.ceil(jnp.log2(t / 0.5)), 0, _MAX_SQUARINGS).astype(jnp.int32)
+    X = M * (tau * jnp.ldexp(jnp.ones((), M.dtype), -j))  # exact power-of-two scaling
+    eye = jnp.eye(M.shape[0], dtype=M.dtype)
+    X2 = _matmul(X, X)
+    X3 = _matmul(X2, X)
+    X4 = _matmul(X3, X)
+    c = _INV_FACTORIALS
+
+    def block(i):
+        return c[4 * i] * eye + c[4 * i + 1] * X + c[4 * i + 2] * X2 + c[4 * i + 3] * X3
+
+    E = block(3)
+    for i in (2, 1, 0):
+        E = block(i) + _matmul(X4, E)
+    # a fixed trip count with the squarings past j masked: a while_loop of j steps would be
+    # cheaper but has no reverse-mode derivative (tune and worst-case searches need one)
+    return jax.lax.fori_loop(0, _MAX_SQUARINGS, lambda i, E: jnp.where(i < j, _matmul(E, E), E), E)
+
+
+def _frozen_loop(config: RolloutConfig, gains: Gains, f) -> _FrozenLoop:
+    """Return the _FrozenLoop of the nominal plant closed by gain_scale K."""
+    A = jnp.asarray(config.plant.A, dtype=f)
+    B = jnp.asarray(config.plant.B, dtype=f)
+    n, m = B.shape
+    bk = gains.gain_scale * (gains.K[None, :] if gains.K.ndim == 1 else gains.K)
+    M = jnp.zeros((n + m, n + m), dtype=f).at[:n, :n].set(A + B @ bk).at[:n, n:].set(B)
+    norm = jnp.max(jnp.sum(jnp.abs(M), axis=1))
+    fixed = config.controller == Family.LINEAR
+    return _FrozenLoop(M, norm, _expm_tau(M, norm, jnp.asarray(config.dt, f)) if fixed else None)
+
+
+def _frozen_loop_step(x, noise, level: GainLevel, gains: Gains, loop: _FrozenLoop, dt):
+    """Exact step of x' = Ax + B l^(delta-w_n) K D_w(l)(x + noise) with the level held.
+
+    In z = D_w(l) x the loop is z' = l^delta ((A + BK) z + B c) with c = K D_w(l) noise held
+    (MATH.md point 4), so z advances by the exponential of the augmented matrix over
+    tau = l^delta dt.
+    """
     z = dilate(x, level.s, level.w)
-    bk = gains.gain_scale * gains.K
-    forcing = jnp.zeros_like(z).at[-1].set(fold_sum(bk * dilate(noise, level.s, level.w)))
-    tau = jnp.exp(level.delta * level.s) * dt
-    lam_tau = eig.vals * tau
-    growth = jnp.exp(lam_tau)
-    # (e^{lam tau} - 1) / lam, written with expm1 for small |lam tau|
-    phi = jnp.expm1(lam_tau) / eig.vals
-    zc = eig.vecs_inv @ z.astype(eig.vecs.dtype)
-    fc = eig.vecs_inv @ forcing.astype(eig.vecs.dtype)
-    z_new = jnp.real(eig.vecs @ (growth * zc + phi * fc))
+    bk = gains.gain_scale * (gains.K[None, :] if gains.K.ndim == 1 else gains.K)
+    c = fold_sum(bk * dilate(noise, level.s, level.w)[None, :])
+    E = loop.E
+    if E is None:
+        E = _expm_tau(loop.M, loop.norm, jnp.exp(level.delta * level.s) * dt)
+    z_new = matvec(E[: z.shape[0]], jnp.concatenate([z, c]))
     return dilate(z_new, -level.s, level.w)
+
+
+def _controller_coordinates(config: RolloutConfig, f):
+    """Return (to_z, plant_input): y -> z = T^-1 y and (z, v) -> u = F z + G v (or identities).
+
+    Without a canonical form the controller's coordinates are the plant's: z = y, u = v.
+    """
+    cf = config.canonical
+    if cf is None:
+        return (lambda y: y), (lambda z, v: v)
+    t_inv, F, G = (jnp.asarray(a, dtype=f) for a in (cf.T_inv, cf.F, cf.G))
+
+    def plant_input(z, v):
+        u = matvec(F, z) + matvec(G, jnp.reshape(v, (cf.m,)))
+        return u[0] if jnp.ndim(v) == 0 else u
+
+    return (lambda y: matvec(t_inv, y)), plant_input
 
 
 class _SimulatedPlant(NamedTuple):
@@ -403,20 +511,20 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
     gains = scenario.gains
     f = scenario.x0.dtype
     u_shape = () if gains.K.ndim == 1 else (gains.K.shape[0],)
+    to_z, plant_input = _controller_coordinates(config, f)
+    if config.canonical is not None:
+        gains = with_blocks(gains, config.canonical.indices)  # the block form's weights
     ctx = ch.Context(dt, n, u_shape, f, config)
     eps = jnp.asarray(config.eps, dtype=f)
     tail_start = config.steps - config.tail_steps
     holds = config.holds_input
+    has_floor = getattr(solver, "has_floor", False) and family != Family.LINEAR
+    log_v_min = jnp.log(jnp.asarray(scenario.v_min, dtype=f))
     sim = _simulated_plant(config, scenario, f)
     point = {p: ch.active(config, p) for p in ch.POINTS}
     exact_frozen = config.integrator == "exact" and not holds
     if exact_frozen:
-        a_cl = (
-            jnp.asarray(config.plant.A, dtype=f)
-            + jnp.asarray(config.plant.B, dtype=f) @ (gains.gain_scale * gains.K)[None, :]
-        )
-        vals, vecs = jnp.linalg.eig(a_cl)
-        eig = _Eigen(vals, vecs, jnp.linalg.inv(vecs))
+        loop = _frozen_loop(config, gains, f)
     order = [c for p in ch.POINTS for c in point[p]]
     index = {c.name: i for i, c in enumerate(order)}
 
@@ -434,7 +542,8 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         )
         y, noise = meas.y, meas.noise
         is_sample = through(point[ch.SAMPLING], jnp.zeros((), bool), states, new, k)
-        new_solver, log_v, outer = solver.update(carry.solver, family, y, gains, scenario.v_min)
+        z = to_z(y)
+        new_solver, log_v, outer = solver.update(carry.solver, family, z, gains, scenario.v_min)
         new_level = gain_level(family, log_v, outer, gains)
         level = jax.tree_util.tree_map(
             lambda a, b: jnp.where(is_sample, a, b), new_level, carry.level
@@ -442,7 +551,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         solver_state = jax.tree_util.tree_map(
             lambda a, b: jnp.where(is_sample, a, b), new_solver, carry.solver
         )
-        u_now = apply_level(level, y, gains)
+        u_now = plant_input(z, apply_level(level, z, gains))
         u_held = jnp.where(is_sample, u_now, carry.u_held)
         u_computed = u_held if config.sampling == "zoh" else u_now
         u_applied = through(point[ch.ACTUATOR], u_computed, states, new, k)
@@ -472,7 +581,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
             x_next = jnp.where(
                 jnp.isneginf(level.log_v),
                 sim.phi @ x,
-                _frozen_loop_step(x, noise, level, gains, eig, dt),
+                _frozen_loop_step(x, noise, level, gains, loop, dt),
             )
 
         norm_next = _norm(x_next)
@@ -498,6 +607,11 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
             is_sample=is_sample,
             log_v=log_v,
             eps=eps,
+            # finite: V = 0 (y = 0 exactly) is the origin, not the floor
+            at_floor=(jnp.isfinite(level.log_v) & (level.log_v <= log_v_min))
+            if has_floor
+            else jnp.zeros((), bool),
+            log_gain=level.s,
         )
         u_ok = jnp.where(live, u_applied, carry.u_prev)
         new_carry = _Carry(
@@ -514,7 +628,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
 
     x0 = scenario.x0
     zero = jnp.zeros((), dtype=f)
-    init_state = solver.warm_start(solver.init(f), family, scenario.x0, gains)
+    init_state = solver.warm_start(solver.init(f), family, to_z(scenario.x0), gains)
     init_level = gain_level(family, zero, jnp.zeros((), dtype=bool), gains)
     carry = _Carry(
         x0,
@@ -557,7 +671,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         carry, _ = jax.lax.scan(lambda c, k: (step(c, k)[0], None), carry, ks)
         trace = None
 
-    return mt.finalize(carry.metrics, mt.FinalView(config.tail_steps)), trace
+    return mt.finalize(carry.metrics, mt.FinalView(config.tail_steps, config.steps)), trace
 
 
 __all__ = [

@@ -9,15 +9,16 @@ Both share one interface so a rollout switches between them by configuration:
 ``exact`` solves ``x' D_w(l) P D_w(l) x = 1`` for ``s = ln l`` by a fixed number of branch-free
 steps inside the (normus) bracket: safeguarded Newton warm-started from the previous update
 (default), or bisection polished by one Newton step. It is differentiated by the implicit
-function theorem. ``paper`` is Remark 1's recurrent bisection exactly as printed:
-a state machine in V-space whose bracket (a, b) persists between control updates.
+function theorem. ``paper`` is Remark 1's recurrent bisection: a state machine in V-space
+whose bracket (a, b) persists between control updates, comparing either the family's combined
+ILF (default) or, with ``recursion='printed'``, D(rho(V)) for every V exactly as printed.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import partial
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -28,6 +29,8 @@ from hyperjax.ilf import (
     Gains,
     branch_weights,
     dilate,
+    fold_max,
+    fold_min,
     fold_sum,
     log_l_of_log_v,
     log_v_of_log_l,
@@ -85,11 +88,11 @@ def _bracket(x: jnp.ndarray, P: jnp.ndarray, w: jnp.ndarray) -> tuple[jnp.ndarra
     """Return (s_lo, s_hi) enclosing the root of x' D_w(e^s) P D_w(e^s) x = 1 (from normus)."""
     eig = jax.lax.stop_gradient(jnp.stack(spectral_bounds(P)))
     # ln |x|^2 by scaling with max|x_i|: x_i^2 underflows already at |x| ~ 1e-160
-    x_max = jnp.max(jnp.abs(x))
+    x_max = fold_max(jnp.abs(x))
     log_x2 = 2.0 * jnp.log(x_max) + jnp.log(fold_sum((x / x_max) ** 2))
     c_max = -(jnp.log(eig[-1]) + log_x2)  # from lambda_max |x|^2 max_i l^(2 w_i) >= 1
     c_min = -(jnp.log(eig[0]) + log_x2)  # from lambda_min |x|^2 min_i l^(2 w_i) <= 1
-    w_lo, w_hi = jnp.min(w), jnp.max(w)
+    w_lo, w_hi = fold_min(w), fold_max(w)
     s_lo = jnp.where(c_max >= 0.0, c_max / (2.0 * w_hi), c_max / (2.0 * w_lo))
     s_hi = jnp.where(c_min >= 0.0, c_min / (2.0 * w_lo), c_min / (2.0 * w_hi))
     pad = _BRACKET_MARGIN * (1.0 + jnp.abs(s_lo) + jnp.abs(s_hi))
@@ -124,16 +127,27 @@ def _log_form(s, x, P, w):
     _LogState, computed once per solve.
     """
     ls = x if isinstance(x, _LogState) else _log_state(x)
-    expo = ls.log_abs + w * s
-    top = jnp.max(expo)
-    z_hat = ls.sign * jnp.exp(expo - top)
-    terms = P * z_hat[:, None] * z_hat[None, :]
-    form = fold_sum(fold_sum(terms))
-    slope = fold_sum(fold_sum(terms * (w[:, None] + w[None, :]))) / form
-    return 2.0 * top + jnp.log(form), slope
+    n = w.shape[0]
+    # entry by entry in the order of fold_sum(fold_sum(P * z z')): the same bits, but no
+    # [n, n] intermediate for XLA to write out between the kernels of a Newton step
+    expo = [ls.log_abs[i] + w[i] * s for i in range(n)]
+    top = expo[0]
+    for e in expo[1:]:
+        top = jnp.maximum(top, e)
+    z_hat = [ls.sign[i] * jnp.exp(expo[i] - top) for i in range(n)]
+    form = slope = None
+    for i in range(n):
+        terms = [P[i, j] * z_hat[i] * z_hat[j] for j in range(n)]
+        row, row_w = terms[0], terms[0] * (w[i] + w[0])
+        for j in range(1, n):
+            row, row_w = row + terms[j], row_w + terms[j] * (w[i] + w[j])
+        form, slope = (row, row_w) if i == 0 else (form + row, slope + row_w)
+    return 2.0 * top + jnp.log(form), slope / form
 
 
 METHODS = ("bisection", "newton")
+# Remark 1's comparisons: the family's combined ILF, or D(rho(V)) for every V as printed
+RECURSIONS = ("combined", "printed")
 
 
 def _bisection(x, P, w, lo, hi, iterations):
@@ -207,7 +221,10 @@ def log_dilation_root(
     is_zero = jnp.all(x == 0.0)
     x_safe = jnp.where(is_zero, jnp.ones_like(x), x)
     lo, hi = _bracket(x_safe, P, w)
-    logs = _log_state(x_safe)
+    # _log_state(x_safe) written from x itself: the same ln|x_i| as dilate(x, ...) takes,
+    # which XLA then computes once per step for the solver and the feedback law
+    logs = _log_state(x)
+    logs = _LogState(jnp.where(is_zero, 0.0, logs.log_abs), jnp.where(is_zero, 1.0, logs.sign))
     if method == "bisection":
         s = _bisection(logs, P, w, lo, hi, iterations)
     elif method == "newton":
@@ -247,6 +264,7 @@ class ExactSolver:
     method: str = "newton"
     name: str = "exact"
     differentiable: bool = True
+    has_floor: ClassVar[bool] = False  # V is solved, never clamped (Vmin does not apply)
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -296,16 +314,26 @@ class ExactSolver:
 
 @dataclass(frozen=True)
 class PaperSolver:
-    """Remark 1's recurrent bisection in V-space, as printed; a state machine, not a root finder.
+    """Remark 1's recurrent bisection in V-space; a state machine, not a root finder.
 
     One update applies ``steps_per_update`` STEPs to the bracket (a, b) carried from the last
-    update and reports V_i = b. ``a`` is floored at ``v_min`` (dynamic, per trajectory). The
-    ILF evaluated is the family's combined one (Q1 for V <= 1, Q2 or Qbar2 for V > 1; finite
-    time uses Q with l = 1/V), so a V-space floor caps the HE gain at l ~ ln(1/Vmin) and the
-    FT gain at 1/Vmin (MATH.md point 3).
+    update and reports V_i = b. ``a`` is floored at ``v_min`` (dynamic, per trajectory), so a
+    V-space floor caps the HE gain at l ~ ln(1/Vmin) and the FT gain at 1/Vmin (MATH.md
+    point 3). ``recursion`` chooses the ILF each comparison evaluates:
+
+    - ``'combined'`` (default): the family's combined ILF, Q1 for V <= 1 and Q2 or Qbar2 for
+      V > 1, whose root is the V the controller's branches are built on;
+    - ``'printed'``: Remark 1 exactly as printed, ``x' D(rho(V)) P D(rho(V)) x`` for every V
+      (Q1 continued past V = 1). For x'Px > 1 its root is not Q2's, and the brackets differ:
+      x = (2, 0, 0) gives (a, b) = (3, 4) after three STEPs combined and (2, 3) printed.
+
+    Finite time has one branch (Q with l = 1/V), so for it the two recursions are the same.
     """
 
+    has_floor: ClassVar[bool] = True  # V never goes below Vmin (the floor on a)
+
     steps_per_update: int = 1
+    recursion: str = "combined"
     name: str = "paper"
     differentiable: bool = False
 
@@ -314,6 +342,10 @@ class PaperSolver:
             raise InvalidParameterError(
                 "paper solver steps_per_update must be an integer >= 1, "
                 f"got {self.steps_per_update!r}"
+            )
+        if self.recursion not in RECURSIONS:
+            raise InvalidParameterError(
+                f"paper solver recursion must be one of {RECURSIONS}, got {self.recursion!r}"
             )
 
     def init(self, dtype=None) -> SolverState:
@@ -339,7 +371,8 @@ class PaperSolver:
             # sign of Q(V, y) = F - 1 as the sign of ln F (overflow-free far from the root);
             # y = 0 gives F = 0 < 1 for every V (ln F = -inf, not the NaN of 0 * exp(nan))
             log_v = jnp.log(v)
-            outer = log_v > 0.0
+            # printed: Q1's D(rho(V)) for every V (the inner branch of every family)
+            outer = (log_v > 0.0) if self.recursion == "combined" else jnp.zeros((), bool)
             s = log_l_of_log_v(family, log_v, outer)
             log_f = _log_form(s, y, gains.P, branch_weights(family, outer, gains))[0]
             return jnp.where(at_origin, -jnp.inf, log_f)
@@ -394,12 +427,16 @@ def make_solver(
     iterations: int | None = None,
     steps_per_update: int = 1,
     method: str = "newton",
+    recursion: str = "combined",
 ) -> VSolver:
-    """Return the V solver named ``kind`` ('exact' or 'paper'); method and iterations: exact's."""
+    """Return the V solver named ``kind`` ('exact' or 'paper').
+
+    method and iterations: exact's; steps_per_update and recursion: paper's.
+    """
     if kind == "exact":
         return ExactSolver(iterations=iterations, method=method)
     if kind == "paper":
-        return PaperSolver(steps_per_update=steps_per_update)
+        return PaperSolver(steps_per_update=steps_per_update, recursion=recursion)
     raise InvalidParameterError(f"V solver must be 'exact' or 'paper', got {kind!r}")
 
 
@@ -420,6 +457,7 @@ __all__ = [
     "DEFAULT_EXACT_ITERATIONS",
     "ExactSolver",
     "PaperSolver",
+    "RECURSIONS",
     "SolverState",
     "VSolver",
     "exact_log_v",

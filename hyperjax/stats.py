@@ -20,6 +20,13 @@ COMBO_KEYS = ("controller", "solver_spec", "solver", "iterations", "steps_per_up
 STATIC_CONTEXT_KEYS = ("solver_spec", "solver", "iterations", "sampling", "integrator")
 # Columns that identify a trajectory within a grid point (pooled by the statistics).
 TRAJECTORY_KEYS = ("x0_index", "seed")
+# The design axis: its label and mu (set together, so mu never splits a group further).
+DESIGN_KEYS = ("design", "mu")
+
+
+def _design_keys(table: pd.DataFrame) -> list[str]:
+    """The design-axis columns a table carries (tables written before the axis have none)."""
+    return [k for k in DESIGN_KEYS if k in table.columns]
 
 
 def metric_columns(results: pd.DataFrame) -> list[str]:
@@ -36,7 +43,13 @@ def metric_columns(results: pd.DataFrame) -> list[str]:
 def axis_columns(results: pd.DataFrame) -> list[str]:
     """Return the grid-point columns of a results table: static settings and axes present."""
     present = [a for a in AXES if a in results.columns]
-    return [*COMBO_KEYS, "sampling", "integrator", *axis_column_names(present)]
+    return [
+        *COMBO_KEYS,
+        "sampling",
+        "integrator",
+        *_design_keys(results),
+        *axis_column_names(present),
+    ]
 
 
 def context_keys(results: pd.DataFrame, extra=()) -> list[str]:
@@ -46,12 +59,13 @@ def context_keys(results: pd.DataFrame, extra=()) -> list[str]:
     ``extra`` perturbation axes a study asks to see as separate curves (outputs.context_axes).
     """
     axes = [a for a in AXES if a in results.columns and (a in context_axes() or a in extra)]
-    return [*STATIC_CONTEXT_KEYS, *axes]
+    return [*STATIC_CONTEXT_KEYS, *_design_keys(results), *axes]
 
 
 def curve_context(degr: pd.DataFrame) -> list[str]:
     """Context columns of a degradation table (the axis columns it carries besides Vmin)."""
-    return [*STATIC_CONTEXT_KEYS, *[a for a in AXES if a in degr.columns and a != "v_min"]]
+    axes = [a for a in AXES if a in degr.columns and a != "v_min"]
+    return [*STATIC_CONTEXT_KEYS, *_design_keys(degr), *axes]
 
 
 def _quantile(values: np.ndarray, q: float) -> float:
@@ -186,6 +200,7 @@ def _ordered(levels, axis: str) -> list:
 
 __all__ = [
     "COMBO_KEYS",
+    "DESIGN_KEYS",
     "axis_columns",
     "context_keys",
     "curve_context",

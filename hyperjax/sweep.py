@@ -156,7 +156,7 @@ def example_points(cfg: SweepConfig) -> list[tuple[str, dict]]:
 
 
 def _trace_frame(p: Plan) -> pd.DataFrame:
-    """Re-run the example points with traces for the first sampling mode and integrator."""
+    """Re-run the example points with traces for the first sampling mode, integrator and design."""
     cfg = p.config
     dt, n = cfg.simulation.dt, cfg.plant.n
     points = example_points(cfg)
@@ -181,7 +181,7 @@ def _trace_frame(p: Plan) -> pd.DataFrame:
             scale = values.get("uncertainty_scale", 0.0)
             scen, _ = grid(
                 x0=cfg.grid.x0[:1],
-                gains=p.gains,
+                gains=p.gains[0],
                 seeds=[seed],
                 delta_A=(lambda row, s=scale: model.sample(n, s, seed)) if scale else None,
                 state_disturbance_direction=cfg.plant.state_disturbance_direction,
@@ -238,17 +238,34 @@ class SweepResult:
 
 
 def provenance(cfg: SweepConfig, source: str | None = None) -> dict:
-    """Return package and JAX versions, device, date and config hash (for the resolved config)."""
+    """Return package and JAX versions, device kind and config hash (for the resolved config).
+
+    Only what a rerun of the same config on the same kind of device reproduces, so that a
+    committed config.resolved.yaml does not change on a rerun: no date, no host or device
+    count, and the source path relative to the working directory when it lies below it. The
+    run's date is in :func:`run_environment` (``chunks/environment.yaml``, not committed).
+    """
     dev = jax.devices()[0]
+    if source is not None:
+        path = Path(source).resolve()
+        with contextlib.suppress(ValueError):  # outside the working directory: kept as given
+            source = path.relative_to(Path.cwd().resolve()).as_posix()
     return {
         "hyperjax_version": __version__,
         "jax_version": jax.__version__,
-        "device": f"{dev.platform}: {getattr(dev, 'device_kind', str(dev))} "
-        f"(x{jax.device_count()})",
+        "device": f"{dev.platform}: {getattr(dev, 'device_kind', str(dev))}",
         "x64": bool(jax.config.jax_enable_x64),
-        "date": _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat(),
         "config_hash": config_hash(cfg),
         "source": source,
+    }
+
+
+def run_environment() -> dict:
+    """Return what changes from run to run or machine to machine: date, device count, Python."""
+    return {
+        "date": _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat(),
+        "devices": jax.device_count(),
+        "python": sys.version.split()[0],
     }
 
 
@@ -346,6 +363,7 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
     resolved_text = dump_yaml(resolved)
     # the config of the run in progress; config.resolved.yaml is replaced only at the end
     write_atomic(chunk_dir / "config.resolved.yaml", resolved_text)
+    write_atomic(chunk_dir / "environment.yaml", dump_yaml(run_environment()))
     log(
         f"{cfg.name}: {len(p.combos)} static combinations, {p.trajectories} trajectories of "
         f"{cfg.steps} steps, {len(p.chunks)} chunks -> {out}"
@@ -438,5 +456,6 @@ __all__ = [
     "chunk_path",
     "example_points",
     "provenance",
+    "run_environment",
     "run_sweep",
 ]

@@ -141,6 +141,13 @@ class TuneConfig(_Model):
     objective: Objective = Objective()
     optimizer: Optimizer = Optimizer()
 
+    @field_validator("design")
+    @classmethod
+    def _one_design(cls, v: DesignConfig) -> DesignConfig:
+        if len(v.mu) != 1:
+            raise ValueError(f"tune starts from one design: give one mu, got {v.mu}")
+        return v
+
     @field_validator("parameters")
     @classmethod
     def _tunable(cls, v):

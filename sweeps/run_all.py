@@ -2,7 +2,7 @@
 
 Usage (from the repository root)::
 
-    python sweeps/run_all.py                       # the nine studies of configs/
+    python sweeps/run_all.py                       # the thirteen studies of configs/
     python sweeps/run_all.py configs/noise.yaml configs/delay.yaml --out-root /tmp/studies
     python sweeps/run_all.py --resume              # keep finished chunks of an earlier run
 
@@ -35,6 +35,10 @@ STUDIES = (
     "uncertainty",
     "actuator",
     "jitter",
+    "mu",
+    "servo",
+    "cartpole",
+    "mimo",
 )
 DEFAULT_CONFIGS = [ROOT / "configs" / f"{name}.yaml" for name in STUDIES]
 

@@ -92,6 +92,7 @@ SWEEP_TABLES = (
     f"{SW}::test_summary_excludes_diverged_from_statistics",
     f"{SW}::test_degradation_relative_and_he_over_ft",
     f"{SW}::test_steps_per_update_baseline_is_the_largest",
+    "tests/test_stats.py",  # hand-made frames: baselines, p90, diverged excluded (4 s)
 )
 CHANNEL_FILE = (CH,)
 
@@ -351,6 +352,7 @@ MUTANTS: tuple[Mutant, ...] = (
         (
             f"{RO}::test_no_nan_for_zero_huge_and_unstable_cases",
             f"{RF}::test_divergence_flag_and_freeze_match_jax",
+            f"{RO}::test_non_finite_state_is_flagged_even_below_the_bound",
         ),
         "a non-finite state is not flagged as diverged",
     ),
@@ -618,7 +620,11 @@ MUTANTS: tuple[Mutant, ...] = (
         A,
         "neutral=1e-6,",
         "neutral=1e-9,",
-        (f"{SW}::test_example_points", f"{CF}::test_valid_config_fills_defaults"),
+        (
+            f"{SW}::test_example_points",
+            f"{CF}::test_valid_config_fills_defaults",
+            f"{RF}::test_reference_defaults_follow_leaf_defaults",
+        ),
         "default Vmin 1e-9 instead of Remark 1's 1e-6",
     ),
     Mutant(

@@ -217,6 +217,43 @@ SWEEP_CASES = [
         "plant.state_disturbance_direction",
     ),
     (
+        "uncontrollable plant",
+        MINI + "plant: {A: [[1, 0, 0], [0, 2, 0], [0, 0, 3]], B: [[1], [1], [0]]}\n",
+        [],
+        "plant.B (line 11): (A, B) is uncontrollable: the smallest singular value",
+    ),
+    (
+        "nearly uncontrollable plant",
+        MINI + "plant: {A: [[1, 0, 0], [0, 2, 0], [0, 0, 3]], B: [[1], [1], [1.0e-13]]}\n",
+        [],
+        "plant.B (line 11): (A, B) is nearly uncontrollable",
+    ),
+    (
+        "B of the wrong shape",
+        MINI + "plant: {A: [[0, 1, 0], [0, 0, 1], [0, 0, 0]], B: [[0], [1]]}\n",
+        [],
+        "plant.B (line 11): B must be a matrix [n, m] = [3, m]",
+    ),
+    (
+        "A not square",
+        MINI + "plant: {A: [[0, 1, 0], [0, 0, 1]], B: [[0], [1]]}\n",
+        [],
+        "plant.A (line 11): A must be a square matrix",
+    ),
+    (
+        "NaN in A",
+        MINI + "plant: {A: [[0, 1, 0], [0, 0, .nan], [0, 0, 0]], B: [[0], [0], [1]]}\n",
+        [],
+        "plant.A[1][2]",
+    ),
+    ("B without A", MINI + "plant: {B: [[0], [0], [1]]}\n", [], "plant.A (line 11): give both"),
+    (
+        "dependent inputs",
+        MINI + "plant: {A: [[0, 1, 0], [0, 0, 1], [0, 0, 0]], B: [[0, 0], [0, 0], [1, 2]]}\n",
+        [],
+        "must have independent columns",
+    ),
+    (
         "unknown context axis",
         replaced("outputs", "{chunk_size: 2, traces: 0, context_axes: [foo]}"),
         [],

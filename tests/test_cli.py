@@ -20,6 +20,8 @@ AXIS_COLUMNS = [
     "steps_per_update",
     "sampling",
     "integrator",
+    "design",
+    "mu",
     "noise_power",
     "noise_sample_time",
     "noise_hold_steps",
@@ -43,12 +45,17 @@ METRIC_COLUMNS = [
     "first_hit_time_1e-06",
     "integral_norm2",
     "max_abs_u",
+    "floor_time",
+    "floor_gain",
+    "floor_fraction",
     "total_variation_u",
     "final_log_v",
     "min_log_v",
     "diverged",
     "divergence_time",
 ]
+
+
 def _run_all_studies() -> tuple[str, ...]:
     """The study list of sweeps/run_all.py (one list of the committed studies)."""
     import importlib.util
@@ -224,6 +231,8 @@ def test_sweep_end_to_end(tiny, tmp_path, capsys):
         "iterations",
         "sampling",
         "integrator",
+        "design",
+        "mu",
         "noise_sample_time",
         "steps_per_update",
         "v_min",
@@ -266,7 +275,8 @@ def test_sweep_end_to_end(tiny, tmp_path, capsys):
 
     resolved = yaml.safe_load((out / "config.resolved.yaml").read_text())
     prov = resolved["provenance"]
-    assert {"hyperjax_version", "jax_version", "device", "date", "config_hash"} <= set(prov)
+    assert {"hyperjax_version", "jax_version", "device", "config_hash"} <= set(prov)
+    assert "date" not in prov  # the run's date goes to chunks/environment.yaml (not committed)
     assert resolved["grid"]["seeds"] == [0, 1] and resolved["solvers"][0]["iterations"] == 4
     # the resolved config is itself a valid config and reproduces the same CSV bytes
     again = tmp_path / "again"

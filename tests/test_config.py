@@ -182,6 +182,22 @@ def test_override_errors(tmp_path, overrides, message):
             "solvers: [{kind: exact, steps_per_update: 2}]\n",
             "solvers[0] (line 2): steps_per_update applies only to kind: paper",
         ),
+        (
+            "simulation: {horizon: 0.2}\ngrid: {delay: [0, 0.2]}\n",
+            "grid.delay[1] (line 3): delay 0.2 s is not shorter than the horizon 0.2 s",
+        ),
+        (
+            "outputs: {chunk_size: 0}\n",
+            "outputs.chunk_size (line 2): Input should be greater than or equal to 1",
+        ),
+        (
+            "solvers: [{kind: exact, recursion: printed}]\n",
+            "solvers[0] (line 2): recursion applies only to kind: paper",
+        ),
+        (
+            "solvers: [{kind: paper, recursion: as_printed}]\n",
+            "solvers[0].recursion (line 2): Input should be 'combined' or 'printed'",
+        ),
         ("grid: {v_min: [2.0]}\n", "grid.v_min[0] (line 2): Input should be less than 1"),
         ("grid: {u_max: [-1.0]}\n", "grid.u_max[0] (line 2): Input should be greater than 0"),
         ("grid: {u_max: [.nan]}\n", "grid.u_max[0] (line 2): Input should be greater than 0"),

@@ -186,9 +186,9 @@ def test_make_executor_and_worker_env(monkeypatch):
 
 def test_worker_plan_is_cached_and_checks_the_hash(config_path):
     p = plan(load_config(config_path))
-    spec = _SweepSpec("run-a", p.hash, resolved_dict(p.config), p.design)
+    spec = _SweepSpec("run-a", p.hash, resolved_dict(p.config), p.design_objects)
     rebuilt = _worker_plan(spec)
     assert rebuilt.hash == p.hash and rebuilt.chunks == p.chunks
     assert _worker_plan(_SweepSpec("run-a", p.hash, {}, None)) is rebuilt  # cached by token
     with pytest.raises(HyperjaxError, match="same hyperjax version"):
-        _worker_plan(_SweepSpec("run-b", "0" * 16, resolved_dict(p.config), p.design))
+        _worker_plan(_SweepSpec("run-b", "0" * 16, resolved_dict(p.config), p.design_objects))

@@ -138,3 +138,23 @@ def test_first_hit_time_is_refused_with_smooth_alternative(paper_gains):
         value_and_grad(cfg, sc, {"mu": 0.2}, "first_hit_time")
     with pytest.raises(ValueError, match="unknown parameters"):
         value_and_grad(cfg, sc, {"gamma": 0.2})
+
+
+def test_reverse_mode_through_the_exact_integrator_matches_finite_differences():
+    """The exact frozen-loop step (scaling and squaring) has a reverse-mode derivative."""
+    from hyperjax.ilf import make_gains
+    from hyperjax.presets import PAPER_P
+    from hyperjax.rollout import make_scenario
+
+    cfg = RolloutConfig(
+        n=3, controller="hyperexponential", dt=1e-2, steps=50, integrator="exact", tail_steps=5
+    )
+
+    def f(scale):
+        g = make_gains(PAPER_P, PAPER_K, 0.5)._replace(gain_scale=scale)
+        return rollout(cfg, make_scenario(jnp.array([0.5, 0.0, 0.0]), g))[0].integral_norm2
+
+    grad = float(jax.grad(f)(1.0))
+    h = 1e-5
+    fd = (float(f(1.0 + h)) - float(f(1.0 - h))) / (2 * h)
+    assert grad == pytest.approx(fd, rel=1e-6)

@@ -19,6 +19,7 @@ from hyperjax.batch import grid, simulate
 from hyperjax.ilf import Family
 from hyperjax.metrics import METRIC_NAMES as ROLLOUT_METRIC_NAMES
 from hyperjax.metrics import Metrics
+from hyperjax.plant import chain_matrices
 from hyperjax.presets import PAPER_K, PAPER_P
 from hyperjax.reference import (
     METRIC_NAMES,
@@ -65,7 +66,7 @@ def run_both(cfg_kwargs, gains, x0=X0, **axes):
     return out
 
 
-def assert_agree(results, *, paper: bool, v_ulps: int = 0):
+def assert_agree(results, *, paper: bool, v_ulps: int = 0, log_v_rtol: float = 1e-12):
     for jm, jt, ref in results:
         assert set(Metrics._fields) <= set(ref), "reference misses a metric"
         for name in Metrics._fields:
@@ -82,7 +83,9 @@ def assert_agree(results, *, paper: bool, v_ulps: int = 0):
         else:
             # ln V to 1e-12 absolute is V to 1e-12 relative: near x'Px = 1 (ln V ~ 0) a relative
             # bound on ln V would ask for more than the states' own agreement (~1e-14)
-            np.testing.assert_allclose(ref["trace"]["log_v"], jt["log_v"], rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(
+                ref["trace"]["log_v"], jt["log_v"], rtol=log_v_rtol, atol=1e-12
+            )
         np.testing.assert_allclose(ref["trace"]["x"], jt["x"], rtol=1e-9, atol=1e-15)
         np.testing.assert_allclose(
             ref["trace"]["u_applied"], jt["u_applied"], rtol=1e-9, atol=1e-13
@@ -202,6 +205,82 @@ def test_delayed_noisy_case_matches_jax(family, integrator, solver, paper_gains)
     assert_agree(results, paper=solver == "paper")
 
 
+@pytest.mark.parametrize(
+    "family,solver",
+    [("hyperexponential", "exact"), ("finite_time", "paper")],
+)
+def test_past_the_collapse_first_passage_and_tiny_v_match_jax(family, solver, paper_gains):
+    """Horizon past the finite-time collapse (exact integrator, V updated every step): both
+    reach every threshold down to 1e-12 at the same step and then x = 0 exactly. The exact
+    solver's ln V falls to about -4e17 (V far below float64) before the collapse; Remark 1's
+    sits on its floor Vmin = 1e-6 while the law, capped there, still drives x to 0."""
+    v_min = 1e-6 if solver == "paper" else 1e-12
+    cfg = dict(
+        controller=family,
+        integrator="exact",
+        solver=PaperSolver() if solver == "paper" else ExactSolver(),
+        steps=350,
+        dt=2e-2,
+        tail_steps=20,
+        eps=(1e-3, 1e-6, 1e-9, 1e-12),
+    )
+    # near the collapse ln V = -l amplifies the states' ~1e-11 relative agreement: ln V to 1e-9
+    results = run_both(cfg, paper_gains(0.5, 0.5), x0=[[0.3, -0.2, 0.1]], v_min=v_min)
+    assert_agree(results, paper=solver == "paper", log_v_rtol=1e-9)
+    jm, jt, ref = results[0]
+    assert np.all(np.isfinite(jm["first_hit_time"])) and jm["first_hit_time"][-1] < 7.0
+    assert jm["final_norm"] == 0.0 and ref["final_norm"] == 0.0
+    finite = jt["log_v"][np.isfinite(jt["log_v"])]
+    if solver == "exact":
+        assert finite.min() < -1e15  # the tiny-V regime: V = e^(-l), l ~ 1e17
+    else:
+        assert finite.min() == pytest.approx(math.log(v_min), rel=1e-15)  # the floor
+        assert np.isfinite(jm["floor_time"]) and jm["floor_fraction"] > 0.1
+        assert jm["floor_gain"] == pytest.approx(1.0 / v_min, rel=1e-12)  # FT: l = 1 / Vmin
+
+
+@pytest.mark.parametrize(
+    "family,solver,max_delay",
+    [
+        ("finite_time", "exact", 0),  # exact / zoh: a second case beside the paper-solver one
+        ("hyperexponential", "exact", 15),  # delay + exact
+        ("hyperexponential_fixed_time", "paper", 15),
+    ],
+)
+def test_exact_integrator_held_input_cases_match_jax(family, solver, max_delay, paper_gains):
+    """exact with the input held over the step: zoh sampling, and a delay line with noise."""
+    cfg = dict(
+        controller=family,
+        integrator="exact",
+        sampling="zoh" if max_delay == 0 else "lyapunov",
+        solver=PaperSolver(steps_per_update=2) if solver == "paper" else ExactSolver(),
+        steps=200,
+        dt=5e-3,
+        tail_steps=20,
+        noise=True,
+        max_delay_steps=max_delay,
+    )
+    gains = paper_gains(0.5, 0.5)._replace(gain_scale=np.float64(0.9))
+    axes = dict(noise_power=1e-6, noise_hold_steps=2, seeds=5, sample_steps=3)
+    if max_delay:
+        axes["delay_steps"] = 9
+    results = run_both(cfg, gains, **axes)
+    assert_agree(results, paper=solver == "paper")
+
+
+def test_paper_solver_printed_recursion_matches_jax(paper_gains):
+    """Remark 1 as printed (D(rho(V)) for every V): the outside state x'Px > 1 exercises it."""
+    cfg = dict(
+        controller="hyperexponential",
+        solver=PaperSolver(recursion="printed"),
+        steps=150,
+        dt=4e-3,
+        tail_steps=10,
+    )
+    results = run_both(cfg, paper_gains(0.5, 0.5), x0=[[2.0, 0.0, 0.0]], sample_steps=2)
+    assert_agree(results, paper=True)
+
+
 def test_divergence_flag_and_freeze_match_jax(paper_gains):
     """A destabilising gain: both flag the same step and freeze the same metrics."""
     gains = paper_gains(0.5)
@@ -275,6 +354,10 @@ def test_reference_defaults_follow_leaf_defaults():
     old = reference_rollout(cfg, x0, g, trace=True, v_min=1e-12)
     np.testing.assert_array_equal(default["trace"]["log_v"], same["trace"]["log_v"])
     assert leaf_defaults(3)["v_min"] == 1e-6
+    # a state disturbance enters along the input by default (matched, e_n = the chain's B)
+    np.testing.assert_array_equal(
+        leaf_defaults(3)["state_disturbance_direction"], chain_matrices(3)[1][:, 0]
+    )
     assert not np.array_equal(default["trace"]["log_v"], old["trace"]["log_v"])
 
 

@@ -165,7 +165,9 @@ def test_no_nan_for_zero_huge_and_unstable_cases(fam, paper_gains):
     )
     m, _ = simulate(cfg, sc)
     df = metrics_frame(m, cfg.eps)
-    assert not df.isna().any().any()
+    # floor_gain is NaN by definition when V never sits at Vmin (here: exact V, no floor)
+    assert df["floor_gain"].isna().all() and (df["floor_fraction"] == 0).all()
+    assert not df.drop(columns="floor_gain").isna().any().any()
     zero = df.iloc[:2]
     assert (
         not zero["diverged"].any()
@@ -309,3 +311,82 @@ def test_solver_is_a_rollout_setting(paper_gains):
     )
     assert float(paper.min_log_v[0]) >= np.log(1e-3) - 1e-12  # the floor holds
     assert float(exact.min_log_v[0]) < float(paper.min_log_v[0])
+
+
+# A triple pole at -1: K = -(1, 3, 3) makes det(sI - A - BK) = (s + 1)^3, a defective loop
+# (one Jordan block) whose eigenvectors are numerically parallel: eig-based exponentials fail.
+TRIPLE_POLE_K = np.array([-1.0, -3.0, -3.0])
+
+
+def _triple_pole_gains(mu=0.5):
+    A, B = chain_matrices(3)
+    a_cl = A + B @ TRIPLE_POLE_K[None, :]
+    P = scipy.linalg.solve_continuous_lyapunov(a_cl.T, -np.eye(3))
+    return make_gains(P, TRIPLE_POLE_K, mu), a_cl
+
+
+def test_exact_integrator_is_exact_for_a_triple_pole():
+    """Linear law: the whole 3 s run equals expm(A_cl T) x0; FT law, V held 5 steps, noise
+    held 3: every step equals scipy's expm of the affine frozen loop, both to 1e-10."""
+    g, a_cl = _triple_pole_gains()
+    x0 = np.array([1.0, -0.5, 0.25])
+    dt, steps = 1e-2, 300
+    lin = final_state(
+        dict(controller="linear", dt=dt, steps=steps, integrator="exact", tail_steps=1),
+        g,
+        x0=[x0],
+    )
+    np.testing.assert_allclose(lin[0], scipy.linalg.expm(a_cl * dt * steps) @ x0, rtol=1e-10)
+    period = 5
+    cfg = RolloutConfig(
+        controller="finite_time",
+        dt=dt,
+        steps=steps,
+        integrator="exact",
+        noise=True,
+        trace_every=1,
+        tail_steps=1,
+    )
+    sc, _ = grid(x0=[x0], gains=g, noise_power=[1e-6], noise_hold_steps=[3], sample_steps=[period])
+    _, tr = simulate(cfg, sc)
+    A, B = chain_matrices(3)
+    q = np.array([2.0, 1.5, 1.0])
+    x = x0.copy()
+    for k in range(steps):
+        if k % period == 0:
+            l = np.exp(-tr.log_v[0, k])
+        gain = l ** (0.5 - 1) * TRIPLE_POLE_K * l**q  # u = l^(mu-1) K D(l) (x + n)
+        M = np.zeros((4, 4))
+        M[:3, :3] = A + B @ gain[None, :]
+        M[:3, 3] = B[:, 0] * (gain @ tr.noise[0, k])
+        x = (scipy.linalg.expm(M * dt) @ np.append(tr.x[0, k - 1] if k else x0, 1.0))[:3]
+        np.testing.assert_allclose(tr.x[0, k], x, rtol=1e-10, atol=1e-300)
+    levels = np.exp(-tr.log_v[0])
+    assert levels.max() > 2.0 * levels.min()  # the level changed, so did tau = l^mu dt
+
+
+def test_norm_is_exact_at_the_extremes_of_float64():
+    """|x| near 1e308 (1 / max|x_i| is subnormal there) and near the smallest normals."""
+    import mpmath
+
+    from hyperjax.rollout import _norm
+
+    norm = jax.jit(_norm)
+    for x in ([1e308, -1e308, 5e307], [1.7e308, 0.0, 0.0], [3e-308, -2e-308, 0.0], [3.0, 4.0, 0]):
+        exact = float(mpmath.sqrt(sum(mpmath.mpf(v) ** 2 for v in x)))
+        assert float(norm(jnp.asarray(x))) == pytest.approx(exact, rel=1e-15)
+    assert float(norm(jnp.zeros(3))) == 0.0
+    # a subnormal state: XLA's CPU arithmetic flushes subnormals to zero (and jnp.frexp reads
+    # them as 0), so the plant sees 0 there; the norm must agree with that, never NaN or inf
+    tiny = jnp.asarray([1e-310, 0.0, -3e-311])
+    flushed = float(jax.jit(lambda a: a * 2.0)(tiny)[0]) == 0.0
+    expected = 0.0 if flushed else float(np.hypot(1e-310, 3e-311))
+    assert float(norm(tiny)) == pytest.approx(expected, rel=1e-12, abs=0.0)
+
+
+def test_non_finite_state_is_flagged_even_below_the_bound(paper_gains):
+    """A NaN state has a NaN norm, which no comparison with the bound flags: isfinite must."""
+    cfg = RolloutConfig(controller="linear", dt=1e-2, steps=5, tail_steps=1)
+    sc = make_scenario([np.nan, 0.0, 0.0], paper_gains(0.5))
+    m, _ = jax.jit(lambda s: rollout(cfg, s))(sc)
+    assert bool(m.diverged) and float(m.divergence_time) == pytest.approx(1e-2)

@@ -8,7 +8,7 @@ import pytest
 
 from hyperjax.controllers import feedback, gain_level
 from hyperjax.ilf import Family, ilf_value, make_gains, quadratic_form
-from hyperjax.plant import weights
+from hyperjax.plant import fixed_time_weights, weights
 from hyperjax.presets import PAPER_K, PAPER_P
 from hyperjax.solvers import ExactSolver, PaperSolver, exact_log_v, log_dilation_root, make_solver
 
@@ -154,8 +154,8 @@ def test_paper_solver_converges_to_exact_v(fam, paper_gains):
         assert abs(float(jnp.log(state.a)) - exact) < 1e-12
 
 
-def test_paper_solver_follows_remark_1_as_printed(paper_gains):
-    """Hand-traced STEPs: grow from b = 1, then bisect; floor Vmin on a."""
+def test_paper_solver_combined_recursion_hand_traced(paper_gains):
+    """Default (combined Q1 / Q2) recursion, hand-traced: grow from b = 1, bisect; Vmin floor."""
     g = paper_gains(0.5)
     fam = Family.HYPEREXPONENTIAL
     x = jnp.asarray([2.0, 0.0, 0.0])  # x'Px = 13.2: V > 1, so b doubles first
@@ -302,3 +302,83 @@ def test_warm_newton_every_update_matches_bisection(fam, paper_gains):
 
     ds = np.abs(np.asarray(log_l(traces["newton"]) - log_l(traces["bisection"])))
     assert ds.max() < 1e-12, ds.max()
+
+
+def test_paper_solver_printed_recursion_uses_rho_for_every_v(paper_gains):
+    """recursion='printed' compares x' D(rho(V)) P D(rho(V)) x with 1 for every V (Remark 1 as
+    printed). x = (2, 0, 0), x'Px = 13.2: by hand, rho(2) = 0.620 gives 1.95 > 1 (grow) and
+    rho(3) = 0.453 gives 0.56 < 1, so STEP 3 sets b = c = 3 where the combined recursion (Q2 at
+    V > 1: 13.2 / 9 > 1) sets a = 3. Iterated, each converges to its own ILF's root."""
+    g = paper_gains(0.5)
+    fam = Family.HYPEREXPONENTIAL
+    x = jnp.asarray([2.0, 0.0, 0.0])
+    brackets = {}
+    for recursion in ("combined", "printed"):
+        solver = PaperSolver(recursion=recursion)
+        st = solver.init()
+        trace = []
+        for _ in range(3):
+            st = solver.step(st, fam, x, g, 1e-3)
+            trace.append((float(st.a), float(st.b)))
+        brackets[recursion] = trace
+        step = jax.jit(lambda st, solver=solver: solver.step(st, fam, x, g, 1e-300))
+        for _ in range(200):
+            st = step(st)
+        if recursion == "combined":
+            expected = float(mp.log(mp.sqrt(mp.mpf(4.0) * mp.mpf(float(PAPER_P[0, 0])))))
+        else:
+            # root of Q1 continued past V = 1: s = ln rho(V) from the 50-digit bisection
+            rho = mp.e ** mp_root(np.asarray(x), PAPER_P, weights(3, 0.5))
+            expected = float(mp.log((mp.e - 1) / (mp.e**rho - 1)))
+        assert float(jnp.log(st.b)) == pytest.approx(expected, rel=1e-12)
+    assert brackets["combined"] == [(1.0, 2.0), (2.0, 4.0), (3.0, 4.0)]
+    assert brackets["printed"] == [(1.0, 2.0), (2.0, 4.0), (2.0, 3.0)]
+    # finite time has one branch: the two recursions are the same state machine
+    ft = Family.FINITE_TIME
+    a, b = PaperSolver(), PaperSolver(recursion="printed")
+    sa, sb = a.init(), b.init()
+    for _ in range(20):
+        sa, sb = a.step(sa, ft, x, g, 1e-3), b.step(sb, ft, x, g, 1e-3)
+    assert (float(sa.a), float(sa.b)) == (float(sb.a), float(sb.b))
+
+
+def test_paper_recursion_is_a_config_switch(tmp_path):
+    """solvers: [{kind: paper, recursion: printed}] reaches the rollout's PaperSolver."""
+    from hyperjax.config import load_config
+    from hyperjax.plan import plan
+
+    path = tmp_path / "r.yaml"
+    path.write_text(
+        "name: r\ndesign: {preset: paper, mu: 0.5}\ncontrollers: [hyperexponential]\n"
+        "solvers: [{kind: paper}, {kind: paper, recursion: printed}]\n"
+        "simulation: {dt: 0.001, horizon: 0.01}\nmetrics: {tail_window: 0.005}\n"
+    )
+    cfg = load_config(path)
+    assert [s.recursion for s in cfg.solvers] == ["combined", "printed"]
+    assert [c.rollout.solver.recursion for c in plan(cfg).combos] == ["combined", "printed"]
+    with pytest.raises(ValueError, match="recursion"):
+        PaperSolver(recursion="as printed")
+
+
+@pytest.mark.parametrize("fam", [Family.HYPEREXPONENTIAL, Family.HYPEREXPONENTIAL_FIXED_TIME])
+def test_outer_branch_and_log_v_at_1e200(fam, paper_gains):
+    """|x| = 1e200: x'Px overflows (inf - inf = NaN read as inner); the outer branch must be
+    taken and ln V equal the 50-digit root of Q2 (weights 1) or Qbar2 (weights p) to 1e-12."""
+    from hyperjax.ilf import outer_region
+
+    g = paper_gains(0.5, nu=0.5)
+    x = jnp.asarray([1e200, -3e199, 2e199])  # mixed signs: cross terms of both signs overflow
+    assert bool(jax.jit(lambda x: outer_region(fam, x, g))(x))
+    w = np.ones(3) if fam == Family.HYPEREXPONENTIAL else fixed_time_weights(3, 0.5)
+    expected = -float(mp_root(np.asarray(x), PAPER_P, w))  # l = 1 / V on the outer branch
+    for solver in (ExactSolver(), ExactSolver(method="bisection")):
+        state = solver.warm_start(solver.init(), fam, x, g)
+        _, log_v, outer = jax.jit(lambda st, s=solver: s.update(st, fam, x, g, 0.0))(state)
+        assert bool(outer)
+        assert float(log_v) == pytest.approx(expected, rel=1e-12)
+    if fam == Family.HYPEREXPONENTIAL:
+        x_mp = [mp.mpf(float(v)) for v in x]
+        form = sum(
+            mp.mpf(float(PAPER_P[i, j])) * x_mp[i] * x_mp[j] for i in range(3) for j in range(3)
+        )
+        assert expected == pytest.approx(float(mp.log(form) / 2), rel=1e-15)  # V = sqrt(x'Px)

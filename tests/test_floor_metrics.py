@@ -1,0 +1,90 @@
+"""Remark 1's Vmin floor as metrics: the time V reaches Vmin, the gain left, the time spent there.
+
+At the floor the paper solver reports V = Vmin exactly (its bracket's lower end is clamped
+there), so the gain each family is left with has a closed form: l = rho(Vmin) =
+ln(1 + (e - 1) / Vmin) for the hyperexponential law, l = 1 / Vmin for the finite-time one.
+The metrics are checked against those closed forms, against the held ln V of a full trace, and
+against the numpy reference; exact V has no floor.
+"""
+
+import math
+
+import jax
+import numpy as np
+import pytest
+from test_reference import scenario_row
+
+from hyperjax.batch import grid, simulate
+from hyperjax.ilf import make_gains
+from hyperjax.presets import PAPER_K, PAPER_P
+from hyperjax.reference import reference_rollout
+from hyperjax.rollout import RolloutConfig
+from hyperjax.solvers import make_solver
+
+# floors the paper gains (mu = 0.2) reach within the run from x0 = (0.5, 0, 0)
+V_MIN = {"hyperexponential": 0.05, "finite_time": 0.25}
+DT = 1e-3
+STEPS = 2500
+
+
+def _run(controller: str, solver: str):
+    cfg = RolloutConfig(
+        n=3,
+        controller=controller,
+        solver=make_solver(solver),
+        dt=DT,
+        steps=STEPS,
+        tail_steps=100,
+        trace_every=1,
+    )
+    gains = make_gains(PAPER_P, PAPER_K, 0.2)
+    scen, _ = grid(x0=[[0.5, 0.0, 0.0]], gains=gains, v_min=[V_MIN[controller]])
+    metrics, trace = simulate(cfg, scen)
+    return cfg, scen, jax.tree_util.tree_map(lambda a: np.asarray(a)[0], (metrics, trace))
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {
+        (c, s): _run(c, s) for c in ("finite_time", "hyperexponential") for s in ("paper", "exact")
+    }
+
+
+@pytest.mark.parametrize(
+    ("controller", "gain"),
+    [
+        ("hyperexponential", math.log(1.0 + (math.e - 1.0) / V_MIN["hyperexponential"])),
+        ("finite_time", 1.0 / V_MIN["finite_time"]),
+    ],
+)
+def test_floor_metrics_match_the_held_trace_and_the_closed_form_gain(runs, controller, gain):
+    _, _, (m, tr) = runs[(controller, "paper")]
+    at_floor = tr.log_v <= math.log(V_MIN[controller])
+    assert at_floor.any(), "the run must reach the floor for this test to mean anything"
+    first = int(np.argmax(at_floor))
+    assert float(m.floor_time) == pytest.approx(float(tr.t[first]), rel=0, abs=1e-12)
+    # XLA may divide as a product with 1 / steps: equal to the last ulp
+    assert float(m.floor_fraction) == pytest.approx(at_floor.sum() / STEPS, rel=1e-15)
+    assert float(m.floor_gain) == pytest.approx(gain, rel=1e-12)
+    # once at the floor the held V stays there while the state keeps shrinking
+    assert np.all(at_floor[first:])
+
+
+def test_exact_v_has_no_floor(runs):
+    for controller in ("finite_time", "hyperexponential"):
+        _, _, (m, tr) = runs[(controller, "exact")]
+        assert np.min(tr.log_v) < math.log(V_MIN[controller])  # exact V goes below Vmin ...
+        assert math.isinf(float(m.floor_time))  # ... and no floor is reported
+        assert math.isnan(float(m.floor_gain))
+        assert float(m.floor_fraction) == 0.0
+
+
+def test_floor_metrics_agree_with_the_reference(runs):
+    for controller in ("finite_time", "hyperexponential"):
+        cfg, scen, (m, _) = runs[(controller, "paper")]
+        x, g, params = scenario_row(scen, 0)
+        ref = reference_rollout(cfg, x, g, noise=np.zeros((STEPS, 3)), **params)
+        for name in ("floor_time", "floor_gain", "floor_fraction"):
+            np.testing.assert_allclose(
+                float(ref[name]), float(getattr(m, name)), rtol=1e-12, err_msg=name
+            )
