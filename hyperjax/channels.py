@@ -117,17 +117,37 @@ def block_normal(key, k, hold, shape, dtype):
     return jax.random.normal(jax.random.fold_in(key, k // hold), shape, dtype=dtype)
 
 
+# Scenario leaves that give a signal as a table of held blocks instead of a random stream
+# (what a worst-case search optimises): [blocks, n] noise, [blocks] or [blocks, m] input
+# disturbance; block j holds over steps j h .. (j + 1) h - 1 (h: the channel's hold in steps),
+# the last block holds to the end of the run.
+NOISE_TABLE = "noise_table"
+INPUT_DISTURBANCE_TABLE = "input_disturbance_table"
+
+
+def table_block(table: jnp.ndarray, k: jnp.ndarray, hold_steps: jnp.ndarray) -> jnp.ndarray:
+    """Return the row of a block table [blocks, ...] that holds at step k."""
+    return table[jnp.minimum(k // hold_steps, table.shape[0] - 1)]
+
+
 class MeasurementNoise(Channel):
+    """Band-limited white noise from the seed, or the caller's table (leaf ``noise_table``)."""
+
     name, point = "noise", MEASUREMENT
 
     def active(self, config) -> bool:
         return bool(config.noise)
 
     def init(self, sc, ctx):
+        if NOISE_TABLE in sc.params:
+            return ()
         std = jnp.sqrt(sc.params["noise_power"] / (sc.params["noise_hold_steps"] * ctx.dt))
         return (jax.random.PRNGKey(sc.seed), std)
 
     def apply(self, state, signal, sc, ctx, k):
+        if NOISE_TABLE in sc.params:
+            noise = table_block(sc.params[NOISE_TABLE], k, sc.params["noise_hold_steps"])
+            return Measurement(signal.y + noise, noise), state
         key, std = state
         noise = std * block_normal(key, k, sc.params["noise_hold_steps"], (ctx.n,), ctx.dtype)
         return Measurement(signal.y + noise, noise), state
@@ -245,12 +265,23 @@ class _Disturbance(Channel):
 
 
 class InputDisturbance(_Disturbance):
-    """Matched disturbance d(t): the plant receives B (u_applied + d)."""
+    """Matched disturbance d(t): the plant receives B (u_applied + d).
+
+    d(t) is the parametric signal, or the caller's block table (leaf
+    ``input_disturbance_table``, held for ``input_disturbance_noise_hold_steps``).
+    """
 
     name, salt = "input_disturbance", _SALT_INPUT_DISTURBANCE
 
+    def init(self, sc, ctx):
+        return () if INPUT_DISTURBANCE_TABLE in sc.params else super().init(sc, ctx)
+
     def apply(self, state, signal, sc, ctx, k):
-        d = self.signal(state, sc, ctx, k, ctx.u_shape)
+        if INPUT_DISTURBANCE_TABLE in sc.params:
+            hold = sc.params["input_disturbance_noise_hold_steps"]
+            d = table_block(sc.params[INPUT_DISTURBANCE_TABLE], k, hold)
+        else:
+            d = self.signal(state, sc, ctx, k, ctx.u_shape)
         return signal._replace(d=signal.d + d), state
 
 

@@ -292,7 +292,7 @@ def _run_validate(args: argparse.Namespace) -> int:
     print(
         f"{args.config}: valid. {cfg.name}: {len(p.combos)} static combinations, "
         f"{p.trajectories} trajectories x {cfg.steps} steps = {steps:.3g} steps, "
-        f"{len(p.chunks)} chunks; design {p.design.name}."
+        f"{len(p.chunks)} chunks; design {', '.join(label for label, _ in p.designs)}."
     )
     return EXIT_OK
 
@@ -360,6 +360,18 @@ def _run_bench(args: argparse.Namespace) -> int:
     return run(args)
 
 
+def _configure_worstcase(p: argparse.ArgumentParser) -> None:
+    from hyperjax.worstcase import configure_cli
+
+    configure_cli(p)
+
+
+def _run_worstcase(args: argparse.Namespace) -> int:
+    from hyperjax.worstcase import run_cli
+
+    return run_cli(args)
+
+
 add_subcommand(
     "figures",
     "reproduce the paper's Figs. 1-8 and write REPORT.md with measured verdicts",
@@ -382,6 +394,20 @@ add_subcommand(
         "gain_scale, mu and/or K, by backtracking gradient steps through the rollouts. A step\n"
         "is accepted only if it lowers the objective, nothing diverges and hyperjax.certify\n"
         "passes. Writes history.csv, tune.png, before_after.csv and report.md into --out."
+    ),
+)
+add_subcommand(
+    "worstcase",
+    "search the perturbation that hurts most, margins and accuracy exponents",
+    _configure_worstcase,
+    _run_worstcase,
+    description=(
+        "For each controller and V solver of CONFIG: the worst x0, noise, disturbance or\n"
+        "model uncertainty within a budget (projected gradient ascent against random search\n"
+        "at equal cost; random search and CMA-ES for Remark 1's solver), delay / saturation /\n"
+        "uncertainty margins by batched bisection, and accuracy exponents with bootstrap\n"
+        "intervals. Writes search.csv, curves.csv, margins.csv, exponents.csv, plots/*.png,\n"
+        "report.md and config.resolved.yaml into --out (resumable: --resume, --overwrite)."
     ),
 )
 add_subcommand(

@@ -1,0 +1,260 @@
+"""Worst-case search, margins and the worstcase subcommand on linear loops with closed forms."""
+
+from __future__ import annotations
+
+import math
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from hyperjax import search as srch
+from hyperjax.cli import main
+from hyperjax.errors import NotDifferentiableError
+from hyperjax.ilf import make_gains
+from hyperjax.margins import bisect, fit_power_law, predicted_exponents
+from hyperjax.plant import chain
+from hyperjax.rollout import RolloutConfig, make_scenario, rollout
+from hyperjax.solvers import PaperSolver
+
+K = np.array([-1.5, -2.5])  # s^2 + 2.5 s + 1.5 = (s + 1)(s + 1.5)
+GAINS = make_gains(np.eye(2), K, 1.0)
+
+
+def _inside(space, iterates):
+    return max(space.violation(np.asarray(u[space.name][r])) for u in iterates for r in range(2))
+
+
+@pytest.fixture(scope="module")
+def gramian_search():
+    """Worst x0 on the unit sphere for int |x|^2 dt, two restarts, iterates recorded."""
+    cfg = RolloutConfig(n=2, controller="linear", dt=5e-3, steps=2400, integrator="rk4")
+    space = srch.initial_state_space([1.0, 1.0])
+    problem = srch.Problem(cfg, (space,), "integral_norm2")
+    base = srch.base_scenario(make_scenario([1.0, 0.0], GAINS), problem)
+    iterates = []
+    res = srch.gradient_search(
+        problem, base, restarts=2, iterations=25, seed=3, on_iterate=iterates.append
+    )
+    return problem, base, space, res, iterates
+
+
+def test_worst_x0_is_the_top_eigenvector_of_the_gramian(gramian_search):
+    _, _, _, res, _ = gramian_search
+    a_cl = chain(2).A + np.outer(chain(2).B[:, 0], K)
+    W = sla.solve_continuous_lyapunov(a_cl.T, -np.eye(2))  # A_cl' W + W A_cl = -I
+    lam, vecs = np.linalg.eigh(W)
+    assert res.best_value == pytest.approx(lam[-1], rel=1e-4)
+    assert abs(np.dot(np.asarray(res.best_u["x0"]), vecs[:, -1])) == pytest.approx(1.0, abs=1e-4)
+
+
+def test_iterates_stay_on_the_sphere_and_restarts_are_deterministic(gramian_search):
+    problem, base, space, res, iterates = gramian_search
+    assert len(iterates) == 25 and _inside(space, iterates) < 1e-12
+    again = srch.gradient_search(problem, base, restarts=2, iterations=25, seed=3)
+    np.testing.assert_array_equal(again.values, res.values)
+    other = srch.gradient_search(problem, base, restarts=2, iterations=1, seed=4)
+    assert not np.array_equal(other.values[:2], res.values[:2])
+
+
+def _l2_gain_squared(dt, steps, hold):
+    """Largest sup int |x|^2 dt / int d^2 dt of the discretised loop, by power iteration.
+
+    Independent of the rollout: a dense operator from block values of d to x at every step,
+    built from scipy's matrix exponential, with the trapezoid weights of the metric.
+    """
+    A, B = chain(2).A, chain(2).B[:, 0]
+    M = np.zeros((3, 3))
+    M[:2, :2], M[:2, 2] = A, B
+    E = sla.expm(M * dt)
+    phi, gam = E[:2, :2], E[:2, 2]
+    loop = phi + np.outer(gam, K)
+    blocks = steps // hold
+    G = np.zeros((steps + 1, 2, blocks))
+    for k in range(steps):
+        G[k + 1] = loop @ G[k]
+        G[k + 1][:, k // hold] += gam
+    w = np.full(steps + 1, dt)
+    w[[0, -1]] = dt / 2
+    G = G.reshape(-1, blocks)
+    op = G.T @ (np.repeat(w, 2)[:, None] * G)
+    v = np.ones(blocks)
+    for _ in range(500):
+        v = op @ v
+        v /= np.linalg.norm(v)
+    return float(v @ op @ v) / (hold * dt)
+
+
+def test_worst_l2_disturbance_reaches_the_finite_horizon_gain():
+    dt, steps, hold, energy = 0.01, 200, 10, 0.5
+    cfg = RolloutConfig(
+        n=2,
+        controller="linear",
+        dt=dt,
+        steps=steps,
+        integrator="exact",
+        channels=("input_disturbance",),
+    )
+    space = srch.disturbance_space("l2", energy, steps // hold, hold * dt)
+    problem = srch.Problem(cfg, (space,), "integral_norm2")
+    base = srch.base_scenario(
+        make_scenario([0.0, 0.0], GAINS, input_disturbance_noise_hold_steps=hold), problem
+    )
+    iterates = []
+    res = srch.gradient_search(
+        problem, base, restarts=2, iterations=30, seed=0, on_iterate=iterates.append
+    )
+    expected = _l2_gain_squared(dt, steps, hold) * energy**2
+    assert res.best_value == pytest.approx(expected, rel=1e-2)
+    assert _inside(space, iterates) < 1e-12
+    # the random search at the same cost stays below (a sanity check of the comparison)
+    rnd = srch.random_search(problem, base, budget=int(res.costs[-1]), batch=2, seed=0)
+    assert rnd.best_value <= expected * (1 + 1e-9)
+    assert rnd.costs[-1] == res.costs[-1]
+
+
+def test_box_projection_keeps_noise_iterates_inside():
+    space = srch.noise_space("linf", 1e-3, 5, 3)
+    u = jax.random.normal(jax.random.PRNGKey(0), space.shape) * 3.0
+    p = space.project(u)
+    assert space.violation(p) == 0.0 and np.max(np.abs(np.asarray(p))) == 1.0
+    ball = srch.noise_space("power", 1e-4, 5, 3)
+    assert ball.violation(ball.project(u)) < 1e-12
+    assert ball.scale == pytest.approx(math.sqrt(1e-4 * 5))
+
+
+def test_delay_margin_of_a_linear_loop_matches_phase_margin_over_crossover():
+    k1, k2 = 1.0, 1.0  # L(s) = (k2 s + k1) / s^2: one gain crossover
+    w_c = math.sqrt((k2**2 + math.sqrt(k2**4 + 4 * k1**2)) / 2)  # |L(j w_c)| = 1
+    pm = math.atan2(k2 * w_c, k1)  # pi + arg L(j w_c)
+    tau = pm / w_c
+    s = 1j * w_c  # the characteristic root on the axis at tau
+    assert abs(s**2 + (k1 + k2 * s) * np.exp(-s * tau)) < 1e-12
+    dt, horizon = 5e-3, 200.0
+    cfg = RolloutConfig(
+        n=2,
+        controller="linear",
+        dt=dt,
+        steps=int(horizon / dt),
+        integrator="exact",
+        max_delay_steps=300,
+        tail_steps=2000,
+    )
+    gains = make_gains(np.eye(2), [-k1, -k2], 1.0)
+    sim = jax.jit(jax.vmap(lambda sc: rollout(cfg, sc)[0]))
+
+    def decays(levels):
+        scs = [make_scenario([1.0, 0.0], gains, delay_steps=int(v)) for v in levels]
+        batch = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *scs)
+        pad = jax.tree_util.tree_map(lambda a: jnp.resize(a, (8, *a.shape[1:])), batch)
+        m = sim(pad)  # one batch of 8: one compiled program for every round
+        ok = (np.asarray(m.tail_max_norm) <= 0.5) & ~np.asarray(m.diverged)
+        return ok[: len(levels)]
+
+    b = bisect(decays, 0, 300, points=7, rounds=4, integer=True)
+    assert b.status == "found" and b.bad - b.good == 1
+    assert b.good * dt == pytest.approx(tau, rel=0.02)
+
+
+def test_power_law_fit_and_homogeneity_prediction():
+    eps = np.repeat([1e-6, 1e-5, 1e-4, 1e-3], 3)
+    noise = np.random.default_rng(0).normal(0, 0.05, eps.size)
+    fit = fit_power_law(eps, 2.0 * eps**0.75 * np.exp(noise), bootstrap=200)
+    assert fit.p == pytest.approx(0.75, abs=0.03) and fit.low < 0.75 < fit.high
+    np.testing.assert_allclose(predicted_exponents("noise", 3, 0.2), [1.0, 1.2 / 1.4, 1.0 / 1.4])
+    np.testing.assert_allclose(predicted_exponents("delay", 3, 0.2), [7.0, 6.0, 5.0])
+
+
+def test_paper_solver_refuses_gradient_search():
+    cfg = RolloutConfig(n=2, controller="finite_time", solver=PaperSolver(), steps=10, tail_steps=5)
+    problem = srch.Problem(cfg, (srch.initial_state_space([1.0, 1.0]),))
+    base = srch.base_scenario(make_scenario([1.0, 0.0], GAINS), problem)
+    with pytest.raises(NotDifferentiableError, match="random_search or cma_search"):
+        srch.gradient_search(problem, base, restarts=1, iterations=1)
+
+
+CONFIG = """
+name: tiny
+kind: worstcase
+loop:
+  design: {preset: paper, mu: 0.5}
+  controllers: [linear]
+  solvers: [{kind: paper, steps_per_update: 1}]
+  dt: 0.01
+  horizon: 0.2
+  tail_window: 0.1
+  integrator: rk4
+  x0: [0.5, 0.0, 0.0]
+search:
+  objective: integral_norm2
+  restarts: 2
+  iterations: 2
+  gradient_cost: 3
+  studies:
+    - name: x0
+      x0: {radius: 0.5}
+margins:
+  threshold: 0.3
+  delay: [0.0, 0.1]
+  u_max: [0.01, 10.0]
+  points: 3
+  rounds: 1
+exponents:
+  noise: [1.0e-4, 1.0e-3]
+  seeds: 1
+  bootstrap: 20
+"""
+
+
+def _write(tmp_path, text, name="wc.yaml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return str(path)
+
+
+def test_cli_runs_in_process_refuses_a_used_folder_and_resumes(tmp_path, capsys):
+    cfg, out = _write(tmp_path, CONFIG), str(tmp_path / "out")
+    assert main(["worstcase", cfg, "--out", out]) == 0
+    table = (tmp_path / "out" / "search.csv").read_text().splitlines()
+    # Remark 1's solver: the derivative-free searches only, each named in its row
+    assert table[0].startswith("study,controller,solver,search") and len(table) == 3
+    assert [r.split(",")[3] for r in table[1:]] == ["random", "cma"]
+    for name in ("report.md", "config.resolved.yaml", "curves.csv", "plots/budget_x0.png"):
+        assert (tmp_path / "out" / name).exists()
+    margins = (tmp_path / "out" / "margins.csv").read_text().splitlines()
+    assert [r.split(",")[2] for r in margins[1:]] == ["delay", "saturation u_max"]
+    assert "x3" in (tmp_path / "out" / "exponents.csv").read_text()
+    assert main(["worstcase", cfg, "--out", out]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main(["worstcase", cfg, "--out", out, "--resume"]) == 0
+    assert "kept from the earlier run" in capsys.readouterr().out
+    assert (tmp_path / "out" / "search.csv").read_text().splitlines() == table
+
+
+@pytest.mark.parametrize(
+    "change, key",
+    [
+        ("search.restarts=0", "search.restarts"),
+        ("search.studies.0.x0.radius=-1", "search.studies[0].x0.radius"),
+        ("search.objective=max_abs_u", "search.objective"),
+        ("loop.controllers=[sliding]", "loop.controllers[0]"),
+    ],
+)
+def test_bad_config_exits_2_naming_the_key(tmp_path, capsys, change, key):
+    assert main(["worstcase", _write(tmp_path, CONFIG), "--set", change]) == 2
+    assert key in capsys.readouterr().err
+
+
+def test_cross_field_errors_name_the_key(tmp_path, capsys):
+    bad = CONFIG.replace(
+        "x0: {radius: 0.5}", "noise: {bound: linf, level: 1.0e-3, sample_time: 0.015}"
+    )
+    assert main(["worstcase", _write(tmp_path, bad)]) == 2
+    err = capsys.readouterr().err
+    assert "search.studies.0.noise.sample_time" in err and "multiple of loop.dt" in err
+    sweep = "grid: {seeds: 2}\ncontrollers: [linear]\n"
+    assert main(["worstcase", _write(tmp_path, sweep, "s.yaml")]) == 2
+    assert "this is a sweep config" in capsys.readouterr().err
