@@ -14,11 +14,11 @@ example1:          # Figs. 2-3: FT control, V sampled with period 1, x continuou
   horizon: 12.0
   sampling_period: 1.0
   tail_window: 1.0
-example2:          # Figs. 4-5: HE control
+example2:          # Figs. 4-5: HE control; 14 s runs past the collapse of HE and FT (~10.7 s)
   mu: 0.2
   x0: [1.0, 0.0, 0.0]
   dt: 0.001
-  horizon: 10.0
+  horizon: 14.0
 fig6:
   mu: 0.2
   x0: [1.0, 0.0, 0.0]
@@ -38,7 +38,8 @@ fig8:
   dt: 0.001
   horizon: 10.0
   delay: 0.05
-claims:            # x0 outside x'Px < 1, where HE (linear there) and FT differ even with exact V
+claims:            # x0 outside x'Px < 1, where HE (linear there) and FT differ even with exact V;
+  inside_x0: [0.5, 0.0, 0.0]  # every level again from inside, where they coincide with exact V
   base:
     mu: 0.2
     x0: [1.0, 0.0, 0.0]

@@ -1,18 +1,34 @@
 """The paper's figures at a reduced horizon and batch: files, report sections, measurements."""
 
+import math
 import re
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
 
 from hyperjax.errors import ConfigError
-from hyperjax.figures import load_paper_config, run_figures
+from hyperjax.figures import (
+    collapse_times,
+    floor_stats,
+    guaranteed_time,
+    interval_rates,
+    load_paper_config,
+    outer_region_rows,
+    rate_verdict,
+    run_figures,
+    theorem5_conditions,
+    verdict,
+)
+from hyperjax.presets import PAPER_K
+from hyperjax.rates import fit_rate, rho
 
 
 def small_config(tmp_path):
     data = yaml.safe_load(open("configs/paper.yaml"))
-    data["claims"].update(noise_power=[1e-5], delay=[0.02], sampling_period=[0.05])
+    # Fig. 8 covers the delay line; the claims study's own delay programs would add 4 compiles
+    data["claims"].update(noise_power=[1e-5], delay=[], sampling_period=[0.05])
     data["solvers"] = data["solvers"][:2]  # exact and one paper setting
     for key in ("fig7", "claims"):
         section = data[key] if key != "claims" else data[key]["base"]
@@ -37,6 +53,7 @@ def test_figures_end_to_end(tmp_path):
         "Fig. 7",
         "Fig. 8",
         "Beyond the paper",
+        "Theorem 5",
     ):
         assert f"## {heading}" in report
     for link in re.findall(r"\]\(([^)]+\.png)\)", report):
@@ -44,8 +61,17 @@ def test_figures_end_to_end(tmp_path):
     meas = pd.read_csv(out / "measurements.csv")
     assert set(meas.controller) == {"hyperexponential", "finite_time"}
     assert meas.solver.nunique() == 2 and not meas.diverged.any()
+    paper = meas[meas.solver.str.startswith("paper")]
+    assert (
+        paper.floor_gain.notna().all() and meas[~meas.index.isin(paper.index)].t_floor.isna().all()
+    )
+    assert ((paper.floor_fraction >= 0) & (paper.floor_fraction <= 1)).all()
     claims = pd.read_csv(out / "claims.csv")
-    assert set(claims.axis) == {"noise_power", "delay", "sampling_period"}
+    assert set(claims.axis) == {"noise_power", "sampling_period"}
+    assert claims.start.str.split(" ").str[0].tolist().count("inside") == len(claims) // 2
+    # freezing V over a step is a small but real error against the continuous-V solution
+    assert (0 < m["integrator_check"].relative_difference).all()
+    assert (m["integrator_check"].relative_difference < 1e-3).all()
     assert (
         m["fig1_fit_degrees"][2] == ("hyperexponential", 2) and m["fig1_ft_kind"] == "finite_time"
     )
@@ -59,4 +85,154 @@ def test_bad_figures_config(tmp_path):
     data["fig7"]["noise_powr"] = 1.0
     bad.write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError, match=r"fig7\.noise_powr"):
+        load_paper_config(bad)
+
+
+# ---------------------------------------------------------------- verdicts, floors, checks
+
+
+def test_rate_verdict_does_not_count_finite_time_as_holds():
+    t = np.linspace(0.0, 2.0, 400)
+    he = fit_rate(t, np.exp(-rho(t, 1, (1.0, 1.0))), floor=1e-300)
+    ft_curve = np.where(t < 1.25, np.clip(1 - 0.8 * t, 0, None) ** 1.25, 0.0)
+    ft = fit_rate(t, ft_curve, floor=1e-300)
+    ex = fit_rate(t, np.exp(-2.0 * t), floor=1e-300)
+    assert (he.kind, ft.kind, ex.kind) == ("hyperexponential", "finite_time", "exponential")
+    assert rate_verdict(he.kind, he.degree) == (
+        "holds: hyperexponential of degree 1, not finite-time",
+        True,
+    )
+    text, holds = rate_verdict(ft.kind, ft.degree)
+    assert not holds and text.startswith("not shown: the decay is finite-time")
+    assert rate_verdict(ex.kind, ex.degree)[1] is False
+    assert rate_verdict("sub_exponential", None)[0].startswith("fails")
+    assert rate_verdict("indeterminate", 1)[0].startswith("undecided")
+    assert rate_verdict("hyperexponential", 1, diverged=True) == (
+        "not reproduced: the run diverged",
+        False,
+    )
+
+
+def test_verdict_wording_single_run_and_seeds():
+    assert verdict([0.5]) == "holds (HE smaller in the single (deterministic) run)"
+    assert verdict([0.5, 0.6]) == "holds (HE smaller for every seed)"
+    assert verdict([1.2, 1.3, 0.5]) == "fails (FT smaller on the median)"
+    assert verdict([1.0, 1.005]).startswith("no difference")
+
+
+def test_floor_stats_on_a_synthetic_trace():
+    # ln V falls at 2 per second to the floor ln 1e-6: reached at t = ln(1e6)/2 = 6.9078 s
+    t = np.arange(1, 1001) * 0.01
+    log_v = np.maximum(-2.0 * t, math.log(1e-6))
+    he = floor_stats(t, log_v, 1e-6, "hyperexponential", 0.2)
+    ft = floor_stats(t, log_v, 1e-6, "finite_time", 0.2)
+    assert he["t_floor"] == pytest.approx(6.91) and ft["t_floor"] == pytest.approx(6.91)
+    assert he["floor_fraction"] == pytest.approx(0.31) and ft["floor_fraction"] == 0.31
+    assert he["floor_gain"] == pytest.approx(math.log1p((math.e - 1) / 1e-6), rel=1e-12)
+    assert ft["floor_gain"] == pytest.approx(1e6, rel=1e-12)
+    # -max Re eig(A + BK) of the paper's K, from the characteristic polynomial s^3 - K3 s^2 - ...
+    K = np.asarray(PAPER_K)
+    abscissa = -np.max(np.roots([1.0, -K[2], -K[1], -K[0]]).real)
+    assert he["floor_rate"] == pytest.approx(he["floor_gain"] ** 0.2 * abscissa, rel=1e-10)
+    never = floor_stats(t, -t, 1e-6, "finite_time", 0.2)
+    assert never["t_floor"] == math.inf and never["floor_fraction"] == 0.0
+
+
+def test_collapse_times_and_interval_rates():
+    t = np.arange(1, 401) * 0.01  # 4 intervals of 1 s, rates 1, 2, 4, 8; zero from t = 3.5
+    rates = 2.0 ** np.floor(t - 1e-9)
+    log_norm = -np.cumsum(rates * 0.01)
+    norm = np.where(t < 3.5 - 1e-9, np.exp(log_norm), 0.0)
+    hit, zero = collapse_times(t, norm, eps=math.exp(-3.0))
+    assert hit == pytest.approx(t[np.argmax(log_norm <= -3.0)]) and zero == pytest.approx(3.5)
+    log_v = np.log(2.0 ** -np.floor(t - 1e-9))  # held V_i = 2^-i
+    iv = interval_rates(t, norm, log_v, 1.0, 1.0)
+    assert iv.measured_rate.to_numpy()[:3] == pytest.approx([1.0, 2.0, 4.0], rel=1e-9)
+    assert np.isnan(iv.measured_rate.iloc[3]) and iv.zero_at.iloc[3] == pytest.approx(3.5)
+    assert iv.loop_rate.to_numpy() / iv.loop_rate.iloc[0] == pytest.approx([1, 2, 4, 8])
+
+
+def test_outer_region_rows_names_the_levels_that_differ():
+    base = dict(axis="delay", solver="exact V", seeds=2)
+    claims = pd.DataFrame(
+        [
+            {
+                **base,
+                "start": "outside (x)",
+                "level": 0.1,
+                "ratio_median": 0.5,
+                "ratio_min": 0.4,
+                "ratio_max": 0.6,
+            },
+            {
+                **base,
+                "start": "outside (x)",
+                "level": 0.2,
+                "ratio_median": 1.5,
+                "ratio_min": 1.4,
+                "ratio_max": 1.6,
+            },
+            {
+                **base,
+                "start": "inside (y)",
+                "level": 0.1,
+                "ratio_median": 1.0,
+                "ratio_min": 1.0,
+                "ratio_max": 1.0,
+            },
+            {
+                **base,
+                "start": "inside (y)",
+                "level": 0.2,
+                "ratio_median": 1.5,
+                "ratio_min": 1.3,
+                "ratio_max": 1.7,
+            },
+        ]
+    )
+    rows = outer_region_rows(claims)
+    assert rows[["level", "outside", "inside"]].values.tolist() == [[0.1, "HE", "tie"]]
+
+
+def test_theorem5_conditions_and_guaranteed_time():
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import minimize_scalar
+
+    c = math.log(math.e - 1)
+    for mu in (0.5, 0.2):
+        cond = theorem5_conditions(mu)
+
+        def gap(w, mu=mu):  # w = ln(-ln V)
+            s = math.exp(w)
+            return np.logaddexp(0.0, c + s) ** mu - math.log((s + c) / c)
+
+        best = min(
+            (
+                minimize_scalar(gap, bounds=(lo, lo + 3), method="bounded")
+                for lo in range(-6, 15, 3)
+            ),
+            key=lambda r: r.fun,
+        )
+        assert cond["alpha1"] == pytest.approx(best.fun, abs=1e-5)
+    assert theorem5_conditions(0.5)["alpha1"] > 0 > theorem5_conditions(0.2)["alpha1"]
+    gamma, mu = 0.45, 0.2
+    t01 = guaranteed_time(-0.5, -20.0, gamma, mu)
+    assert t01 == pytest.approx(
+        guaranteed_time(-0.5, -3.0, gamma, mu) + guaranteed_time(-3.0, -20.0, gamma, mu)
+    )
+    assert np.isfinite(guaranteed_time(-0.5, -math.inf, gamma, mu))
+
+    def rate(_, y):  # d ln V/dt = -gamma (1 + V/(e-1)) rho(V)^(1+mu)
+        return -gamma * (1 + math.exp(y[0]) / (math.e - 1)) * np.logaddexp(0, c - y[0]) ** (1 + mu)
+
+    sol = solve_ivp(rate, (0.0, t01), [-0.5], method="DOP853", rtol=1e-11, atol=1e-12)
+    assert sol.y[0, -1] == pytest.approx(-20.0, rel=1e-6)
+
+
+def test_claims_inside_x0_must_lie_inside(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    data = yaml.safe_load(open("configs/paper.yaml"))
+    data["claims"]["inside_x0"] = [1.0, 0.0, 0.0]
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=r"claims.*x'Px = 3\.312 >= 1"):
         load_paper_config(bad)
