@@ -29,7 +29,7 @@ from hyperjax.io import write_atomic  # noqa: E402
 from hyperjax.lyapunov import worst_margin  # noqa: E402
 from hyperjax.plant import closed_loop_matrix, weights  # noqa: E402
 from hyperjax.presets import PAPER_K, PAPER_P  # noqa: E402
-from hyperjax.rates import fit_rate, rho  # noqa: E402
+from hyperjax.rates import confusion_matrix, fit_rate, rho  # noqa: E402
 from hyperjax.report import markdown_table, subplots  # noqa: E402
 from hyperjax.rollout import RolloutConfig  # noqa: E402
 from hyperjax.solvers import RECURSIONS, exact_log_v, make_solver  # noqa: E402
@@ -1026,6 +1026,26 @@ def _theorem5_lines(m: dict) -> list[str]:
     return L
 
 
+def _classifier_lines() -> list[str]:
+    """The rate classifier's confusion matrix on its labelled calibration set, as Markdown."""
+    cm = confusion_matrix()
+    cases = int(cm.to_numpy().sum())
+    undecided = int(cm["indeterminate"].sum()) if "indeterminate" in cm else 0
+    right = sum(int(cm.loc[t, t]) for t in cm.index if t in cm.columns)
+    wrong = cases - right - undecided  # any other answer, not_decaying included
+    rows = [[t, *(str(int(v)) for v in cm.loc[t])] for t in cm.index]
+    return [
+        "The classifier was calibrated on a labelled set of closed forms with noise "
+        "(hyperjax.rates.calibration_set: exponentials of linear systems with real, repeated "
+        "and complex poles, nested exponentials of degrees 1 and 2, (T - t)^p, (1 + t)^-p, "
+        f"truncated windows). On its {cases} curves it gives {wrong} wrong definite labels and "
+        f"answers 'indeterminate' {undecided} times (rows: true class, columns: answer):",
+        "",
+        markdown_table(["true \\ answer", *cm.columns], rows),
+        "",
+    ]
+
+
 def write_report(
     out: Path, cfg: PaperConfig, m: dict, comp: pd.DataFrame, claims: pd.DataFrame
 ) -> None:
@@ -1063,6 +1083,7 @@ def write_report(
         "decay that reaches 0 satisfies every hyperexponential bound trivially but cannot show "
         "the paper's point, a hyperexponential decay that is not finite-time.",
         "",
+        *_classifier_lines(),
         "## Fig. 1: rates of convergence",
         "",
         "![fig1](fig1_rates.png)",

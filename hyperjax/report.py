@@ -552,6 +552,52 @@ def _channel_lines(cfg) -> list[str]:
     return lines
 
 
+def _floor_section(results: pd.DataFrame) -> list[str]:
+    """Markdown lines on Remark 1's Vmin floor: who reaches it, when, with which gain."""
+    if "floor_time" not in results or not (results["solver"] == "paper").any():
+        return []
+    ok = results[(results["solver"] == "paper") & ~results["diverged"].astype(bool)]
+    keys = ["controller", *(["design"] if ok["design"].nunique() > 1 else []), "v_min"]
+    keys += ["steps_per_update"]
+    rows = []
+    for key, g in ok.groupby(keys, sort=False, dropna=False):
+        k = dict(zip(keys, key, strict=True))
+        hit = g[np.isfinite(g["floor_time"])]
+        rows.append(
+            [
+                CONTROLLER_SHORT.get(k["controller"], k["controller"]),
+                *([str(k["design"])] if "design" in k else []),
+                f"{k['v_min']:g}",
+                solver_label("paper", k["steps_per_update"]),
+                f"{len(hit)}/{len(g)}",
+                _fmt(float(np.median(hit["floor_time"]))) if len(hit) else "-",
+                _fmt(float(np.median(hit["floor_gain"]))) if len(hit) else "-",
+                _fmt(float(np.median(g["floor_fraction"]))),
+            ]
+        )
+    header = [
+        "controller",
+        *(["design"] if "design" in keys else []),
+        "Vmin",
+        "solver",
+        "reach the floor",
+        "median time [s]",
+        "gain l there",
+        "median fraction of the run",
+    ]
+    return [
+        "## Remark 1's floor",
+        "",
+        "With the paper solver V cannot go below Vmin: from the first time the held V sits "
+        "there (`floor_time`) the ILF controller is a fixed-gain linear loop with the gain "
+        "`floor_gain` (rho(Vmin) for HE, 1/Vmin for FT) for the `floor_fraction` of the run. Over "
+        "every grid point (non-diverged trajectories; time and gain over those that reach it):",
+        "",
+        markdown_table(header, rows),
+        "",
+    ]
+
+
 def _divergence_section(summary: pd.DataFrame) -> list[str]:
     """Markdown lines listing where trajectories diverged (empty when none did)."""
     bad = summary[summary["n_diverged"] > 0]
@@ -640,8 +686,8 @@ def write_report(result: SweepResult) -> list[Path]:
             sections += [
                 "![HE over FT](plots/he_over_ft.png)",
                 "",
-                "The figure plots the same ratios against each perturbation axis, one "
-                "colour per metric and one line style per solver.",
+                "The figure plots the same ratios against each perturbation axis: one row "
+                "of panels per metric, one line per solver context.",
                 "",
             ]
     for axis in axes:
@@ -674,6 +720,7 @@ def write_report(result: SweepResult) -> list[Path]:
             "",
         ]
 
+    sections += _floor_section(result.results)
     sections += _divergence_section(result.summary)
     if not result.traces.empty:
         sections += ["## Example traces", ""]

@@ -236,3 +236,19 @@ def test_claims_inside_x0_must_lie_inside(tmp_path):
     bad.write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError, match=r"claims.*x'Px = 3\.312 >= 1"):
         load_paper_config(bad)
+
+
+def test_report_states_the_classifier_confusion_matrix():
+    """The paper report prints the calibration confusion matrix it rests on, with its counts."""
+    from hyperjax.figures import _classifier_lines
+    from hyperjax.rates import confusion_matrix
+
+    cm = confusion_matrix()
+    text = "\n".join(_classifier_lines())
+    assert f"On its {int(cm.to_numpy().sum())} curves" in text
+    for true in cm.index:
+        row = "| " + " | ".join([true, *(str(int(v)) for v in cm.loc[true])]) + " |"
+        assert row in text, row
+    wrong = int(cm.to_numpy().sum()) - sum(int(cm.loc[t, t]) for t in cm.index)
+    wrong -= int(cm["indeterminate"].sum())
+    assert f"gives {wrong} wrong definite labels" in text
