@@ -29,6 +29,9 @@ search:
   learning_rate: 1.0
   optimizer: sgd
   seed: 0
+  # a gradient evaluation counts as 3 forward rollouts (measured 1.9-3.3 on the 2-core machine;
+  # fixed here so that the committed budgets follow from the config alone, not from timing)
+  gradient_cost: 3
   studies:
     - name: noise
       noise: {bound: linf, level: 1.0e-3, sample_time: 0.1}

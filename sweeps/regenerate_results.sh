@@ -2,7 +2,8 @@
 # Regenerates every committed file under results/ (run from anywhere; writes into the repo).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-python sweeps/run_all.py                                             # the nine sweep studies and their combined report
+python sweeps/run_all.py                                             # the thirteen sweep studies and their combined report
 hyperjax figures configs/paper.yaml --out results/paper               # the paper's Figs. 1-8 and REPORT.md
 hyperjax tune configs/tune_delay_noise.yaml --out results/tune_delay_noise
+hyperjax worstcase configs/worstcase.yaml --out results/worstcase --overwrite   # worst cases, margins, exponents
 hyperjax bench --out results/bench.csv                                # throughput vs baselines

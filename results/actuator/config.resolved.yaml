@@ -6,12 +6,15 @@ description: 'Actuator limits: the paper''s gains (mu = 0.2) under finite-time, 
 plant:
   n: 3
   uncertainty: {}
-design: {preset: paper, mu: 0.2}
+design:
+- preset: paper
+  mu: [0.2]
 controllers: [linear, finite_time, hyperexponential]
 solvers:
 - {kind: exact, method: newton, iterations: 4}
 - kind: paper
   steps_per_update: [1]
+  recursion: combined
 simulation:
   dt: 0.001
   horizon: 10.0
@@ -37,5 +40,5 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 480, traces: 3, trace_points: 500}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x1)', x64: true, date: '2026-12-14T20:12:52+00:00',
-  config_hash: 2c8b22f28bc50bf1, source: /work/main/configs/actuator.yaml}
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 85da9269b2641833,
+  source: configs/actuator.yaml}

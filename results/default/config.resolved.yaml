@@ -6,12 +6,15 @@ description: 'Quick study: the paper''s Example 2 (n = 3, P and K of Example 1, 
 plant:
   n: 3
   uncertainty: {}
-design: {preset: paper, mu: 0.2}
+design:
+- preset: paper
+  mu: [0.2]
 controllers: [linear, finite_time, hyperexponential]
 solvers:
 - {kind: exact, method: newton, iterations: 4}
 - kind: paper
   steps_per_update: [1]
+  recursion: combined
 simulation:
   dt: 0.001
   horizon: 10.0
@@ -33,5 +36,5 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 180, traces: 3, trace_points: 300}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x1)', x64: true, date: '2026-12-14T20:04:45+00:00',
-  config_hash: d2ce1c80a8a2de75, source: /work/main/configs/default.yaml}
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 56c59986f4b2e63e,
+  source: configs/default.yaml}

@@ -7,12 +7,15 @@ plant:
   n: 3
   uncertainty: {}
   state_disturbance_direction: [0.0, 1.0, 0.0]
-design: {preset: paper, mu: 0.2}
+design:
+- preset: paper
+  mu: [0.2]
 controllers: [linear, finite_time, hyperexponential]
 solvers:
 - {kind: exact, method: newton, iterations: 4}
 - kind: paper
   steps_per_update: [1]
+  recursion: combined
 simulation:
   dt: 0.001
   horizon: 10.0
@@ -41,5 +44,5 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 648, traces: 3, trace_points: 500}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x1)', x64: true, date: '2026-12-14T20:09:31+00:00',
-  config_hash: fb238d6ac0e21d75, source: /work/main/configs/disturbance.yaml}
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 7f7cdb41243cc910,
+  source: configs/disturbance.yaml}

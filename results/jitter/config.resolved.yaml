@@ -5,12 +5,15 @@ description: 'Sampling jitter: the paper''s gains (mu = 0.2) under finite-time, 
 plant:
   n: 3
   uncertainty: {}
-design: {preset: paper, mu: 0.2}
+design:
+- preset: paper
+  mu: [0.2]
 controllers: [linear, finite_time, hyperexponential]
 solvers:
 - {kind: exact, method: newton, iterations: 4}
 - kind: paper
   steps_per_update: [1]
+  recursion: combined
 simulation:
   dt: 0.001
   horizon: 10.0
@@ -37,5 +40,5 @@ outputs:
   traces: 2
   trace_points: 500
   context_axes: [sampling_period]
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x1)', x64: true, date: '2026-12-14T20:14:01+00:00',
-  config_hash: f817f6e3ad55caa9, source: /work/main/configs/jitter.yaml}
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: aba6c4c6292eea51,
+  source: configs/jitter.yaml}

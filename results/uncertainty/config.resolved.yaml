@@ -10,12 +10,15 @@ plant:
     - [0.0, 0.0, 0.0]
     - [0.0, 0.0, 0.0]
     - [1.0, 1.0, 1.0]
-design: {preset: paper, mu: 0.2}
+design:
+- preset: paper
+  mu: [0.2]
 controllers: [linear, finite_time, hyperexponential]
 solvers:
 - {kind: exact, method: newton, iterations: 4}
 - kind: paper
   steps_per_update: [1]
+  recursion: combined
 simulation:
   dt: 0.001
   horizon: 10.0
@@ -39,5 +42,5 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 400, traces: 3, trace_points: 500}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu (x1)', x64: true, date: '2026-12-14T20:11:14+00:00',
-  config_hash: 7d95e26fe0b517ae, source: /work/main/configs/uncertainty.yaml}
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 1f8845e52843caa6,
+  source: configs/uncertainty.yaml}
