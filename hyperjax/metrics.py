@@ -113,6 +113,19 @@ def _live_tail(v: StepView):
     return v.live & v.in_tail
 
 
+def _only_in_tail(update):
+    """Return ``update`` run only in the tail window, the value carried unchanged before it.
+
+    in_tail depends on the step index alone, which a batch shares, so under vmap this stays
+    a branch (not a select of both sides) and the other steps skip the update's log and exp.
+    """
+
+    def gated(m, v: StepView):
+        return jax.lax.cond(v.in_tail, lambda mm: update(mm, v), lambda mm: mm, m)
+
+    return gated
+
+
 METRICS: tuple[MetricSpec, ...] = (
     MetricSpec(
         "final_norm",
@@ -214,8 +227,10 @@ METRICS: tuple[MetricSpec, ...] = (
         "",
         # running log-sum-exp of p ln|x| over the tail, turned into the power mean at the end
         lambda i: jnp.full((), -jnp.inf, dtype=i.zero.dtype),
-        lambda m, v: jnp.where(
-            _live_tail(v), jnp.logaddexp(m, SOFT_MAX_POWER * jnp.log(v.norm_next)), m
+        _only_in_tail(
+            lambda m, v: jnp.where(
+                _live_tail(v), jnp.logaddexp(m, SOFT_MAX_POWER * jnp.log(v.norm_next)), m
+            )
         ),
         finalize=lambda m, f: jnp.exp((m - jnp.log(float(f.tail_steps))) / SOFT_MAX_POWER),
         gradient="smooth",

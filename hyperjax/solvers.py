@@ -127,22 +127,13 @@ def _log_form(s, x, P, w):
     _LogState, computed once per solve.
     """
     ls = x if isinstance(x, _LogState) else _log_state(x)
-    n = w.shape[0]
-    # entry by entry in the order of fold_sum(fold_sum(P * z z')): the same bits, but no
-    # [n, n] intermediate for XLA to write out between the kernels of a Newton step
-    expo = [ls.log_abs[i] + w[i] * s for i in range(n)]
-    top = expo[0]
-    for e in expo[1:]:
-        top = jnp.maximum(top, e)
-    z_hat = [ls.sign[i] * jnp.exp(expo[i] - top) for i in range(n)]
-    form = slope = None
-    for i in range(n):
-        terms = [P[i, j] * z_hat[i] * z_hat[j] for j in range(n)]
-        row, row_w = terms[0], terms[0] * (w[i] + w[0])
-        for j in range(1, n):
-            row, row_w = row + terms[j], row_w + terms[j] * (w[i] + w[j])
-        form, slope = (row, row_w) if i == 0 else (form + row, slope + row_w)
-    return 2.0 * top + jnp.log(form), slope / form
+    expo = ls.log_abs + w * s
+    top = fold_max(expo)
+    z_hat = ls.sign * jnp.exp(expo - top)
+    terms = P * z_hat[:, None] * z_hat[None, :]
+    form = fold_sum(fold_sum(terms))
+    slope = fold_sum(fold_sum(terms * (w[:, None] + w[None, :]))) / form
+    return 2.0 * top + jnp.log(form), slope
 
 
 METHODS = ("bisection", "newton")
