@@ -162,9 +162,14 @@ def write_outputs(cfg, out: Path, tables: dict, trajectories: dict, raw: list[di
         "",
         "## Worst case found, per search at equal cost",
         "",
-        "Cost is counted in forward rollouts; a gradient evaluation counts as its measured "
-        "cost (`gradient_cost`, the time of a batched value-and-gradient call over a forward "
-        "call, rounded up for the budget). With the exact V solver the searches are projected "
+        "Cost is counted in forward rollouts; a gradient evaluation counts as "
+        + (
+            "its measured cost (`gradient_cost`, the time of a batched value-and-gradient call "
+            "over a forward call, rounded up for the budget)"
+            if s.gradient_cost == "measured"
+            else f"{s.gradient_cost:g} forward rollouts (`search.gradient_cost` in the config)"
+        )
+        + ". With the exact V solver the searches are projected "
         "gradient ascent (`gradient`) and random search (`random`, uniform on the extreme "
         "points of the budget set); Remark 1's solver has no derivative, so there the searches "
         "are `random` and CMA-ES (`cma`, the `cma` package), at the budget of the exact "

@@ -1,10 +1,23 @@
-"""Shared fixtures: float64, strict rank promotion, the paper's design."""
+"""Shared fixtures: float64, strict rank promotion, the paper's design.
 
-import jax
-import numpy as np
-import pytest
+The suite compiles the same small programs in many tests, in both xdist workers and in the
+subprocesses of the CLI tests: one XLA compilation cache for the whole session (a fresh
+temporary folder, inherited by workers and subprocesses through the environment) compiles each
+of them once. The cache returns the executable XLA built, so results are unchanged.
+"""
 
-import hyperjax.runtime
+import os
+import tempfile
+
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="hyperjax-tests-xla-")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import hyperjax.runtime  # noqa: E402
 
 hyperjax.runtime.configure_process()  # as the command line does: float64, a device per core
 from hyperjax.ilf import make_gains  # noqa: E402
@@ -27,3 +40,14 @@ def paper_gains():
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261212)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Remove the session's compilation cache (the controller made it; workers leave it)."""
+    import shutil
+
+    if hasattr(session.config, "workerinput"):
+        return
+    folder = os.environ.get("JAX_COMPILATION_CACHE_DIR", "")
+    if os.path.basename(folder).startswith("hyperjax-tests-xla-"):
+        shutil.rmtree(folder, ignore_errors=True)

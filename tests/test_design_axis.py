@@ -20,7 +20,7 @@ from hyperjax.sweep import run_sweep
 
 BODY = """\
 controllers: [finite_time, hyperexponential]
-solvers: [{kind: exact}, {kind: paper}]
+solvers: [{kind: paper}]  # its Vmin floor is where designs differ most; exact V is tested elsewhere
 simulation: {dt: 0.001, horizon: 0.3}
 grid:
   x0: [[0.8, 0, 0]]
@@ -143,7 +143,7 @@ def test_report_sentence_compares_each_design_with_its_own_ft(swept):
     d = degr[(degr["axis"] == "noise_power") & (degr["metric"] == "tail_rms_norm")]
     worst = d["level"].max()
     for label in ("paper mu=0.2", "paper mu=0.5"):
-        for solver in ("exact", "paper"):
+        for solver in ("paper",):
             sel = d[(d["design"] == label) & (d["solver"] == solver) & (d["level"] == worst)]
             ft = sel[sel["controller"] == "finite_time"]["relative"].iloc[0]
             he = sel[sel["controller"] == "hyperexponential"]["relative"].iloc[0]

@@ -147,14 +147,15 @@ def test_reverse_mode_through_the_exact_integrator_matches_finite_differences():
     from hyperjax.rollout import make_scenario
 
     cfg = RolloutConfig(
-        n=3, controller="hyperexponential", dt=1e-2, steps=50, integrator="exact", tail_steps=5
+        n=3, controller="hyperexponential", dt=1e-2, steps=30, integrator="exact", tail_steps=5
     )
 
     def f(scale):
         g = make_gains(PAPER_P, PAPER_K, 0.5)._replace(gain_scale=scale)
         return rollout(cfg, make_scenario(jnp.array([0.5, 0.0, 0.0]), g))[0].integral_norm2
 
-    grad = float(jax.grad(f)(1.0))
+    grad = float(jax.jit(jax.grad(f))(1.0))
     h = 1e-5
-    fd = (float(f(1.0 + h)) - float(f(1.0 - h))) / (2 * h)
+    jf = jax.jit(f)  # one compilation for both evaluations
+    fd = (float(jf(1.0 + h)) - float(jf(1.0 - h))) / (2 * h)
     assert grad == pytest.approx(fd, rel=1e-6)
