@@ -81,6 +81,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from hyperjax.arguments import positive_int, positive_seconds
 from hyperjax.batch import simulate
 from hyperjax.ilf import Gains, make_gains
 from hyperjax.presets import PAPER_K, PAPER_P
@@ -679,32 +680,35 @@ def _one_device(batch: int, n: int = N, dtype: str = "float64"):
     return jax.device_put(jnp.asarray(initial_states(batch, n), dtype=dtype), jax.devices()[0])
 
 
-def measure_naive(family: str, batch: int, steps: int, repeats: int, budget_s: float) -> dict:
-    """Time the naive jitted baseline of ``family`` on ``batch`` trajectories."""
+def _measure_baseline(
+    baseline, label: str, notes: str, family: str, batch: int, steps: int, repeats, budget_s
+) -> dict:
+    """Time a jitted single-device baseline ``baseline(x0, P, K, mu, family=, steps=)``."""
     g = _gains()
     x0 = _one_device(batch)
 
     def call():
-        jax.block_until_ready(naive_batch(x0, g.P, g.K, g.mu, family=family, steps=steps))
+        jax.block_until_ready(baseline(x0, g.P, g.K, g.mu, family=family, steps=steps))
 
     timed = _time_calls(call, repeats, budget_s)
     device = f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind} x1"
+    return _row(f"{label}:{family}", batch, steps, "float64", timed, device, notes)
+
+
+def measure_naive(family: str, batch: int, steps: int, repeats: int, budget_s: float) -> dict:
+    """Time the naive jitted baseline of ``family`` on ``batch`` trajectories."""
     notes = f"{NAIVE_ITERATIONS}-step V-space bisection, z @ P @ z, Euler, vmap, no noise"
-    return _row(f"naive_jax:{family}", batch, steps, "float64", timed, device, notes)
+    return _measure_baseline(
+        naive_batch, "naive_jax", notes, family, batch, steps, repeats, budget_s
+    )
 
 
 def measure_honest(family: str, batch: int, steps: int, repeats: int, budget_s: float) -> dict:
     """Time the honest jitted baseline (bisection on ln l) of ``family`` on one device."""
-    g = _gains()
-    x0 = _one_device(batch)
-
-    def call():
-        jax.block_until_ready(honest_batch(x0, g.P, g.K, g.mu, family=family, steps=steps))
-
-    timed = _time_calls(call, repeats, budget_s)
-    device = f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind} x1"
     notes = f"{NAIVE_ITERATIONS}-step bisection on ln l, z @ P @ z, Euler, vmap, one device"
-    return _row(f"honest_jax:{family}", batch, steps, "float64", timed, device, notes)
+    return _measure_baseline(
+        honest_batch, "honest_jax", notes, family, batch, steps, repeats, budget_s
+    )
 
 
 def cost_model(case: Case, batch: int, steps: int, quick: bool = False) -> dict:
@@ -1073,30 +1077,6 @@ def scaling_rows(quick: bool, repeats: int, budget_s: float, isolate: bool) -> l
 # ------------------------------------------------------------------------------- command
 
 
-def _count_at_least_one(text: str) -> int:
-    """argparse type: an integer >= 1 (argparse prints usage and the message, exit 2)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
-    return value
-
-
-def _positive_seconds(text: str) -> float:
-    """argparse type: a finite number of seconds > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected a number of seconds > 0, got {text!r}"
-        ) from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text}")
-    return value
-
-
 def check_out_path(path: Path) -> str | None:
     """Return why the CSV cannot be written to ``path`` (None if it can), creating nothing.
 
@@ -1141,7 +1121,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--repeats",
         metavar="K",
-        type=_count_at_least_one,
+        type=positive_int,
         default=3,
         help="steady calls per case, median quoted (>= 1; %(default)s)",
     )
@@ -1154,21 +1134,21 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--naive-batch",
         metavar="B",
-        type=_count_at_least_one,
+        type=positive_int,
         default=256,
         help="time the naive JAX baseline on at most B trajectories (%(default)s)",
     )
     parser.add_argument(
         "--numpy-trajectories",
         metavar="M",
-        type=_count_at_least_one,
+        type=positive_int,
         default=2,
         help="trajectories the numpy reference is timed on (%(default)s)",
     )
     parser.add_argument(
         "--max-case-seconds",
         metavar="S",
-        type=_positive_seconds,
+        type=positive_seconds,
         default=60.0,
         help="stop repeating a case once it has used S seconds (> 0; %(default)s)",
     )
@@ -1203,14 +1183,14 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--device-batch",
         metavar="B",
-        type=_count_at_least_one,
+        type=positive_int,
         default=2**18,
         help="trajectories of --device-check (%(default)s; 1e5 to 1e6 fill a GPU)",
     )
     parser.add_argument(
         "--device-steps",
         metavar="K",
-        type=_count_at_least_one,
+        type=positive_int,
         default=STEPS,
         help="steps of --device-check (%(default)s)",
     )

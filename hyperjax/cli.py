@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hyperjax import __version__
+from hyperjax.arguments import positive_int
 from hyperjax.errors import ConfigError, IncompleteResultsError
 
 EXIT_OK = 0
@@ -165,7 +166,7 @@ def _configure_sweep(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--chunk-size",
         metavar="N",
-        type=_positive_int,
+        type=positive_int,
         default=None,
         help="trajectories per chunk and result file (overrides outputs.chunk_size)",
     )
@@ -205,30 +206,20 @@ def _configure_sweep(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
 def _add_limits(p: argparse.ArgumentParser) -> None:
     from hyperjax.config import MAX_STEPS, MAX_TRAJECTORIES
 
     p.add_argument(
         "--max-trajectories",
         metavar="N",
-        type=_positive_int,
+        type=positive_int,
         default=MAX_TRAJECTORIES,
         help="refuse a config that plans more trajectories than this (%(default)s)",
     )
     p.add_argument(
         "--max-steps",
         metavar="N",
-        type=_positive_int,
+        type=positive_int,
         default=MAX_STEPS,
         help="refuse a config with more steps per trajectory than this (%(default)s)",
     )

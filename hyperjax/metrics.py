@@ -248,12 +248,9 @@ METRICS: tuple[MetricSpec, ...] = (
         per_eps=True,
         gradient="smooth",
     ),
-)
-
-# Remark 1's floor: when the held V first sits at Vmin, the gain l it leaves the controller
-# with, and the share of the run spent there (the regime in which an ILF controller is a
-# fixed-gain linear loop); inf / NaN / 0 for runs that never reach it and for exact V.
-FLOOR_METRICS: tuple[MetricSpec, ...] = (
+    # Remark 1's floor: when the held V first sits at Vmin, the gain l it leaves the controller
+    # with, and the share of the run spent there (the regime in which an ILF controller is a
+    # fixed-gain linear loop); inf / NaN / 0 for runs that never reach it and for exact V.
     MetricSpec(
         "floor_time",
         "time V reaches Vmin",
@@ -277,7 +274,7 @@ FLOOR_METRICS: tuple[MetricSpec, ...] = (
         finalize=lambda m, f: m / f.steps,
     ),
 )
-METRICS = METRICS + FLOOR_METRICS
+
 
 METRIC_SPECS: dict[str, MetricSpec] = {s.name: s for s in METRICS}
 

@@ -518,7 +518,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
     eps = jnp.asarray(config.eps, dtype=f)
     tail_start = config.steps - config.tail_steps
     holds = config.holds_input
-    has_floor = getattr(solver, "has_floor", False) and family != Family.LINEAR
+    has_floor = solver.has_floor and family != Family.LINEAR
     log_v_min = jnp.log(jnp.asarray(scenario.v_min, dtype=f))
     sim = _simulated_plant(config, scenario, f)
     point = {p: ch.active(config, p) for p in ch.POINTS}

@@ -686,18 +686,7 @@ def _uncertainty_margin(loop: _Loop, log=print) -> dict:
         b = base._replace(
             params={**base.params, srch.UNCERTAINTY_SCALE: jnp.asarray(level, base.x0.dtype)}
         )
-        if problem.differentiable:
-            res = srch.gradient_search(
-                problem, b, restarts=m.restarts, iterations=m.iterations, seed=cfg.search.seed
-            )
-        else:
-            res = srch.random_search(
-                problem,
-                b,
-                budget=m.restarts * (m.iterations + 1),
-                batch=m.restarts,
-                seed=cfg.search.seed,
-            )
+        res = _worst_of(problem, b, m.restarts, m.iterations, cfg.search.seed)
         used[0] += int(res.values.size)
         u = {k: jnp.asarray(v)[None] for k, v in res.best_u.items()}
         hard = ev.metrics(b, jax.tree_util.tree_map(lambda a: jnp.repeat(a, m.restarts, 0), u))
@@ -717,6 +706,18 @@ def _uncertainty_margin(loop: _Loop, log=print) -> dict:
     return row
 
 
+def _worst_of(problem, base, restarts: int, iterations: int, seed: int):
+    """The worst case of one search: gradient ascent, or (no gradient: Remark 1's solver)
+    random search at the cost of restarts x (iterations + 1) forward rollouts."""
+    if problem.differentiable:
+        return srch.gradient_search(
+            problem, base, restarts=restarts, iterations=iterations, seed=seed
+        )
+    return srch.random_search(
+        problem, base, budget=restarts * (iterations + 1), batch=restarts, seed=seed
+    )
+
+
 def _tail_max(cfg: WorstcaseConfig, trace) -> np.ndarray:
     """Per-component tail max |x_i| [b, n] from a decimated trace."""
     x = np.abs(np.asarray(trace.x))  # [b, m, n]
@@ -733,20 +734,12 @@ def _worst_noise_tail_max(loop: _Loop):
     )
     problem, base = study_problem(loop, st)
     traced, _ = study_problem(loop, st, trace_every=cfg.exponents.trace_every)
-    best, budget = [], wn.restarts * (wn.iterations + 1)
+    best = []
     for eps in wn.levels:
         b = base._replace(
             params={**base.params, srch.SIGNAL_SCALE: jnp.asarray(eps, base.x0.dtype)}
         )
-        if problem.differentiable:
-            res = srch.gradient_search(
-                problem, b, restarts=wn.restarts, iterations=wn.iterations, seed=cfg.search.seed
-            )
-        else:
-            res = srch.random_search(
-                problem, b, budget=budget, batch=wn.restarts, seed=cfg.search.seed
-            )
-        best.append(res.best_u)
+        best.append(_worst_of(problem, b, wn.restarts, wn.iterations, cfg.search.seed).best_u)
     u = {k: jnp.stack([jnp.asarray(p[k]) for p in best]) for k in best[0]}
     scale = jnp.asarray(wn.levels, base.x0.dtype)
     sc = jax.vmap(
