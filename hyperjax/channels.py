@@ -113,8 +113,15 @@ def quantize(v: jnp.ndarray, q: jnp.ndarray) -> jnp.ndarray:
 
 
 def block_normal(key, k, hold, shape, dtype):
-    """N(0, 1) draws of shape ``shape``, constant over blocks of ``hold`` steps."""
-    return jax.random.normal(jax.random.fold_in(key, k // hold), shape, dtype=dtype)
+    """N(0, 1) draws of shape ``shape``, constant over blocks of ``hold`` steps.
+
+    Drawn at the widest float JAX has (float64 unless x64 is off) and rounded to ``dtype``, so
+    that a float32 run sees the float64 run's realisation: precision studies then compare
+    arithmetic, not two different noise signals.
+    """
+    block_key = jax.random.fold_in(key, k // hold)
+    draw = jax.random.normal(block_key, shape, dtype=jnp.result_type(float))
+    return draw.astype(dtype)
 
 
 # Scenario leaves that give a signal as a table of held blocks instead of a random stream
@@ -183,7 +190,10 @@ class Sampling(Channel):
             return (k % h) == 0, state
         key, next_k = state
         is_sample = k >= next_k
-        u = jax.random.uniform(jax.random.fold_in(key, k), (), dtype=ctx.dtype, minval=-1.0)
+        # drawn at the widest float, as block_normal: float32 runs jitter like float64 ones
+        u = jax.random.uniform(
+            jax.random.fold_in(key, k), (), dtype=jnp.result_type(float), minval=-1.0
+        ).astype(ctx.dtype)
         j = sc.params["sampling_jitter"]
         interval = jnp.maximum(1, jnp.round(h * (1.0 + j * u)).astype(jnp.int32))
         return is_sample, (key, jnp.where(is_sample, k + interval, next_k))

@@ -50,8 +50,20 @@ class GainLevel(NamedTuple):
     log_v: jnp.ndarray
 
 
-def gain_level(family: Family, log_v: jnp.ndarray, outer: jnp.ndarray, gains: Gains) -> GainLevel:
-    """Return the GainLevel of ``family`` for ln V [] on the branch ``outer`` [] (bool)."""
+def gain_level(
+    family: Family,
+    log_v: jnp.ndarray,
+    outer: jnp.ndarray,
+    gains: Gains,
+    log_l: jnp.ndarray | None = None,
+) -> GainLevel:
+    """Return the GainLevel of ``family`` for ln V [] on the branch ``outer`` [] (bool).
+
+    ``log_l``: ln l [] of the active ILF branch at this V, where the V solver has it (the exact
+    solver's root, ``Solve.log_l``). Every gain level's s is that ln l (0 on the HE outer
+    branch, where u = Kx), so it saves recomputing ln rho(V) from ln V; the two agree to
+    rounding (ln V is itself computed from that root).
+    """
     n = weight_structure(gains)
     q = jnp_weights(n, gains.mu)
     zero = jnp.zeros_like(log_v)
@@ -59,14 +71,18 @@ def gain_level(family: Family, log_v: jnp.ndarray, outer: jnp.ndarray, gains: Ga
     if family == Family.LINEAR:
         return GainLevel(zero, q, gains.mu, log_v)
     if family == Family.FINITE_TIME:
-        return GainLevel(-finite_log_v, q, gains.mu, log_v)
-    inner_s = log_rho(jnp.where(outer, 0.0, finite_log_v))
+        return GainLevel(-finite_log_v if log_l is None else log_l, q, gains.mu, log_v)
+    if log_l is None:
+        inner_s = log_rho(jnp.where(outer, 0.0, finite_log_v))
+        outer_s = -finite_log_v
+    else:
+        inner_s = outer_s = log_l
     if family == Family.HYPEREXPONENTIAL:
         return GainLevel(jnp.where(outer, 0.0, inner_s), q, gains.mu, log_v)
     if family == Family.HYPEREXPONENTIAL_FIXED_TIME:
         p = jnp_fixed_time_weights(n, gains.nu)
         return GainLevel(
-            jnp.where(outer, -finite_log_v, inner_s),
+            jnp.where(outer, outer_s, inner_s),
             jnp.where(outer, p, q),
             jnp.where(outer, -gains.nu, gains.mu),
             log_v,

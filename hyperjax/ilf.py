@@ -148,8 +148,12 @@ def fold_min(terms: jnp.ndarray) -> jnp.ndarray:
 
 
 def quadratic_form(z: jnp.ndarray, P: jnp.ndarray) -> jnp.ndarray:
-    """Return z' P z as a fused elementwise expression (no matmul: XLA fuses it in loops)."""
-    return fold_sum(fold_sum(P * z[:, None] * z[None, :]))
+    """Return z' P z = sum_i z_i (P z)_i as a fused elementwise expression.
+
+    No matmul (XLA fuses elementwise folds into the loop body) and no n x n product array:
+    the matrix-vector product first, n^2 + n multiplications instead of 2 n^2.
+    """
+    return fold_sum(z * fold_sum(P * z[None, :]))
 
 
 @jax.custom_jvp
@@ -182,12 +186,12 @@ def log_rho(log_v: jnp.ndarray) -> jnp.ndarray:
 
 
 def log_expm1(l: jnp.ndarray) -> jnp.ndarray:
-    """Return ln(e^l - 1) for l > 0 without overflow (large l) or cancellation (small l)."""
-    big = l > 30.0
-    l_small = jnp.where(big, 1.0, l)
-    return jnp.where(
-        big, l + jnp.log1p(-jnp.exp(-jnp.where(big, l, 30.0))), jnp.log(jnp.expm1(l_small))
-    )
+    """Return ln(e^l - 1) for l > 0 without overflow (large l) or cancellation (small l).
+
+    ln(e^l - 1) = l + ln(1 - e^-l) with 1 - e^-l = -expm1(-l) taken without cancellation: one
+    formula for every l > 0 (2 transcendental calls; a select of two branches took 4).
+    """
+    return l + jnp.log(-jnp.expm1(-l))
 
 
 def log_v_of_rho(log_l: jnp.ndarray) -> jnp.ndarray:

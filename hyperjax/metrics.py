@@ -22,9 +22,14 @@ import jax.numpy as jnp
 import numpy as np
 
 # soft max of |x| over the tail: power mean of order 32 (within 2% of the max for a decay
-# of e^-1 over the tail window); smooth first passage: logistic width 0.25 in ln |x|
+# of e^-1 over the tail window); smooth first passage: logistic width 0.25 in ln |x|, i.e.
+# sigmoid(4 ln(|x| / eps)) = r^4 / (1 + r^4) with r = |x| / eps
 SOFT_MAX_POWER = 32.0
-SMOOTH_PASSAGE_WIDTH = 0.25
+SMOOTH_PASSAGE_POWER = 4
+SMOOTH_PASSAGE_WIDTH = 1.0 / SMOOTH_PASSAGE_POWER
+# r^4 / (1 + r^4) is 1 to the last bit beyond r = 1e4 in float64 (1e2 in float32); capping r
+# at 1e8 keeps r^4 finite in both (no inf / inf) and its derivative 0 there
+_PASSAGE_RATIO_CAP = 1e8
 
 
 class InitView(NamedTuple):
@@ -107,6 +112,16 @@ def _u_max_abs(u):
 
 def _u_abs_sum(du):
     return jnp.sum(jnp.abs(du))
+
+
+def _above_eps(norm, eps):
+    """Return sigmoid(ln(norm / eps) / SMOOTH_PASSAGE_WIDTH) as r^p / (1 + r^p), r = norm / eps.
+
+    The same logistic without a log or an exp (p is an integer: multiplications), finite with
+    a finite derivative for norm = 0 and for any norm / eps.
+    """
+    r_p = jnp.minimum(norm / eps, _PASSAGE_RATIO_CAP) ** SMOOTH_PASSAGE_POWER
+    return r_p / (1.0 + r_p)
 
 
 def _live_tail(v: StepView):
@@ -242,7 +257,7 @@ METRICS: tuple[MetricSpec, ...] = (
         lambda i: jnp.zeros_like(i.eps),
         lambda m, v: jnp.where(
             v.live,
-            m + v.dt * jax.nn.sigmoid(jnp.log(v.norm_next / v.eps) / SMOOTH_PASSAGE_WIDTH),
+            m + v.dt * _above_eps(v.norm_next, v.eps),
             m,
         ),
         per_eps=True,
@@ -343,6 +358,7 @@ __all__ = [
     "METRIC_SPECS",
     "METRIC_TITLES",
     "SMOOTH_METRICS",
+    "SMOOTH_PASSAGE_POWER",
     "SMOOTH_PASSAGE_WIDTH",
     "SOFT_MAX_POWER",
     "FinalView",

@@ -543,8 +543,10 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         y, noise = meas.y, meas.noise
         is_sample = through(point[ch.SAMPLING], jnp.zeros((), bool), states, new, k)
         z = to_z(y)
-        new_solver, log_v, outer = solver.update(carry.solver, family, z, gains, scenario.v_min)
-        new_level = gain_level(family, log_v, outer, gains)
+        new_solver, log_v, outer, log_l = solver.solve(
+            carry.solver, family, z, gains, scenario.v_min
+        )
+        new_level = gain_level(family, log_v, outer, gains, log_l)
         level = jax.tree_util.tree_map(
             lambda a, b: jnp.where(is_sample, a, b), new_level, carry.level
         )

@@ -5,6 +5,11 @@ Both share one interface so a rollout switches between them by configuration:
     state = solver.init(dtype)                      # SolverState(a, b)
     state = solver.warm_start(state, family, x0, gains)   # exact: a cold solve at x0
     state, log_v, outer = solver.update(state, family, y, gains, v_min)
+    state, log_v, outer, log_l = solver.solve(state, family, y, gains, v_min)  # + ln l
+
+``solve`` also returns ln l of the active ILF branch where the solver has it (the exact
+solver's root), so that the feedback law need not recompute it from ln V
+(``controllers.gain_level(..., log_l=log_l)``); the paper solver returns None there.
 
 ``exact`` solves ``x' D_w(l) P D_w(l) x = 1`` for ``s = ln l`` by a fixed number of branch-free
 steps inside the (normus) bracket: safeguarded Newton warm-started from the previous update
@@ -61,6 +66,16 @@ class SolverState(NamedTuple):
     b: jnp.ndarray
 
 
+class Solve(NamedTuple):
+    """One V update: the new state, ln V [], the branch ``outer`` [] (bool), and ln l [] of the
+    active ILF branch at that V (the exact solver's root; None where a solver has none)."""
+
+    state: SolverState
+    log_v: jnp.ndarray
+    outer: jnp.ndarray
+    log_l: jnp.ndarray | None
+
+
 def spectral_bounds(P: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
     """Return (lower bound of lambda_min, upper bound of lambda_max) of an SPD P [n, n].
 
@@ -92,9 +107,11 @@ def _bracket(x: jnp.ndarray, P: jnp.ndarray, w: jnp.ndarray) -> tuple[jnp.ndarra
     log_x2 = 2.0 * jnp.log(x_max) + jnp.log(fold_sum((x / x_max) ** 2))
     c_max = -(jnp.log(eig[-1]) + log_x2)  # from lambda_max |x|^2 max_i l^(2 w_i) >= 1
     c_min = -(jnp.log(eig[0]) + log_x2)  # from lambda_min |x|^2 min_i l^(2 w_i) <= 1
-    w_lo, w_hi = fold_min(w), fold_max(w)
-    s_lo = jnp.where(c_max >= 0.0, c_max / (2.0 * w_hi), c_max / (2.0 * w_lo))
-    s_hi = jnp.where(c_min >= 0.0, c_min / (2.0 * w_lo), c_min / (2.0 * w_hi))
+    # c / (2 w) as c times 0.5 / w: the reciprocals are loop invariants of a rollout (the
+    # weights are), and the bracket is snapped outward below, so the rounding never matters
+    half_lo, half_hi = 0.5 / fold_min(w), 0.5 / fold_max(w)
+    s_lo = c_max * jnp.where(c_max >= 0.0, half_hi, half_lo)
+    s_hi = c_min * jnp.where(c_min >= 0.0, half_lo, half_hi)
     pad = _BRACKET_MARGIN * (1.0 + jnp.abs(s_lo) + jnp.abs(s_hi))
     # snap outward to a 1/16 grid: the last-bit noise of log() (which differs between fused
     # and unfused XLA kernels) then never changes the bisection sequence, so a vmapped solve
@@ -130,9 +147,11 @@ def _log_form(s, x, P, w):
     expo = ls.log_abs + w * s
     top = fold_max(expo)
     z_hat = ls.sign * jnp.exp(expo - top)
-    terms = P * z_hat[:, None] * z_hat[None, :]
-    form = fold_sum(fold_sum(terms))
-    slope = fold_sum(fold_sum(terms * (w[:, None] + w[None, :]))) / form
+    # F = z'Pz = sum_i z_i (Pz)_i and dF/ds = sum_ij P_ij z_i z_j (w_i + w_j) = 2 sum_i w_i z_i
+    # (Pz)_i for symmetric P: one matrix-vector product instead of two n x n forms
+    pz = fold_sum(P * z_hat[None, :])
+    form = fold_sum(z_hat * pz)
+    slope = 2.0 * fold_sum(w * z_hat * pz) / form
     return 2.0 * top + jnp.log(form), slope
 
 
@@ -290,17 +309,21 @@ class ExactSolver:
 
     def update(self, state: SolverState, family: Family, y: jnp.ndarray, gains: Gains, v_min):
         """Return (state, ln V [], outer []) for measurement y [n]; ln V = -inf at y = 0."""
+        return self.solve(state, family, y, gains, v_min)[:3]
+
+    def solve(self, state: SolverState, family: Family, y: jnp.ndarray, gains: Gains, v_min):
+        """Return the Solve of measurement y [n]: ``update``'s values and the root s = ln l."""
         del v_min
         if family == Family.LINEAR:
             log_v = 0.5 * jnp.log(quadratic_form(y, gains.P))
-            return state, log_v, jnp.zeros((), dtype=bool)
+            return Solve(state, log_v, jnp.zeros((), dtype=bool), jnp.zeros_like(log_v))
         outer = outer_region(family, y, gains)
         w = branch_weights(family, outer, gains)
         s = log_dilation_root(y, gains.P, w, self.iterations, self.method, state.a)
         log_v = log_v_of_log_l(family, s, outer)
         log_v = jnp.where(jnp.all(y == 0.0), -jnp.inf, log_v)
         v = jnp.exp(jnp.minimum(log_v, 700.0))
-        return SolverState(jax.lax.stop_gradient(s), v), log_v, outer
+        return Solve(SolverState(jax.lax.stop_gradient(s), v), log_v, outer, s)
 
 
 @dataclass(frozen=True)
@@ -391,6 +414,10 @@ class PaperSolver:
         log_v = jnp.where(jnp.all(y == 0.0), -jnp.inf, jnp.log(state.b))
         return state, log_v, outer_region(family, y, gains)
 
+    def solve(self, state: SolverState, family: Family, y: jnp.ndarray, gains: Gains, v_min):
+        """Return the Solve of ``update``: ln l is None (the feedback law takes it from ln V)."""
+        return Solve(*self.update(state, family, y, gains, v_min), None)
+
 
 @partial(jax.custom_jvp, nondiff_argnums=(0, 1))
 def _paper_update(solver: PaperSolver, family: Family, state, y, gains, v_min):
@@ -449,6 +476,7 @@ __all__ = [
     "ExactSolver",
     "PaperSolver",
     "RECURSIONS",
+    "Solve",
     "SolverState",
     "VSolver",
     "exact_log_v",

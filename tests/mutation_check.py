@@ -454,8 +454,8 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "time_above_eps_inverted",
         ME,
-        "jax.nn.sigmoid(jnp.log(v.norm_next / v.eps) / SMOOTH_PASSAGE_WIDTH)",
-        "jax.nn.sigmoid(jnp.log(v.eps / v.norm_next) / SMOOTH_PASSAGE_WIDTH)",
+        "r_p = jnp.minimum(norm / eps, _PASSAGE_RATIO_CAP)",
+        "r_p = jnp.minimum(eps / norm, _PASSAGE_RATIO_CAP)",
         REF_METRICS,
         "smooth time above eps counts the time below",
     ),

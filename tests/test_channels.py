@@ -525,3 +525,25 @@ def test_actuator_lag_is_exact_over_the_step_and_first_order_in_tau():
         assert np.all(err > 0), name
         order = np.polyfit(np.log(taus), np.log(err), 1)[0]
         assert 0.8 <= order <= 1.2, (name, order, err)
+
+
+def test_passage_weight_is_the_logistic_in_ln_x_without_log_or_exp():
+    """time_above_eps adds dt r^4 / (1 + r^4), r = |x| / eps: the logistic of width 0.25 in
+    ln |x| (the numpy reference's form) to 1e-14, finite with a finite derivative at |x| = 0
+    and at |x| / eps = 1e300."""
+    from hyperjax.metrics import SMOOTH_PASSAGE_WIDTH, _above_eps
+
+    eps = 1e-4
+    norms = np.concatenate([[0.0, 1e-300], np.logspace(-9, 2, 221), [1e100, 1e300]])
+    got = np.asarray(_above_eps(jnp.asarray(norms), eps))
+    with np.errstate(divide="ignore", over="ignore"):
+        logistic = 1.0 / (1.0 + np.exp(-np.log(norms / eps) / SMOOTH_PASSAGE_WIDTH))
+    np.testing.assert_allclose(got, logistic, rtol=1e-14, atol=1e-300)
+    assert got[0] == 0.0 and got[-1] == 1.0
+    in_range = np.append(norms[norms < 1e30], 3e38)  # float32's range
+    narrow = np.asarray(_above_eps(jnp.asarray(in_range, jnp.float32), np.float32(eps)))
+    assert narrow.dtype == np.float32 and np.all(np.isfinite(narrow)) and narrow[-1] == 1.0
+    slope = np.asarray(jax.vmap(jax.grad(lambda n: _above_eps(n, eps)))(jnp.asarray(norms)))
+    assert np.all(np.isfinite(slope))
+    # d/dn of the logistic at n = eps: 4 / (4 eps) = 1 / eps
+    assert float(jax.grad(lambda n: _above_eps(n, eps))(eps)) == pytest.approx(1.0 / eps)

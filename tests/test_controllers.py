@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hyperjax.certify import certify
-from hyperjax.controllers import feedback, gain_level
+from hyperjax.controllers import apply_level, feedback, gain_level
 from hyperjax.ilf import Family, dilate, ilf_value, log_rho, make_gains, quadratic_form
 from hyperjax.plant import chain_matrices, fixed_time_weights, weights
 from hyperjax.presets import PAPER_K, PAPER_P
@@ -161,3 +161,40 @@ def test_linear_feedback_is_kx(rng):
     np.testing.assert_allclose(
         float(log_v), 0.5 * np.log(float(quadratic_form(x, g.P))), rtol=1e-14
     )
+
+
+@pytest.mark.parametrize("fam", list(Family))
+def test_gain_level_from_the_solver_root_equals_the_one_from_ln_v(fam, rng):
+    """The rollout takes the gain level's s from the exact solver's root (Solve.log_l); it is
+    the same level as the one recomputed from ln V: s to rounding (exactly for finite time,
+    whose s is -ln V), w, delta and ln V identical, and u to 1e-12 relative."""
+    g = make_gains(PAPER_P, PAPER_K, 0.5)
+    solver = ExactSolver()
+
+    @jax.jit
+    def both(x):
+        st = solver.warm_start(solver.init(), fam, x, g)
+        solve = solver.solve(st, fam, x, g, 0.0)
+        return (
+            gain_level(fam, solve.log_v, solve.outer, g),
+            gain_level(fam, solve.log_v, solve.outer, g, solve.log_l),
+            solve.outer,
+        )
+
+    # both branches: x'Px from 1e-24 to 1e6
+    outers = set()
+    for x in random_points(rng, PAPER_P, 24, 1e-24, 1e6):
+        x = jnp.asarray(x)
+        from_v, from_root, outer = both(x)
+        outers.add(bool(outer))
+        np.testing.assert_array_equal(np.asarray(from_root.w), np.asarray(from_v.w))
+        assert float(from_root.delta) == float(from_v.delta)
+        assert float(from_root.log_v) == float(from_v.log_v)
+        if fam in (Family.LINEAR, Family.FINITE_TIME):
+            assert float(from_root.s) == float(from_v.s)
+        else:
+            assert float(from_root.s) == pytest.approx(float(from_v.s), rel=1e-14, abs=1e-15)
+        u_v, u_root = (float(apply_level(lv, x, g)) for lv in (from_v, from_root))
+        assert u_root == pytest.approx(u_v, rel=1e-12, abs=1e-300)
+    if fam in (Family.HYPEREXPONENTIAL, Family.HYPEREXPONENTIAL_FIXED_TIME):
+        assert outers == {False, True}

@@ -1,11 +1,22 @@
-"""ILF building blocks: exact powers of two, fusable max / min, power-of-two normalisation."""
+"""ILF building blocks: exact powers of two, fusable max / min, power-of-two normalisation,
+ln(e^l - 1) and the quadratic form."""
 
 import jax
 import jax.numpy as jnp
+import mpmath
 import numpy as np
 import pytest
 
-from hyperjax.ilf import _pow2, fold_max, fold_min, pow2_normalize
+from hyperjax.ilf import (
+    _pow2,
+    fold_max,
+    fold_min,
+    log_expm1,
+    log_rho,
+    log_v_of_rho,
+    pow2_normalize,
+    quadratic_form,
+)
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
@@ -47,3 +58,34 @@ def test_pow2_normalize_is_exact(x):
     x_hat, e = np.asarray(x_hat), int(e)
     assert 0.5 <= np.max(np.abs(x_hat)) < 1.0
     np.testing.assert_array_equal(np.ldexp(x_hat, e), x)
+
+
+def test_log_expm1_is_correctly_rounded_to_a_few_ulp_from_1e_300_to_1e_300():
+    """One formula, l + ln(-expm1(-l)), against a 50-digit ln(e^l - 1) over 600 decades."""
+    mpmath.mp.dps = 50
+    ls = np.concatenate(
+        [np.logspace(-300, -1, 120), np.linspace(0.05, 60.0, 240), np.logspace(1.8, 300, 120)]
+    )
+    got = np.asarray(jax.jit(log_expm1)(jnp.asarray(ls)))
+    want = np.array([float(mpmath.log(mpmath.expm1(mpmath.mpf(v)))) for v in ls])
+    assert np.all(np.isfinite(got))
+    # ln(e^l - 1) crosses 0 at l = ln 2: an absolute floor of one ulp of ln 2 there
+    err = np.abs(got - want) / np.maximum(np.abs(want), 1e-16)
+    assert err.max() < 2e-15
+
+
+def test_log_rho_and_its_inverse_round_trip_over_the_inner_branch():
+    """ln V -> ln rho(V) -> ln V to 1e-14 absolute (relative for |ln V| > 1), 0 >= ln V >= -1e16."""
+    log_v = -np.concatenate([[0.0], np.logspace(-12, 16, 200)])
+    back = np.asarray(jax.jit(lambda v: log_v_of_rho(log_rho(v)))(jnp.asarray(log_v)))
+    assert np.all(np.abs(back - log_v) <= 1e-14 * np.maximum(1.0, np.abs(log_v)))
+
+
+def test_quadratic_form_equals_the_matrix_product(rng):
+    for _ in range(20):
+        n = int(rng.integers(2, 9))
+        A = rng.normal(size=(n, n))
+        P = A @ A.T + n * np.eye(n)
+        z = rng.normal(size=n) * np.exp(rng.uniform(-5, 5))
+        got = float(quadratic_form(jnp.asarray(z), jnp.asarray(P)))
+        assert got == pytest.approx(float(z @ P @ z), rel=1e-14)

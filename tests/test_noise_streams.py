@@ -366,3 +366,16 @@ def test_chunks_of_a_sweep_give_unrelated_streams(sweep_plan, chunk_traces):
             )
         )
         np.testing.assert_allclose(noise[i], expected, rtol=1e-14, atol=0, err_msg=f"row {i}")
+
+
+def test_float32_runs_draw_the_float64_realisation_rounded():
+    """Noise blocks and sampling jitter are drawn at float64 and rounded, so a float32 run and a
+    float64 run of one config see the same signal (a precision study compares arithmetic)."""
+    from hyperjax.channels import block_normal
+
+    key = jax.random.PRNGKey(11)
+    for k in (0, 7, 12345):
+        wide = np.asarray(block_normal(key, k, 3, (5,), jnp.float64))
+        narrow = np.asarray(block_normal(key, k, 3, (5,), jnp.float32))
+        assert narrow.dtype == np.float32
+        np.testing.assert_array_equal(narrow, wide.astype(np.float32))

@@ -476,12 +476,17 @@ def test_paper_solver_while_the_quantised_measurement_is_zero():
         dt=2e-3,
         channels=("quantization_y",),
     )
-    # y is constant for long stretches, so the bracket collapses to adjacent floats (a few ulps)
+    # y is constant for long stretches, so the bracket collapses to adjacent floats: which end
+    # a midpoint takes then depends on the sign of ln F within rounding of its root, and XLA
+    # contracts the form's multiply-adds into FMAs where the reference rounds each product
+    # (about a third of 3-term dot products differ in the last bit). A flipped comparison moves
+    # the collapsed bracket by a few ulps, and the walk returns: at most 67 eps relative over
+    # these 2000 steps (4 steps above 8 eps), bounded here by 128 eps (2.8e-14).
     refs = run_rows(
         cfg,
         {"quantization_y": make_scenario(INSIDE, gains_he(), quantization_y=0.05)},
         paper=True,
-        v_ulps=8,
+        v_ulps=128,
     )
     assert np.sum(np.all(refs["quantization_y"]["trace"]["y"] == 0.0, axis=1)) > 100
 
