@@ -83,7 +83,9 @@ import numpy as np
 
 from hyperjax.arguments import positive_int, positive_seconds
 from hyperjax.batch import simulate
+from hyperjax.canonical import block_chain, canonical_form
 from hyperjax.ilf import Gains, make_gains
+from hyperjax.plant import LinearPlant
 from hyperjax.presets import PAPER_K, PAPER_P
 from hyperjax.reference import band_limited_noise, reference_rollout
 from hyperjax.rollout import RolloutConfig, Scenario, make_scenario
@@ -140,8 +142,15 @@ class Case:
     delay_steps: int = 0
     n: int = N
     dtype: str = "float64"
+    # m > 1 inputs: the plant is m chains of these lengths (sum = n), controlled through its
+    # canonical form like any general plant (None: the chain of n, the standard path)
+    blocks: tuple[int, ...] | None = None
 
     def config(self, steps: int) -> RolloutConfig:
+        general = {}
+        if self.blocks is not None:
+            A, B = block_chain(tuple(self.blocks))
+            general = {"plant": LinearPlant.of(A, B), "canonical": canonical_form(A, B)}
         return RolloutConfig(
             n=self.n,
             controller=self.controller,
@@ -153,6 +162,7 @@ class Case:
             max_delay_steps=self.delay_steps,
             noise=self.noise_power > 0,
             tail_steps=min(100, steps),
+            **general,
         )
 
 
@@ -185,22 +195,24 @@ CASE_CHOICES = (*CASES, "batch_sweep")
 DTYPES = ("float64", "float32")
 
 
-def chain_design(n: int) -> tuple[np.ndarray, np.ndarray]:
+def chain_design(n: int, blocks: tuple[int, ...] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Return (P, K) for the chain of order n: the paper's for n = 3, else an HE LMI design.
 
-    Other orders use LMIHypC (Theorem 5) at rate gamma = 0.05, which is feasible for n = 2..8.
+    Other orders use LMIHypC (Theorem 5) at rate gamma = 0.05, which is feasible for n = 2..8;
+    ``blocks`` (several chains, one input each) gives the LMI design of that block form.
     """
-    if n == N:
+    if n == N and blocks is None:
         return PAPER_P, PAPER_K
     from hyperjax.lmi import design_hyperexponential
 
     # a modest rate keeps |K| moderate up to n = 8 (|K| ~ 80 there, ~ 2 at n = 2)
-    d = design_hyperexponential(n, MU, 0.05)
+    d = design_hyperexponential(n, MU, 0.05, blocks=blocks)
     return d.P, d.K
 
 
-def _gains(n: int = N) -> Gains:
-    P, K = chain_design(n)
+def _gains(n: int = N, blocks: tuple[int, ...] | None = None) -> Gains:
+    blocks = None if blocks is None else tuple(blocks)
+    P, K = chain_design(n, blocks)
     return make_gains(P, K, MU, 0.5)
 
 
@@ -221,7 +233,7 @@ def scenarios(case: Case, batch: int) -> Scenario:
     n = case.n
     one = make_scenario(
         np.zeros(n),
-        _gains(n),
+        _gains(n, case.blocks),
         noise_power=case.noise_power,
         noise_hold_steps=case.noise_hold_steps,
         delay_steps=case.delay_steps,
@@ -980,6 +992,10 @@ def format_precision(rows: list[dict], seconds: dict) -> str:
 # ----------------------------------------------------------------- cost against work
 
 ORDERS = (2, 3, 4, 5, 6, 7, 8)
+# n = 6 as one chain (one input, the chain path), and as 1, 2, 3 and 6 chains through the
+# general-plant path (canonical coordinates, held input, K [m, n])
+INPUT_BLOCKS = ((6,), (3, 3), (2, 2, 2), (1, 1, 1, 1, 1, 1))
+QUICK_INPUT_BLOCKS = ((2,), (1, 1))
 HORIZONS = (500, 1000, 2000, 4000, 8000)
 BATCHES = (1, 64, 1024, 16384, 131072, 1048576)
 BATCH_SWEEP_STEPS = 200  # the batch axis at 1e6 trajectories stays within minutes
@@ -1062,6 +1078,20 @@ def scaling_rows(quick: bool, repeats: int, budget_s: float, isolate: bool) -> l
     for n in orders:
         case = Case(f"he_exact_n{n}", base.controller, base.solver, f"HE exact, chain n = {n}", n=n)
         rows.append(one(case, batch, steps, "order", f"order:n={n}"))
+    n_in = sum((QUICK_INPUT_BLOCKS if quick else INPUT_BLOCKS)[0])
+    chain_case = Case(f"he_exact_n{n_in}", base.controller, base.solver, "chain", n=n_in)
+    rows.append(one(chain_case, batch, steps, "inputs", f"inputs:m=1 chain n={n_in}"))
+    for blocks in QUICK_INPUT_BLOCKS if quick else INPUT_BLOCKS:
+        label = f"m={len(blocks)} blocks={'+'.join(map(str, blocks))}"
+        case = Case(
+            f"he_exact_blocks{'_'.join(map(str, blocks))}",
+            base.controller,
+            base.solver,
+            f"HE exact, general plant of {len(blocks)} inputs, blocks {blocks}",
+            n=sum(blocks),
+            blocks=tuple(blocks),
+        )
+        rows.append(one(case, batch, steps, "inputs", f"inputs:{label}"))
     for k in horizons:
         rows.append(one(base, batch, k, "horizon", f"horizon:steps={k}"))
     for b in batches:

@@ -7,3 +7,5 @@ hyperjax figures configs/paper.yaml --out results/paper               # the pape
 hyperjax tune configs/tune_delay_noise.yaml --out results/tune_delay_noise
 hyperjax worstcase configs/worstcase.yaml --out results/worstcase --overwrite   # worst cases, margins, exponents
 hyperjax bench --out results/bench.csv                                # throughput vs baselines
+hyperjax bench --scaling --out results/bench.csv                      # cost against n, horizon, batch, Dask
+hyperjax bench --precision-study --out results/bench.csv              # float32 against float64

@@ -1,8 +1,10 @@
 """The benchmark harness at CI size: it runs, writes the CSV it promises, exits 0 (no timings)."""
 
 import csv
+import json
 import math
 import os
+from dataclasses import asdict
 
 import jax
 import jax.numpy as jnp
@@ -400,6 +402,24 @@ def test_scaling_rows_cover_order_horizon_batch_and_dask(monkeypatch):
     assert [r["case"] for r in rows if r["section"] == "horizon"] == [
         f"horizon:steps={k}" for k in bench.QUICK_HORIZONS
     ]
+    # the inputs axis: the chain path once, then each block form through the general path
+    assert [r["case"] for r in rows if r["section"] == "inputs"] == [
+        "inputs:m=1 chain n=2",
+        "inputs:m=1 blocks=2",
+        "inputs:m=2 blocks=1+1",
+    ]
+
+
+def test_block_cases_run_m_inputs_through_the_canonical_form():
+    """A block case's config is the block chain with its canonical form and K [m, n]."""
+    case = bench.Case("b", "hyperexponential", "exact", "blocks", n=6, blocks=(2, 2, 2))
+    cfg = case.config(20)
+    assert cfg.plant.m == 3 and cfg.canonical.indices == (2, 2, 2)
+    sc = bench.scenarios(case, 4)
+    assert sc.gains.K.shape == (4, 3, 6)
+    # the worker rebuilds a Case from JSON (blocks as a list): the same config
+    again = bench.Case(**json.loads(json.dumps(asdict(case))))
+    assert again.config(20) == cfg
 
 
 def test_chain_designs_exist_for_every_order_of_the_scaling_axis():
