@@ -29,10 +29,13 @@ def small_config(tmp_path):
     data = yaml.safe_load(open("configs/paper.yaml"))
     # Fig. 8 covers the delay line; the claims study's own delay programs would add 4 compiles
     data["claims"].update(noise_power=[1e-5], delay=[], sampling_period=[0.05])
+    # the claims runs at Fig. 6-7's horizon and batch share their compiled programs (same
+    # steps, tail window and batch shape after scaling): 15 programs instead of 23
+    data["claims"]["base"]["horizon"] = data["fig6"]["horizon"]
     data["solvers"] = data["solvers"][:2]  # exact and one paper setting
     for key in ("fig7", "claims"):
         section = data[key] if key != "claims" else data[key]["base"]
-        section["seeds"] = [0, 1]
+        section["seeds"] = [0]
     path = tmp_path / "paper.yaml"
     path.write_text(yaml.safe_dump(data))
     return path

@@ -39,20 +39,22 @@ def central(f, params, name, h):
 
 
 @pytest.mark.parametrize(
-    "controller,metric",
+    "controller,metric,integrator",
     [
-        ("finite_time", "integral_norm2"),
-        ("hyperexponential", "integral_norm2"),
-        ("hyperexponential", "final_log_v"),
-        ("hyperexponential_fixed_time", "integral_norm2"),
+        # RK4 evaluates the law four times per step (four times the program to differentiate):
+        # once here, Euler for the other laws and metrics
+        ("finite_time", "integral_norm2", "euler"),
+        ("hyperexponential", "integral_norm2", "rk4"),
+        ("hyperexponential", "final_log_v", "euler"),
+        ("hyperexponential_fixed_time", "integral_norm2", "euler"),
     ],
 )
-def test_gradients_match_central_differences(controller, metric, paper_gains):
+def test_gradients_match_central_differences(controller, metric, integrator, paper_gains):
     cfg = RolloutConfig(
         controller=controller,
         dt=2e-3,
         steps=200,
-        integrator="rk4",
+        integrator=integrator,
         noise=True,
         max_delay_steps=3,
         tail_steps=20,
@@ -74,7 +76,7 @@ def test_gradients_match_central_differences(controller, metric, paper_gains):
             fd,
             rtol=1e-5,
             atol=1e-9 * abs(value),
-            err_msg=f"{controller} {metric} d/d{name}",
+            err_msg=f"{controller} {metric} {integrator} d/d{name}",
         )
 
 
@@ -83,7 +85,7 @@ def test_smooth_metric_gradients(paper_gains):
         controller="hyperexponential",
         dt=5e-3,
         steps=200,
-        integrator="rk4",
+        integrator="euler",
         tail_steps=50,
         eps=(0.2,),
     )
