@@ -96,4 +96,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    # as the command line does: float64 and one CPU device per core, before JAX's first
+    # computation (without it every study ran on one core)
+    import hyperjax.runtime
+
+    hyperjax.runtime.configure_process()
     sys.exit(main())
