@@ -39,7 +39,8 @@ the measured time (``floor_ns`` column). Other modes, each replacing only its ow
 ``section`` rows of the CSV: ``--precision-study [CONFIG]`` (float32 against float64: the
 standard case's speed, a study grid's metrics), ``--device-check`` (the standard case at
 ``--device-batch``: throughput, compile time, peak device memory or process RSS),
-``--scaling`` (throughput against plant order, horizon, batch; Dask's overhead per chunk).
+``--scaling`` (throughput against plant order, number of inputs, horizon, batch; Dask's overhead
+per chunk).
 
 Run ``python -m hyperjax.bench`` (full, about 2.5 minutes on 2 cores; writes
 ``results/bench.csv``) or ``--quick`` (CI size; prints the table and writes a CSV only with an
@@ -1057,7 +1058,7 @@ def dask_chunk_overhead(chunks: int, steps: int, workers: int = 2) -> dict:
 
 
 def scaling_rows(quick: bool, repeats: int, budget_s: float, isolate: bool) -> list[dict]:
-    """Throughput against plant order, horizon and batch, and Dask's overhead per chunk."""
+    """Throughput against plant order, inputs, horizon and batch, and Dask's overhead per chunk."""
     orders = QUICK_ORDERS if quick else ORDERS
     horizons = QUICK_HORIZONS if quick else HORIZONS
     batches = QUICK_BATCHES if quick else BATCHES
@@ -1208,7 +1209,8 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
         "--scaling",
         action="store_true",
         help=f"only cost against the work: plant order n = {ORDERS[0]}..{ORDERS[-1]}, "
-        f"horizon, batch up to {BATCHES[-1]:.0e}, Dask's overhead per chunk",
+        f"1 to {len(INPUT_BLOCKS[-1])} inputs at n = {sum(INPUT_BLOCKS[0])}, horizon, "
+        f"batch up to {BATCHES[-1]:.0e}, Dask's overhead per chunk",
     )
     parser.add_argument(
         "--device-batch",
