@@ -147,10 +147,15 @@ class Case:
     # canonical form like any general plant (None: the chain of n, the standard path)
     blocks: tuple[int, ...] | None = None
 
+    def __post_init__(self):
+        # a worker rebuilds its Case from JSON, where the tuple arrives as a list
+        if self.blocks is not None:
+            object.__setattr__(self, "blocks", tuple(int(b) for b in self.blocks))
+
     def config(self, steps: int) -> RolloutConfig:
         general = {}
         if self.blocks is not None:
-            A, B = block_chain(tuple(self.blocks))
+            A, B = block_chain(self.blocks)
             general = {"plant": LinearPlant.of(A, B), "canonical": canonical_form(A, B)}
         return RolloutConfig(
             n=self.n,
@@ -212,7 +217,6 @@ def chain_design(n: int, blocks: tuple[int, ...] | None = None) -> tuple[np.ndar
 
 
 def _gains(n: int = N, blocks: tuple[int, ...] | None = None) -> Gains:
-    blocks = None if blocks is None else tuple(blocks)
     P, K = chain_design(n, blocks)
     return make_gains(P, K, MU, 0.5)
 
@@ -1076,13 +1080,16 @@ def scaling_rows(quick: bool, repeats: int, budget_s: float, isolate: bool) -> l
         return row
 
     rows = []
+
+    def chain(n: int) -> Case:
+        return Case(f"he_exact_n{n}", base.controller, base.solver, f"HE exact, chain n = {n}", n=n)
+
     for n in orders:
-        case = Case(f"he_exact_n{n}", base.controller, base.solver, f"HE exact, chain n = {n}", n=n)
-        rows.append(one(case, batch, steps, "order", f"order:n={n}"))
-    n_in = sum((QUICK_INPUT_BLOCKS if quick else INPUT_BLOCKS)[0])
-    chain_case = Case(f"he_exact_n{n_in}", base.controller, base.solver, "chain", n=n_in)
-    rows.append(one(chain_case, batch, steps, "inputs", f"inputs:m=1 chain n={n_in}"))
-    for blocks in QUICK_INPUT_BLOCKS if quick else INPUT_BLOCKS:
+        rows.append(one(chain(n), batch, steps, "order", f"order:n={n}"))
+    input_blocks = QUICK_INPUT_BLOCKS if quick else INPUT_BLOCKS
+    n_in = sum(input_blocks[0])
+    rows.append(one(chain(n_in), batch, steps, "inputs", f"inputs:m=1 chain n={n_in}"))
+    for blocks in input_blocks:
         label = f"m={len(blocks)} blocks={'+'.join(map(str, blocks))}"
         case = Case(
             f"he_exact_blocks{'_'.join(map(str, blocks))}",
@@ -1090,7 +1097,7 @@ def scaling_rows(quick: bool, repeats: int, budget_s: float, isolate: bool) -> l
             base.solver,
             f"HE exact, general plant of {len(blocks)} inputs, blocks {blocks}",
             n=sum(blocks),
-            blocks=tuple(blocks),
+            blocks=blocks,
         )
         rows.append(one(case, batch, steps, "inputs", f"inputs:{label}"))
     for k in horizons:
