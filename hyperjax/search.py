@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -136,25 +136,30 @@ class InitialState(Space):
 
 
 @dataclass(frozen=True)
-class NoiseSequence(Space):
-    """Measurement noise [blocks, n], block = the noise sample time; scale from the bound."""
+class _SignalTable(Space):
+    """A signal given as a table of held blocks: the Scenario leaf ``table`` = scale * u, the
+    scale from the bound times the base scenario's SIGNAL_SCALE."""
 
+    table: ClassVar[str]
     scale: float = 0.0
 
     def apply(self, sc, u):
         scale = self.scale * sc.params[SIGNAL_SCALE]
-        return sc._replace(params={**sc.params, NOISE_TABLE: scale * u})
+        return sc._replace(params={**sc.params, self.table: scale * u})
 
 
 @dataclass(frozen=True)
-class DisturbanceSequence(Space):
+class NoiseSequence(_SignalTable):
+    """Measurement noise [blocks, n], block = the noise sample time; scale from the bound."""
+
+    table: ClassVar[str] = NOISE_TABLE
+
+
+@dataclass(frozen=True)
+class DisturbanceSequence(_SignalTable):
     """Matched input disturbance [blocks] (or [blocks, m]) on its sample time."""
 
-    scale: float = 0.0
-
-    def apply(self, sc, u):
-        scale = self.scale * sc.params[SIGNAL_SCALE]
-        return sc._replace(params={**sc.params, DISTURBANCE_TABLE: scale * u})
+    table: ClassVar[str] = DISTURBANCE_TABLE
 
 
 @dataclass(frozen=True)
