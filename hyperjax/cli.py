@@ -108,6 +108,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from hyperjax import interrupts
 
     interrupts.install()  # before JAX starts: a Ctrl-C is never swallowed by its callbacks
+    interrupts.reset()  # a command starts with no interrupt pending (in-process callers)
     try:
         from hyperjax.runtime import configure_process
 
@@ -125,12 +126,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         _error(str(exc))
         return EXIT_FAILED
     except KeyboardInterrupt:
-        _error(
-            "interrupted; finished chunks are kept in the output folder's chunks/, and the "
-            "previous results there are untouched: rerun the same command with --resume to "
-            "continue"
-        )
-        return EXIT_INTERRUPTED
+        return _interrupted()
+    except Exception:
+        # a Ctrl-C while numpy or JAX is being imported surfaces as that import's error
+        # (numpy re-raises it as an ImportError): what the user asked for was an interrupt
+        if interrupts.requested():
+            return _interrupted()
+        raise
+
+
+def _interrupted() -> int:
+    _error(
+        "interrupted; finished chunks are kept in the output folder's chunks/, and the "
+        "previous results there are untouched: rerun the same command with --resume to "
+        "continue"
+    )
+    return EXIT_INTERRUPTED
 
 
 # ---------------------------------------------------------------- sweep / validate

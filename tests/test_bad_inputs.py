@@ -564,6 +564,35 @@ def _wait_for_chunks(out: Path, count: int, proc, timeout=120.0):
 
 # SIGKILL mid-run, and SIGINT during start-up (where JAX's gc callback used to swallow it);
 # a KeyboardInterrupt between chunks is tested in-process in tests/test_sweep.py
+def test_interrupt_while_an_import_runs_exits_130_not_with_the_import_error(monkeypatch, capsys):
+    """A Ctrl-C while numpy or JAX is imported reaches main as that import's error (numpy
+    re-raises the KeyboardInterrupt as ImportError: seen for a SIGINT 0.1 s after start-up).
+    It is reported as the interrupt it was; the same error without a Ctrl-C is not hidden."""
+    import hyperjax.runtime
+    from hyperjax import interrupts
+
+    def import_interrupted():
+        try:
+            interrupts._handler(signal.SIGINT, None)  # what the installed handler does
+        except KeyboardInterrupt as exc:
+            raise ImportError("numpy._core.multiarray failed to import") from exc
+
+    monkeypatch.setattr(hyperjax.runtime, "configure_process", import_interrupted)
+    try:
+        assert cli.main(["validate", str(ROOT / "configs" / "default.yaml")]) == 130
+    finally:
+        interrupts.reset()
+    err = capsys.readouterr().err
+    assert "rerun the same command with --resume" in err and "Traceback" not in err
+
+    def import_broken():
+        raise ImportError("numpy._core.multiarray failed to import")
+
+    monkeypatch.setattr(hyperjax.runtime, "configure_process", import_broken)
+    with pytest.raises(ImportError, match="multiarray"):
+        cli.main(["validate", str(ROOT / "configs" / "default.yaml")])
+
+
 @pytest.mark.parametrize("sig,after_chunks", [(signal.SIGKILL, 2), (signal.SIGINT, 0)])
 def test_kill_and_interrupt_then_resume_is_byte_identical(
     sig, after_chunks, tmp_path, tiny_reference
