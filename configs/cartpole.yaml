@@ -3,7 +3,7 @@
 #   x'' = (u - m g theta) / M,  theta'' = ((M + m) g theta - u) / (M l),
 #   M = 1 kg cart, m = 0.1 kg point mass on a massless rod of l = 0.5 m, g = 9.81 m/s^2:
 #   open-loop poles 0, 0, +-4.65.
-# The controller works in the canonical form z = T^-1 x (one chain of 4, hyperjax.canonical).
+# The controller works in the canonical form z = T^-1 x (one chain of 4, hyperjax.core.canonical).
 #   hyperjax sweep configs/cartpole.yaml --out results/cartpole
 name: cartpole
 description: >-

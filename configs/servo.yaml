@@ -2,7 +2,7 @@
 # chain: states x = (angle [rad], speed [rad/s], current [A]), input the armature voltage [V].
 #   J w' = K_t i - b w,  L i' = -R i - K_e w + u,  with J = 0.01, b = 0.1, K_t = K_e = 0.01,
 #   R = 1, L = 0.5: open-loop poles 0, -2.0025 and -9.9975.
-# The controller works in the canonical form z = T^-1 x (one chain of 3, hyperjax.canonical)
+# The controller works in the canonical form z = T^-1 x (one chain of 3, hyperjax.core.canonical)
 # with u = F z + G v; noise, delay and model uncertainty act on the real motor.
 #   hyperjax sweep configs/servo.yaml --out results/servo
 name: servo

@@ -31,8 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hyperjax import __version__
-from hyperjax.arguments import positive_int
 from hyperjax.errors import ConfigError, IncompleteResultsError
+from hyperjax.studies.arguments import positive_int
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -105,7 +105,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         >>> main(["validate", "configs/default.yaml"])                       # doctest: +SKIP
         0
     """
-    from hyperjax import interrupts
+    from hyperjax.studies import interrupts
 
     interrupts.install()  # before JAX starts: a Ctrl-C is never swallowed by its callbacks
     interrupts.reset()  # a command starts with no interrupt pending (in-process callers)
@@ -146,7 +146,9 @@ def _interrupted() -> int:
 
 # ---------------------------------------------------------------- sweep / validate
 
-_CONFIG_HELP = "YAML sweep config (see configs/default.yaml and hyperjax.config for the schema)"
+_CONFIG_HELP = (
+    "YAML sweep config (see configs/default.yaml and hyperjax.studies.config for the schema)"
+)
 _SET_HELP = (
     "override a config key, e.g. --set grid.seeds=5 --set 'grid.delay=[0, 0.05]' "
     "--set solvers.1.v_min=1e-9; the value is read as YAML (repeatable)"
@@ -218,7 +220,7 @@ def _configure_sweep(p: argparse.ArgumentParser) -> None:
 
 
 def _add_limits(p: argparse.ArgumentParser) -> None:
-    from hyperjax.config import MAX_STEPS, MAX_TRAJECTORIES
+    from hyperjax.studies.config import MAX_STEPS, MAX_TRAJECTORIES
 
     p.add_argument(
         "--max-trajectories",
@@ -237,7 +239,7 @@ def _add_limits(p: argparse.ArgumentParser) -> None:
 
 
 def _load(args: argparse.Namespace):
-    from hyperjax.config import Limits, load_config
+    from hyperjax.studies.config import Limits, load_config
 
     overrides = list(args.overrides)
     if getattr(args, "chunk_size", None) is not None:
@@ -247,10 +249,10 @@ def _load(args: argparse.Namespace):
 
 
 def _run_sweep(args: argparse.Namespace) -> int:
-    from hyperjax.executors import make_executor
-    from hyperjax.io import FolderLock, prepare_output_folder
-    from hyperjax.report import write_report
-    from hyperjax.sweep import run_sweep
+    from hyperjax.studies.executors import make_executor
+    from hyperjax.studies.io import FolderLock, prepare_output_folder
+    from hyperjax.studies.report import write_report
+    from hyperjax.studies.sweep import run_sweep
 
     executor = make_executor(
         args.executor,
@@ -286,7 +288,7 @@ def _configure_validate(p: argparse.ArgumentParser) -> None:
 
 
 def _run_validate(args: argparse.Namespace) -> int:
-    from hyperjax.sweep import plan
+    from hyperjax.studies.sweep import plan
 
     cfg = _load(args)
     p = plan(cfg)
@@ -327,49 +329,49 @@ add_subcommand(
 
 
 def _configure_figures(p: argparse.ArgumentParser) -> None:
-    from hyperjax.figures import configure_cli
+    from hyperjax.studies.figures import configure_cli
 
     configure_cli(p)
 
 
 def _run_figures(args: argparse.Namespace) -> int:
-    from hyperjax.figures import run_cli
+    from hyperjax.studies.figures import run_cli
 
     return run_cli(args)
 
 
 def _configure_tune(p: argparse.ArgumentParser) -> None:
-    from hyperjax.tune import configure_cli
+    from hyperjax.studies.tune import configure_cli
 
     configure_cli(p)
 
 
 def _run_tune(args: argparse.Namespace) -> int:
-    from hyperjax.tune import run_cli
+    from hyperjax.studies.tune import run_cli
 
     return run_cli(args)
 
 
 def _configure_bench(p: argparse.ArgumentParser) -> None:
-    from hyperjax.bench import configure_parser
+    from hyperjax.studies.bench import configure_parser
 
     configure_parser(p)
 
 
 def _run_bench(args: argparse.Namespace) -> int:
-    from hyperjax.bench import run
+    from hyperjax.studies.bench import run
 
     return run(args)
 
 
 def _configure_worstcase(p: argparse.ArgumentParser) -> None:
-    from hyperjax.worstcase import configure_cli
+    from hyperjax.studies.worstcase.study import configure_cli
 
     configure_cli(p)
 
 
 def _run_worstcase(args: argparse.Namespace) -> int:
-    from hyperjax.worstcase import run_cli
+    from hyperjax.studies.worstcase.study import run_cli
 
     return run_cli(args)
 
@@ -394,7 +396,8 @@ add_subcommand(
     description=(
         "Minimise a smooth robustness metric over CONFIG's scenario set with respect to\n"
         "gain_scale, mu and/or K, by backtracking gradient steps through the rollouts. A step\n"
-        "is accepted only if it lowers the objective, nothing diverges and hyperjax.certify\n"
+        "is accepted only if it lowers the objective, nothing diverges and "
+        "hyperjax.design.certify\n"
         "passes. Writes history.csv, tune.png, before_after.csv and report.md into --out."
     ),
 )
@@ -420,7 +423,8 @@ add_subcommand(
     description=(
         "Measure throughput (trajectory-steps per second), compile time and peak memory of\n"
         "standard rollout cases, each as a ratio to a per-trajectory numpy reference and a\n"
-        "straightforward jitted baseline timed in the same run (see hyperjax.bench). Prints\n"
+        "straightforward jitted baseline timed in the same run (see "
+        "hyperjax.studies.bench). Prints\n"
         "a table and writes --out; --quick runs every case at CI size."
     ),
 )

@@ -12,7 +12,7 @@ a library user who wants every CPU core calls it before JAX's first computation:
 XLA runs one CPU computation on one core, so ``configure_process`` asks XLA for one host
 device per core (``HYPERJAX_CPU_DEVICES`` overrides the count; an explicit
 ``--xla_force_host_platform_device_count`` in ``XLA_FLAGS`` is respected), and
-``hyperjax.batch.simulate`` shards every chunk over ``jax.devices()``.
+``hyperjax.engine.batch.simulate`` shards every chunk over ``jax.devices()``.
 """
 
 from __future__ import annotations

@@ -18,10 +18,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from hyperjax.config import load_config
 from hyperjax.errors import ConfigError
-from hyperjax.report import write_combined_report, write_report
-from hyperjax.sweep import run_sweep
+from hyperjax.studies.config import load_config
+from hyperjax.studies.report import write_combined_report, write_report
+from hyperjax.studies.sweep import run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 # The sweep studies in configs/ (other files there, such as paper.yaml, are not sweeps).

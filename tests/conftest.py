@@ -20,8 +20,8 @@ import pytest  # noqa: E402
 import hyperjax.runtime  # noqa: E402
 
 hyperjax.runtime.configure_process()  # as the command line does: float64, a device per core
-from hyperjax.ilf import make_gains  # noqa: E402
-from hyperjax.presets import PAPER_K, PAPER_P  # noqa: E402
+from hyperjax.core.ilf import make_gains  # noqa: E402
+from hyperjax.design.presets import PAPER_K, PAPER_P  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")

@@ -96,19 +96,19 @@ SWEEP_TABLES = (
 )
 CHANNEL_FILE = (CH,)
 
-C = "hyperjax/channels.py"
-R = "hyperjax/rollout.py"
-ME = "hyperjax/metrics.py"
-S = "hyperjax/solvers.py"
-I = "hyperjax/ilf.py"  # noqa: E741
-CO = "hyperjax/controllers.py"
-P = "hyperjax/plant.py"
-A = "hyperjax/axes.py"
-ST = "hyperjax/stats.py"
-CG = "hyperjax/config.py"
-CR = "hyperjax/certify.py"
-LV = "hyperjax/lyapunov.py"
-B = "hyperjax/batch.py"
+C = "hyperjax/engine/channels.py"
+R = "hyperjax/engine/rollout.py"
+ME = "hyperjax/engine/metrics.py"
+S = "hyperjax/core/solvers.py"
+I = "hyperjax/core/ilf.py"  # noqa: E741
+CO = "hyperjax/core/controllers.py"
+P = "hyperjax/core/plant.py"
+A = "hyperjax/engine/axes.py"
+ST = "hyperjax/studies/stats.py"
+CG = "hyperjax/studies/config.py"
+CR = "hyperjax/design/certify.py"
+LV = "hyperjax/design/lyapunov.py"
+B = "hyperjax/engine/batch.py"
 
 # ------------------------------------------------------------------ the mutants
 

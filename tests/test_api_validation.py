@@ -1,6 +1,6 @@
 """The Python API refuses what the command line would refuse, before any work is done.
 
-``hyperjax.batch.simulate`` validates its batch (``_validate``) before compiling: every row
+``hyperjax.engine.batch.simulate`` validates its batch (``_validate``) before compiling: every row
 below must raise InvalidParameterError whose message names the field, and the compiled
 program must never be called.
 """
@@ -10,14 +10,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hyperjax import batch
-from hyperjax.batch import simulate
+from hyperjax.core.ilf import Gains, make_gains
+from hyperjax.core.plant import LinearPlant
+from hyperjax.core.solvers import PaperSolver
+from hyperjax.design.presets import PAPER_K, PAPER_P
+from hyperjax.engine import batch
+from hyperjax.engine.batch import simulate
+from hyperjax.engine.rollout import RolloutConfig, make_scenario
 from hyperjax.errors import InvalidParameterError
-from hyperjax.ilf import Gains, make_gains
-from hyperjax.plant import LinearPlant
-from hyperjax.presets import PAPER_K, PAPER_P
-from hyperjax.rollout import RolloutConfig, make_scenario
-from hyperjax.solvers import PaperSolver
 
 X0 = np.array([0.5, -0.2, 0.1])
 CFG = RolloutConfig(controller="hyperexponential", solver=PaperSolver(), steps=8, tail_steps=2)

@@ -357,7 +357,7 @@ def test_bad_output_folder(case, expected, tmp_path, capsys, finished):
         (tmp_path / "f.txt").write_text("keep me")
         target = tmp_path / "f.txt" / "sub"
     if case == "locked":
-        from hyperjax.io import FolderLock
+        from hyperjax.studies.io import FolderLock
 
         with FolderLock(out):
             code, err = run_cli(["sweep", config, "--out", out, "--no-report"], capsys)
@@ -371,7 +371,7 @@ def test_bad_output_folder(case, expected, tmp_path, capsys, finished):
 
 def test_unwritable_folder_and_full_disk(tmp_path, capsys, finished, monkeypatch):
     """A writer that fails (no space, no permission) exits 2 before any chunk is computed."""
-    import hyperjax.io as hio
+    import hyperjax.studies.io as hio
 
     config, _, _ = finished
     real_mkstemp = hio.tempfile.mkstemp
@@ -398,7 +398,7 @@ def test_unwritable_folder_and_full_disk(tmp_path, capsys, finished, monkeypatch
 
 def test_disk_full_during_the_run_keeps_previous_results(tmp_path, capsys, finished, monkeypatch):
     """A chunk write that fails mid-run: finished chunks stay, the old results stay."""
-    import hyperjax.sweep as sweep
+    import hyperjax.studies.sweep as sweep
 
     config, out, before = finished
     copy = tmp_path / "copy"
@@ -455,10 +455,10 @@ def test_resume_after_a_config_change_says_nothing_is_reused(tmp_path, capsys, f
 
 def test_incomplete_assembly_fails_loudly(tmp_path, finished):
     """An executor that loses a chunk: IncompleteResultsError, the old results untouched."""
-    from hyperjax.config import load_config
     from hyperjax.errors import IncompleteResultsError
-    from hyperjax.executors import LocalExecutor
-    from hyperjax.sweep import run_sweep
+    from hyperjax.studies.config import load_config
+    from hyperjax.studies.executors import LocalExecutor
+    from hyperjax.studies.sweep import run_sweep
 
     class Lossy(LocalExecutor):
         def map_chunks(self, p, chunks, log):
@@ -477,7 +477,7 @@ def test_incomplete_assembly_fails_loudly(tmp_path, finished):
 
 def test_two_concurrent_runs_into_one_folder(tmp_path, capsys, finished):
     """While one run holds the folder, a second is refused with status 2 naming the holder."""
-    from hyperjax.io import FolderLock
+    from hyperjax.studies.io import FolderLock
 
     config, _, _ = finished
     target = tmp_path / "shared"
@@ -498,7 +498,7 @@ def test_kill_9_releases_the_lock(tmp_path, finished):
         [
             sys.executable,
             "-c",
-            "import sys, time; from hyperjax.io import FolderLock; "
+            "import sys, time; from hyperjax.studies.io import FolderLock; "
             "l = FolderLock(sys.argv[1]).__enter__(); print('held', flush=True); time.sleep(60)",
             str(target),
         ],
@@ -569,7 +569,7 @@ def test_interrupt_while_an_import_runs_exits_130_not_with_the_import_error(monk
     re-raises the KeyboardInterrupt as ImportError: seen for a SIGINT 0.1 s after start-up).
     It is reported as the interrupt it was; the same error without a Ctrl-C is not hidden."""
     import hyperjax.runtime
-    from hyperjax import interrupts
+    from hyperjax.studies import interrupts
 
     def import_interrupted():
         try:

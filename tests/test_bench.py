@@ -11,8 +11,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hyperjax import bench, cli
-from hyperjax.batch import simulate
+from hyperjax import cli
+from hyperjax.engine.batch import simulate
+from hyperjax.studies import bench
 
 
 def test_quick_benchmark_writes_csv(tmp_path, capsys):

@@ -7,7 +7,7 @@ import pytest
 import scipy.integrate
 import scipy.linalg
 
-from hyperjax.canonical import (
+from hyperjax.core.canonical import (
     block_chain,
     block_dilation,
     canonical_form,
@@ -16,8 +16,8 @@ from hyperjax.canonical import (
     homogeneity_residuals,
     last_rows,
 )
+from hyperjax.core.plant import LinearPlant, fixed_time_weights, weights
 from hyperjax.errors import InvalidParameterError
-from hyperjax.plant import LinearPlant, fixed_time_weights, weights
 
 PATTERNS = [(2,), (4,), (3, 1), (2, 2), (1, 3), (2, 2, 1), (3, 2, 1)]
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from hyperjax.certify import Certificate, certify
+from hyperjax.core.plant import closed_loop_matrix, fixed_time_weights, weight_matrix
+from hyperjax.design.certify import Certificate, certify
+from hyperjax.design.presets import PAPER_K, PAPER_P, Design, paper_design
 from hyperjax.errors import CertificateError, InvalidParameterError
-from hyperjax.plant import closed_loop_matrix, fixed_time_weights, weight_matrix
-from hyperjax.presets import PAPER_K, PAPER_P, Design, paper_design
 
 
 def _lie(P: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -18,7 +18,7 @@ def _lie(P: np.ndarray, K: np.ndarray) -> np.ndarray:
 
 
 def _chain(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(A, B) of the chain of n integrators, written out here (not hyperjax.plant's)."""
+    """(A, B) of the chain of n integrators, written out here (not hyperjax.core.plant's)."""
     A = np.zeros((n, n))
     for i in range(n - 1):
         A[i, i + 1] = 1.0

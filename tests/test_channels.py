@@ -1,4 +1,4 @@
-"""Perturbation channels (hyperjax.channels): identities and closed forms.
+"""Perturbation channels (hyperjax.engine.channels): identities and closed forms.
 
 Every test compares the engine with something computed independently (numpy / scipy closed
 forms, or the same engine with the channel switched off where the channel is neutral). Each
@@ -12,15 +12,15 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from hyperjax.axes import leaf_defaults
-from hyperjax.batch import compiled_programs, simulate
-from hyperjax.channels import OPTIONAL_CHANNELS
-from hyperjax.ilf import make_gains
-from hyperjax.metrics import METRIC_NAMES
-from hyperjax.plant import chain_matrices
-from hyperjax.presets import PAPER_K, PAPER_P
-from hyperjax.rollout import RolloutConfig, make_scenario
-from hyperjax.solvers import ExactSolver, PaperSolver
+from hyperjax.core.ilf import make_gains
+from hyperjax.core.plant import chain_matrices
+from hyperjax.core.solvers import ExactSolver, PaperSolver
+from hyperjax.design.presets import PAPER_K, PAPER_P
+from hyperjax.engine.axes import leaf_defaults
+from hyperjax.engine.batch import compiled_programs, simulate
+from hyperjax.engine.channels import OPTIONAL_CHANNELS
+from hyperjax.engine.metrics import METRIC_NAMES
+from hyperjax.engine.rollout import RolloutConfig, make_scenario
 
 A3, B3 = chain_matrices(3)
 ACL = A3 + B3 @ PAPER_K[None, :]  # the paper's closed loop (poles -0.715, -1.274 +- 2.082j)
@@ -241,7 +241,7 @@ def neutral_batch(mu=0.5, **params):
 def test_every_channel_at_neutral_values_is_bit_identical(controller, solver):
     mu = 0.5 if controller == "finite_time" else 0.2
     batch = neutral_batch(mu)
-    # the scenarios are at the neutral values of every leaf (hyperjax.axes.leaf_defaults)
+    # the scenarios are at the neutral values of every leaf (hyperjax.engine.axes.leaf_defaults)
     defaults = leaf_defaults(3)
     for sc in batch:
         for name, value in defaults.items():
@@ -531,7 +531,7 @@ def test_passage_weight_is_the_logistic_in_ln_x_without_log_or_exp():
     """time_above_eps adds dt r^4 / (1 + r^4), r = |x| / eps: the logistic of width 0.25 in
     ln |x| (the numpy reference's form) to 1e-14, finite with a finite derivative at |x| = 0
     and at |x| / eps = 1e300."""
-    from hyperjax.metrics import SMOOTH_PASSAGE_WIDTH, _above_eps
+    from hyperjax.engine.metrics import SMOOTH_PASSAGE_WIDTH, _above_eps
 
     eps = 1e-4
     norms = np.concatenate([[0.0, 1e-300], np.logspace(-9, 2, 221), [1e100, 1e300]])

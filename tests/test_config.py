@@ -1,10 +1,12 @@
-"""Tests of hyperjax.config: schema, YAML lines, --set overrides, cross-field rules, steps."""
+"""Tests of hyperjax.studies.config: schema, YAML lines, --set overrides, cross-field "
+"rules, steps."""
 
 import textwrap
 
 import pytest
 
-from hyperjax.config import (
+from hyperjax.errors import ConfigError
+from hyperjax.studies.config import (
     SweepConfig,
     apply_overrides,
     config_hash,
@@ -14,7 +16,6 @@ from hyperjax.config import (
     resolved_dict,
     validate,
 )
-from hyperjax.errors import ConfigError
 
 BASE = """\
 name: tiny

@@ -7,12 +7,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hyperjax.certify import certify
-from hyperjax.controllers import apply_level, feedback, gain_level
-from hyperjax.ilf import Family, dilate, ilf_value, log_rho, make_gains, quadratic_form
-from hyperjax.plant import chain_matrices, fixed_time_weights, weights
-from hyperjax.presets import PAPER_K, PAPER_P
-from hyperjax.solvers import ExactSolver, exact_log_v
+from hyperjax.core.controllers import apply_level, feedback, gain_level
+from hyperjax.core.ilf import Family, dilate, ilf_value, log_rho, make_gains, quadratic_form
+from hyperjax.core.plant import chain_matrices, fixed_time_weights, weights
+from hyperjax.core.solvers import ExactSolver, exact_log_v
+from hyperjax.design.certify import certify
+from hyperjax.design.presets import PAPER_K, PAPER_P
 
 
 @partial(jax.jit, static_argnums=0)

@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hyperjax.config import load_config
+from hyperjax.engine.metrics import DEGRADATION_METRICS
 from hyperjax.errors import ConfigError
-from hyperjax.metrics import DEGRADATION_METRICS
-from hyperjax.plan import plan
-from hyperjax.stats import degradation, summarize
-from hyperjax.sweep import run_sweep
+from hyperjax.studies.config import load_config
+from hyperjax.studies.plan import plan
+from hyperjax.studies.stats import degradation, summarize
+from hyperjax.studies.sweep import run_sweep
 
 BODY = """\
 controllers: [finite_time, hyperexponential]
@@ -129,14 +129,14 @@ def test_summaries_and_degradation_stay_within_a_design(swept):
 
 
 def test_tune_starts_from_one_design():
-    from hyperjax.tune import TuneConfig
+    from hyperjax.studies.tune import TuneConfig
 
     with pytest.raises(ValueError, match="one mu"):
         TuneConfig.model_validate({"design": {"preset": "paper", "mu": [0.2, 0.4]}})
 
 
 def test_report_sentence_compares_each_design_with_its_own_ft(swept):
-    from hyperjax.report import _he_ft_sentence, _multi, _ratio
+    from hyperjax.studies.report import _he_ft_sentence, _multi, _ratio
 
     degr = degradation(swept["two"])
     text = _he_ft_sentence(degr, "noise_power", _multi(degr))

@@ -1,4 +1,5 @@
-"""Tests of hyperjax.executors: the Dask executor writes the local executor's files, byte for byte.
+"""Tests of hyperjax.studies.executors: the Dask executor writes the local executor's files, byte
+for byte.
 
 One 2-worker LocalCluster serves the module (plus the one ``--workers 2`` starts in the CLI
 test); the sweep is tiny (0.1 s horizon, 2 programs, 16 trajectories and 3 chunks each, the
@@ -14,9 +15,9 @@ import pytest
 from sweep_fixtures import CSVS
 
 from hyperjax import cli
-from hyperjax.config import load_config, resolved_dict
 from hyperjax.errors import ConfigError, HyperjaxError
-from hyperjax.executors import (
+from hyperjax.studies.config import load_config, resolved_dict
+from hyperjax.studies.executors import (
     DaskExecutor,
     Executor,
     LocalExecutor,
@@ -25,7 +26,7 @@ from hyperjax.executors import (
     make_executor,
     worker_env,
 )
-from hyperjax.sweep import plan, run_sweep
+from hyperjax.studies.sweep import plan, run_sweep
 
 pytest.importorskip("distributed")
 
@@ -75,7 +76,7 @@ def local_out(config_path, tmp_path_factory):
 @pytest.fixture(scope="module")
 def scheduler():
     """Address of a 2-worker LocalCluster set up as the executor sets up its own."""
-    from hyperjax.executors import local_cluster
+    from hyperjax.studies.executors import local_cluster
 
     with local_cluster(2) as cluster:
         yield cluster.scheduler_address

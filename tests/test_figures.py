@@ -8,8 +8,10 @@ import pandas as pd
 import pytest
 import yaml
 
+from hyperjax.analysis.rates import fit_rate, rho
+from hyperjax.design.presets import PAPER_K
 from hyperjax.errors import ConfigError
-from hyperjax.figures import (
+from hyperjax.studies.figures import (
     collapse_times,
     floor_stats,
     guaranteed_time,
@@ -21,8 +23,6 @@ from hyperjax.figures import (
     theorem5_conditions,
     verdict,
 )
-from hyperjax.presets import PAPER_K
-from hyperjax.rates import fit_rate, rho
 
 
 def small_config(tmp_path):
@@ -243,8 +243,8 @@ def test_claims_inside_x0_must_lie_inside(tmp_path):
 
 def test_report_states_the_classifier_confusion_matrix():
     """The paper report prints the calibration confusion matrix it rests on, with its counts."""
-    from hyperjax.figures import _classifier_lines
-    from hyperjax.rates import confusion_matrix
+    from hyperjax.analysis.rates import confusion_matrix
+    from hyperjax.studies.figures import _classifier_lines
 
     cm = confusion_matrix()
     text = "\n".join(_classifier_lines())

@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 from test_reference import scenario_row
 
-from hyperjax.batch import grid, simulate
-from hyperjax.ilf import make_gains
-from hyperjax.presets import PAPER_K, PAPER_P
-from hyperjax.reference import reference_rollout
-from hyperjax.rollout import RolloutConfig
-from hyperjax.solvers import make_solver
+from hyperjax.analysis.reference import reference_rollout
+from hyperjax.core.ilf import make_gains
+from hyperjax.core.solvers import make_solver
+from hyperjax.design.presets import PAPER_K, PAPER_P
+from hyperjax.engine.batch import grid, simulate
+from hyperjax.engine.rollout import RolloutConfig
 
 # floors the paper gains (mu = 0.2) reach within the run from x0 = (0.5, 0, 0)
 V_MIN = {"hyperexponential": 0.05, "finite_time": 0.25}
@@ -94,7 +94,7 @@ def test_report_floor_section_counts_and_medians():
     """The sweep report's floor table: how many reach Vmin, median time, gain and fraction."""
     import pandas as pd
 
-    from hyperjax.report import _floor_section
+    from hyperjax.studies.report import _floor_section
 
     rows = pd.DataFrame(
         {

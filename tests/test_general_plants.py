@@ -13,16 +13,16 @@ import pytest
 import scipy.linalg
 from test_reference_channels import run_rows
 
-from hyperjax.canonical import block_chain, from_state_space, homogeneity_residuals
-from hyperjax.config import load_config
-from hyperjax.controllers import feedback
-from hyperjax.ilf import Family, make_gains, with_blocks
-from hyperjax.lyapunov import decrease_margins
-from hyperjax.plan import build_designs, plan
-from hyperjax.plant import chain, fixed_time_weights, weights
-from hyperjax.reference import as_reference_gains, control, reference_rollout
-from hyperjax.rollout import RolloutConfig, make_scenario
-from hyperjax.solvers import ExactSolver, PaperSolver
+from hyperjax.analysis.reference import as_reference_gains, control, reference_rollout
+from hyperjax.core.canonical import block_chain, from_state_space, homogeneity_residuals
+from hyperjax.core.controllers import feedback
+from hyperjax.core.ilf import Family, make_gains, with_blocks
+from hyperjax.core.plant import chain, fixed_time_weights, weights
+from hyperjax.core.solvers import ExactSolver, PaperSolver
+from hyperjax.design.lyapunov import decrease_margins
+from hyperjax.engine.rollout import RolloutConfig, make_scenario
+from hyperjax.studies.config import load_config
+from hyperjax.studies.plan import build_designs, plan
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = {"servo": (3,), "cartpole": (4,), "mimo": (3, 1)}
@@ -73,7 +73,7 @@ def test_shipped_designs_are_certified_for_their_block_form(shipped):
 
 
 def test_mimo_fixed_time_design_is_certified_with_block_weights():
-    from hyperjax import lmi
+    from hyperjax.design import lmi
 
     d = lmi.design_hyperexponential_fixed_time(4, 0.5, 0.5, rate=0.2, blocks=(3, 1))
     p = fixed_time_weights((3, 1), 0.5)

@@ -5,12 +5,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hyperjax.batch import grid
+from hyperjax.analysis.gradients import robustness_objective, value_and_grad
+from hyperjax.core.solvers import PaperSolver
+from hyperjax.design.presets import PAPER_K
+from hyperjax.engine.batch import grid
+from hyperjax.engine.rollout import RolloutConfig, rollout
 from hyperjax.errors import NotDifferentiableError
-from hyperjax.gradients import robustness_objective, value_and_grad
-from hyperjax.presets import PAPER_K
-from hyperjax.rollout import RolloutConfig, rollout
-from hyperjax.solvers import PaperSolver
 
 
 def scenario_set(paper_gains, mu=0.2):
@@ -144,9 +144,9 @@ def test_first_hit_time_is_refused_with_smooth_alternative(paper_gains):
 
 def test_reverse_mode_through_the_exact_integrator_matches_finite_differences():
     """The exact frozen-loop step (scaling and squaring) has a reverse-mode derivative."""
-    from hyperjax.ilf import make_gains
-    from hyperjax.presets import PAPER_P
-    from hyperjax.rollout import make_scenario
+    from hyperjax.core.ilf import make_gains
+    from hyperjax.design.presets import PAPER_P
+    from hyperjax.engine.rollout import make_scenario
 
     cfg = RolloutConfig(
         n=3, controller="hyperexponential", dt=1e-2, steps=30, integrator="exact", tail_steps=5

@@ -7,7 +7,7 @@ import mpmath
 import numpy as np
 import pytest
 
-from hyperjax.ilf import (
+from hyperjax.core.ilf import (
     _pow2,
     fold_max,
     fold_min,

@@ -21,12 +21,12 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from hyperjax.batch import simulate
-from hyperjax.ilf import make_gains
-from hyperjax.metrics import METRIC_NAMES
-from hyperjax.plant import chain_matrices
-from hyperjax.presets import PAPER_K, PAPER_P
-from hyperjax.rollout import RolloutConfig, make_scenario
+from hyperjax.core.ilf import make_gains
+from hyperjax.core.plant import chain_matrices
+from hyperjax.design.presets import PAPER_K, PAPER_P
+from hyperjax.engine.batch import simulate
+from hyperjax.engine.metrics import METRIC_NAMES
+from hyperjax.engine.rollout import RolloutConfig, make_scenario
 
 MU = 0.2
 G = 1.3  # the gain scale under test

@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import hyperjax.lmi as lmi
-from hyperjax.certify import certify
-from hyperjax.errors import InvalidParameterError, LMIInfeasibleError
-from hyperjax.lmi import (
+import hyperjax.design.lmi as lmi
+from hyperjax.design.certify import certify
+from hyperjax.design.lmi import (
     design_finite_time,
     design_hyperexponential,
     design_hyperexponential_fixed_time,
 )
-from hyperjax.presets import Design
+from hyperjax.design.presets import Design
+from hyperjax.errors import InvalidParameterError, LMIInfeasibleError
 
 
 def _certified_rate(d: Design) -> float:

@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from hyperjax.batch import grid, simulate
-from hyperjax.certify import certify
-from hyperjax.ilf import make_gains
-from hyperjax.lyapunov import decrease_margins, worst_margin
-from hyperjax.presets import PAPER_K, PAPER_P
-from hyperjax.rollout import RolloutConfig
+from hyperjax.core.ilf import make_gains
+from hyperjax.design.certify import certify
+from hyperjax.design.lyapunov import decrease_margins, worst_margin
+from hyperjax.design.presets import PAPER_K, PAPER_P
+from hyperjax.engine.batch import grid, simulate
+from hyperjax.engine.rollout import RolloutConfig
 
 
 def trajectory_states(controller, gains, x0=(1.5, 0.0, 0.0)):

@@ -1,6 +1,7 @@
 """Statistical checks of every property the band-limited noise model claims.
 
-The model (``hyperjax.channels``): the measurement noise is, per component, N(0, p / t_c) with
+The model (``hyperjax.engine.channels``): the measurement noise is, per component, N(0, p / t_c)
+with
 t_c = noise_hold_steps * dt, held for exactly noise_hold_steps steps and drawn from
 ``fold_in(PRNGKey(seed), k // hold)``; the input and state disturbances have band-limited
 noises of their own, from keys salted away from the measurement noise's.
@@ -29,13 +30,13 @@ import numpy as np
 import pytest
 import scipy.stats
 
-import hyperjax.plan as hplan
-from hyperjax.batch import simulate
-from hyperjax.config import validate
-from hyperjax.ilf import make_gains
-from hyperjax.plan import plan, run_chunk
-from hyperjax.presets import PAPER_P
-from hyperjax.rollout import make_scenario
+import hyperjax.studies.plan as hplan
+from hyperjax.core.ilf import make_gains
+from hyperjax.design.presets import PAPER_P
+from hyperjax.engine.batch import simulate
+from hyperjax.engine.rollout import make_scenario
+from hyperjax.studies.config import validate
+from hyperjax.studies.plan import plan, run_chunk
 
 ALPHA = 1e-3  # family-wise significance level of every test function in this file
 DT = 1e-3
@@ -371,7 +372,7 @@ def test_chunks_of_a_sweep_give_unrelated_streams(sweep_plan, chunk_traces):
 def test_float32_runs_draw_the_float64_realisation_rounded():
     """Noise blocks and sampling jitter are drawn at float64 and rounded, so a float32 run and a
     float64 run of one config see the same signal (a precision study compares arithmetic)."""
-    from hyperjax.channels import block_normal
+    from hyperjax.engine.channels import block_normal
 
     key = jax.random.PRNGKey(11)
     for k in (0, 7, 12345):

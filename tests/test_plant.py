@@ -1,8 +1,7 @@
 import numpy as np
 import pytest
 
-from hyperjax.errors import InvalidParameterError
-from hyperjax.plant import (
+from hyperjax.core.plant import (
     chain_matrices,
     check_finite,
     check_mu,
@@ -10,6 +9,7 @@ from hyperjax.plant import (
     fixed_time_weights,
     weights,
 )
+from hyperjax.errors import InvalidParameterError
 
 
 @pytest.mark.parametrize("n", [2, 3, 5])

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from hyperjax.batch import simulate
+from hyperjax.core.ilf import Gains, make_gains
+from hyperjax.core.plant import LinearPlant, chain, chain_matrices, expm_jax
+from hyperjax.design.presets import PAPER_K, PAPER_P
+from hyperjax.engine.batch import simulate
+from hyperjax.engine.rollout import RolloutConfig, make_scenario
 from hyperjax.errors import InvalidParameterError
-from hyperjax.ilf import Gains, make_gains
-from hyperjax.plant import LinearPlant, chain, chain_matrices, expm_jax
-from hyperjax.presets import PAPER_K, PAPER_P
-from hyperjax.rollout import RolloutConfig, make_scenario
 
 
 def augmented_expm(A, G, dt):
@@ -277,7 +277,7 @@ def test_make_gains_keeps_a_two_input_gain_matrix():
     g = make_gains(PAPER_P, K, 0.5)
     assert g.K.shape == K.shape, (
         f"make_gains reshaped K {K.shape} to {g.K.shape}: a two-input design cannot be built "
-        "with it (hyperjax/ilf.py make_gains: K=...reshape(-1))"
+        "with it (hyperjax/core/ilf.py make_gains: K=...reshape(-1))"
     )
 
 
@@ -302,7 +302,7 @@ def test_two_input_rollout_under_strict_rank_promotion():
             raise
         pytest.fail(
             "a two-input rollout broadcasts K [m, n] against z [n] by implicit rank promotion "
-            "(hyperjax/controllers.py apply_level: gains.K * z; z[None, :] is needed): "
+            "(hyperjax/core/controllers.py apply_level: gains.K * z; z[None, :] is needed): "
             + str(err).splitlines()[0]
         )
     assert np.all(np.isfinite(m.final_norm))

@@ -1,6 +1,8 @@
-"""Calibration of hyperjax.rates.fit_rate: confusion matrix on labelled closed forms, regressions.
+"""Calibration of hyperjax.analysis.rates.fit_rate: confusion matrix on labelled closed forms,
+regressions.
 
-The labelled set is :func:`hyperjax.rates.calibration_set` (41 curves, multiplicative log-normal
+The labelled set is :func:`hyperjax.analysis.rates.calibration_set` (41 curves, multiplicative
+log-normal
 noise 1e-3, fixed seeds); a third of it is rerun at noise 1e-2. Acceptance:
 
 * no wrong definite label: every case is classified correctly or 'indeterminate';
@@ -25,8 +27,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from hyperjax import rates
-from hyperjax.rates import (
+from hyperjax.analysis import rates
+from hyperjax.analysis.rates import (
     CLASS_LABELS,
     OUTCOMES,
     classify_cases,

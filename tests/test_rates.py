@@ -1,4 +1,5 @@
-"""Tests of hyperjax.rates: rho (rhodef), sigma and the comparison equation (comlem), fit_rate.
+"""Tests of hyperjax.analysis.rates: rho (rhodef), sigma and the comparison equation (comlem),
+fit_rate.
 
 The classifier's calibration (confusion matrix, regressions, refusals) is in
 tests/test_rate_classifier.py; here: the fits, floors, inputs and result format.
@@ -13,8 +14,8 @@ import warnings
 import numpy as np
 import pytest
 
-from hyperjax import rates
-from hyperjax.rates import (
+from hyperjax.analysis import rates
+from hyperjax.analysis.rates import (
     RateFit,
     comparison_rhs,
     comparison_solution,

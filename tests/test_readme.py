@@ -60,7 +60,7 @@ def test_readme_example_runs(index):
 
 
 def test_first_example_prints_independently_computed_values():
-    from hyperjax.presets import PAPER_K, PAPER_P
+    from hyperjax.design.presets import PAPER_K, PAPER_P
 
     namespace, out = run_block(0)
     lines = out.strip().splitlines()
@@ -95,7 +95,7 @@ def test_first_example_prints_independently_computed_values():
 
 
 def test_second_example_table():
-    from hyperjax.presets import PAPER_K
+    from hyperjax.design.presets import PAPER_K
 
     namespace, out = run_block(1)
     cols = ["x0_1", "delay_steps", "linear", "finite_time", "hyperexponential"]
@@ -120,8 +120,9 @@ def test_second_example_table():
 
 
 def test_perturbed_scenario_example_matches_the_numpy_reference():
-    """Block 2: a matched disturbance and saturation; checked against hyperjax.reference."""
-    from hyperjax.reference import reference_rollout
+    """Block 2: a matched disturbance and saturation; checked against "
+    "hyperjax.analysis.reference."""
+    from hyperjax.analysis.reference import reference_rollout
 
     namespace, out = run_block(2)
     tail_max, max_u = (float(v) for v in out.split())

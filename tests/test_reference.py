@@ -1,6 +1,6 @@
 """The numpy reference against the JAX rollout, step by step, and its own maths.
 
-Every comparison runs ``hyperjax.batch.simulate`` with ``trace_every=1`` and feeds the
+Every comparison runs ``hyperjax.engine.batch.simulate`` with ``trace_every=1`` and feeds the
 reference the scenario's leaves and the noise the JAX run drew (``Trace.noise``): metrics must
 agree to 1e-9 relative, the paper solver's V sequence bit for bit, the exact solver's to 1e-12.
 The perturbation channels (quantisers, saturation, lag, disturbances, uncertainty, jitter,
@@ -14,14 +14,7 @@ import os
 import numpy as np
 import pytest
 
-from hyperjax.axes import leaf_defaults
-from hyperjax.batch import grid, simulate
-from hyperjax.ilf import Family
-from hyperjax.metrics import METRIC_NAMES as ROLLOUT_METRIC_NAMES
-from hyperjax.metrics import Metrics
-from hyperjax.plant import chain_matrices
-from hyperjax.presets import PAPER_K, PAPER_P
-from hyperjax.reference import (
+from hyperjax.analysis.reference import (
     METRIC_NAMES,
     as_reference_gains,
     band_limited_noise,
@@ -31,8 +24,15 @@ from hyperjax.reference import (
     reference_rollout,
     solve_log_l,
 )
-from hyperjax.rollout import RolloutConfig
-from hyperjax.solvers import ExactSolver, PaperSolver
+from hyperjax.core.ilf import Family
+from hyperjax.core.plant import chain_matrices
+from hyperjax.core.solvers import ExactSolver, PaperSolver
+from hyperjax.design.presets import PAPER_K, PAPER_P
+from hyperjax.engine.axes import leaf_defaults
+from hyperjax.engine.batch import grid, simulate
+from hyperjax.engine.metrics import METRIC_NAMES as ROLLOUT_METRIC_NAMES
+from hyperjax.engine.metrics import Metrics
+from hyperjax.engine.rollout import RolloutConfig
 
 # one state inside x'Px < 1, one outside (both branches of the two-branch laws)
 X0 = [[0.3, -0.2, 0.1], [1.0, 0.5, -0.5]]
@@ -341,7 +341,7 @@ def test_metric_names_cover_rollout_metrics():
 
 
 def test_reference_defaults_follow_leaf_defaults():
-    """v_min, sample_steps, delay_steps, ... default to hyperjax.axes.leaf_defaults.
+    """v_min, sample_steps, delay_steps, ... default to hyperjax.engine.axes.leaf_defaults.
 
     A paper-solver run with v_min left out must equal one with v_min = leaf_defaults' value
     (1e-6) and differ from the old default 1e-12 (FT under the paper solver hits the floor).

@@ -8,7 +8,7 @@ bit, the exact solver's ln V to 1e-12, the state and the applied control step by
 The random streams JAX draws (measurement noise, the disturbances' noises, the jittered
 update instants) cannot come from numpy: the measurement noise is read back from
 ``Trace.noise``; the others are regenerated here from the documented rule of
-``hyperjax/channels.py`` (``fold_in(PRNGKey(seed), salt)``, one draw per block ``k // hold``,
+``hyperjax/engine/channels.py`` (``fold_in(PRNGKey(seed), salt)``, one draw per block ``k // hold``,
 or per step for the jitter), and those regenerated streams are checked against what the
 trace shows (measurement noise, update instants where ln V changes).
 
@@ -22,15 +22,15 @@ import numpy as np
 import pytest
 from test_reference import assert_agree, scenario_row
 
-from hyperjax import channels as ch
-from hyperjax.batch import simulate
-from hyperjax.ilf import Gains, make_gains
-from hyperjax.metrics import Metrics
-from hyperjax.plant import LinearPlant
-from hyperjax.presets import PAPER_K, PAPER_P
-from hyperjax.reference import jittered_sample_mask, reference_rollout
-from hyperjax.rollout import RolloutConfig, make_scenario
-from hyperjax.solvers import ExactSolver, PaperSolver
+from hyperjax.analysis.reference import jittered_sample_mask, reference_rollout
+from hyperjax.core.ilf import Gains, make_gains
+from hyperjax.core.plant import LinearPlant
+from hyperjax.core.solvers import ExactSolver, PaperSolver
+from hyperjax.design.presets import PAPER_K, PAPER_P
+from hyperjax.engine import channels as ch
+from hyperjax.engine.batch import simulate
+from hyperjax.engine.metrics import Metrics
+from hyperjax.engine.rollout import RolloutConfig, make_scenario
 
 INSIDE, OUTSIDE = [0.3, -0.2, 0.1], [1.0, 0.5, -0.5]  # x'Px < 1 and > 1
 HOLDING = (

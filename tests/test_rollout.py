@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from hyperjax.batch import compiled_programs, grid, metrics_frame, simulate
-from hyperjax.ilf import Family, make_gains
-from hyperjax.plant import chain_matrices
-from hyperjax.presets import PAPER_K, PAPER_P
-from hyperjax.rates import rho
-from hyperjax.rollout import RolloutConfig, integrate_ode, make_scenario, rollout
-from hyperjax.solvers import ExactSolver
+from hyperjax.analysis.rates import rho
+from hyperjax.core.ilf import Family, make_gains
+from hyperjax.core.plant import chain_matrices
+from hyperjax.core.solvers import ExactSolver
+from hyperjax.design.presets import PAPER_K, PAPER_P
+from hyperjax.engine.batch import compiled_programs, grid, metrics_frame, simulate
+from hyperjax.engine.rollout import RolloutConfig, integrate_ode, make_scenario, rollout
 
 X0 = [[1.0, 0.0, 0.0]]
 
@@ -299,7 +299,7 @@ def test_single_scenario_helper_and_validation(paper_gains):
 
 
 def test_solver_is_a_rollout_setting(paper_gains):
-    from hyperjax.solvers import PaperSolver
+    from hyperjax.core.solvers import PaperSolver
 
     g = paper_gains(0.2)
     sc, _ = grid(x0=[[0.5, 0, 0]], gains=g, v_min=[1e-3])
@@ -369,7 +369,7 @@ def test_norm_is_exact_at_the_extremes_of_float64():
     """|x| near 1e308 (1 / max|x_i| is subnormal there) and near the smallest normals."""
     import mpmath
 
-    from hyperjax.rollout import _norm
+    from hyperjax.engine.rollout import _norm
 
     norm = jax.jit(_norm)
     for x in ([1e308, -1e308, 5e307], [1.7e308, 0.0, 0.0], [3e-308, -2e-308, 0.0], [3.0, 4.0, 0]):

@@ -6,11 +6,17 @@ import mpmath as mp
 import numpy as np
 import pytest
 
-from hyperjax.controllers import feedback, gain_level
-from hyperjax.ilf import Family, ilf_value, make_gains, quadratic_form
-from hyperjax.plant import fixed_time_weights, weights
-from hyperjax.presets import PAPER_K, PAPER_P
-from hyperjax.solvers import ExactSolver, PaperSolver, exact_log_v, log_dilation_root, make_solver
+from hyperjax.core.controllers import feedback, gain_level
+from hyperjax.core.ilf import Family, ilf_value, make_gains, quadratic_form
+from hyperjax.core.plant import fixed_time_weights, weights
+from hyperjax.core.solvers import (
+    ExactSolver,
+    PaperSolver,
+    exact_log_v,
+    log_dilation_root,
+    make_solver,
+)
+from hyperjax.design.presets import PAPER_K, PAPER_P
 
 EPS = np.finfo(np.float64).eps
 
@@ -242,8 +248,8 @@ def test_newton_warm_start_and_derivative(paper_gains):
 
 
 def test_newton_solver_in_rollouts_matches_bisection(paper_gains):
-    from hyperjax.batch import grid, simulate
-    from hyperjax.rollout import RolloutConfig
+    from hyperjax.engine.batch import grid, simulate
+    from hyperjax.engine.rollout import RolloutConfig
 
     sc, _ = grid(
         x0=[[0.5, 0, 0], [2.0, 1.0, -1.0], [1e-8, 0, 0]],
@@ -272,9 +278,9 @@ def test_warm_newton_every_update_matches_bisection(fam, paper_gains):
     Noisy measurements, V sampled every step and every 25 steps, a start outside x'Px < 1
     (HE crosses the branch boundary), 3 s of Euler.
     """
-    from hyperjax.batch import grid, simulate
-    from hyperjax.ilf import log_rho
-    from hyperjax.rollout import RolloutConfig
+    from hyperjax.core.ilf import log_rho
+    from hyperjax.engine.batch import grid, simulate
+    from hyperjax.engine.rollout import RolloutConfig
 
     sc, _ = grid(
         x0=[[1.5, 0.0, 0.0], [0.2, -0.1, 0.05]],
@@ -344,8 +350,8 @@ def test_paper_solver_printed_recursion_uses_rho_for_every_v(paper_gains):
 
 def test_paper_recursion_is_a_config_switch(tmp_path):
     """solvers: [{kind: paper, recursion: printed}] reaches the rollout's PaperSolver."""
-    from hyperjax.config import load_config
-    from hyperjax.plan import plan
+    from hyperjax.studies.config import load_config
+    from hyperjax.studies.plan import plan
 
     path = tmp_path / "r.yaml"
     path.write_text(
@@ -364,7 +370,7 @@ def test_paper_recursion_is_a_config_switch(tmp_path):
 def test_outer_branch_and_log_v_at_1e200(fam, paper_gains):
     """|x| = 1e200: x'Px overflows (inf - inf = NaN read as inner); the outer branch must be
     taken and ln V equal the 50-digit root of Q2 (weights 1) or Qbar2 (weights p) to 1e-12."""
-    from hyperjax.ilf import outer_region
+    from hyperjax.core.ilf import outer_region
 
     g = paper_gains(0.5, nu=0.5)
     x = jnp.asarray([1e200, -3e199, 2e199])  # mixed signs: cross terms of both signs overflow

@@ -1,4 +1,5 @@
-"""Sweep tables of hyperjax.stats and the axes' baseline rules, on hand-made result frames."""
+"""Sweep tables of hyperjax.studies.stats and the axes' baseline rules, on hand-made "
+"result frames."""
 
 import math
 
@@ -6,9 +7,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from hyperjax.axes import axis_spec
-from hyperjax.metrics import DEGRADATION_METRICS
-from hyperjax.stats import degradation, summarize
+from hyperjax.engine.axes import axis_spec
+from hyperjax.engine.metrics import DEGRADATION_METRICS
+from hyperjax.studies.stats import degradation, summarize
 
 
 def _results(values, diverged, noise_power):

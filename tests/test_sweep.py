@@ -1,4 +1,5 @@
-"""Tests of hyperjax.sweep: expansion, tables, atomic chunk files, resume and determinism."""
+"""Tests of hyperjax.studies.sweep: expansion, tables, atomic chunk files, resume and "
+"determinism."""
 
 import importlib.util
 import re
@@ -9,15 +10,15 @@ import pandas as pd
 import pytest
 from sweep_fixtures import CSVS, TINY
 
-import hyperjax.sweep as sweep  # noqa: I001
-from hyperjax import io as hio
-from hyperjax import plan as hplan
-from hyperjax.config import load_config
-from hyperjax.io import write_atomic
-from hyperjax.metrics import DEGRADATION_METRICS
-from hyperjax.plan import plan
-from hyperjax.stats import degradation, summarize
-from hyperjax.sweep import run_sweep
+import hyperjax.studies.sweep as sweep  # noqa: I001
+from hyperjax.engine.metrics import DEGRADATION_METRICS
+from hyperjax.studies import io as hio
+from hyperjax.studies import plan as hplan
+from hyperjax.studies.config import load_config
+from hyperjax.studies.io import write_atomic
+from hyperjax.studies.plan import plan
+from hyperjax.studies.stats import degradation, summarize
+from hyperjax.studies.sweep import run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -4,10 +4,10 @@ import pandas as pd
 import pytest
 import yaml
 
-from hyperjax.certify import certify
+from hyperjax.design.certify import certify
+from hyperjax.design.presets import PAPER_K, PAPER_P
 from hyperjax.errors import ConfigError
-from hyperjax.presets import PAPER_K, PAPER_P
-from hyperjax.tune import load_tune_config, run_tune
+from hyperjax.studies.tune import load_tune_config, run_tune
 
 
 def tiny(tmp_path, **overrides):

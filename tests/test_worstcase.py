@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from hyperjax import search as srch
+from hyperjax.analysis.margins import bisect, fit_power_law, predicted_exponents
 from hyperjax.cli import main
+from hyperjax.core.ilf import make_gains
+from hyperjax.core.plant import chain
+from hyperjax.core.solvers import PaperSolver
+from hyperjax.engine.rollout import RolloutConfig, make_scenario, rollout
 from hyperjax.errors import NotDifferentiableError
-from hyperjax.ilf import make_gains
-from hyperjax.margins import bisect, fit_power_law, predicted_exponents
-from hyperjax.plant import chain
-from hyperjax.rollout import RolloutConfig, make_scenario, rollout
-from hyperjax.solvers import PaperSolver
+from hyperjax.studies.worstcase import search as srch
 
 K = np.array([-1.5, -2.5])  # s^2 + 2.5 s + 1.5 = (s + 1)(s + 1.5)
 GAINS = make_gains(np.eye(2), K, 1.0)

@@ -1,0 +1,450 @@
+"""Swept axes: one registry entry per axis, from which everything else is derived.
+
+An ``AxisSpec`` names an axis of the grid (its YAML key under ``grid:`` and its CSV column, in
+physical units), the ``Scenario`` leaf it becomes (in steps for times), the channel it feeds,
+its unit, validation bounds, its neutral value (no perturbation) and its baseline rule (which
+level is "unperturbed" in the degradation tables), and its title in reports. From the registry
+come the YAML schema of ``grid:`` (``hyperjax.studies.config``), the leaves of
+``make_scenario`` and of grids (``hyperjax.engine.rollout``, ``hyperjax.engine.batch``), the
+CSV columns and the degradation tables (``hyperjax.studies.stats``) and the report labels
+(``hyperjax.studies.report``).
+
+Adding an axis is one entry here plus the channel that reads its leaf
+(``hyperjax.engine.channels``).
+
+Example:
+    >>> AXES["delay"].leaf, AXES["delay"].unit
+    ('delay_steps', 's')
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+INF = math.inf
+
+
+@dataclass(frozen=True)
+class AxisSpec:
+    """One swept axis.
+
+    Attributes:
+        name: YAML key under ``grid:`` and CSV column (physical units).
+        leaf: the Scenario parameter it becomes (steps for times).
+        title: short label for tables and plots.
+        unit: 's' for times, '' otherwise, or a unit string for the report.
+        time: seconds in YAML, a multiple of ``simulation.dt``; the leaf is an int32 step count.
+        integer: the leaf is an int32 (every time axis is).
+        neutral: leaf value of "no perturbation" (for times: in seconds; None means dt).
+        ge, gt, le, lt: bounds on the YAML values (None: no bound).
+        allow_inf: +inf is a valid level (u_max = inf: no saturation).
+        at_least_dt: a time that must be at least one step.
+        baseline: the unperturbed level in degradation tables: 'min', 'max' or 'neutral'.
+        perturbation: whether the axis gets a degradation table (else it is a context axis that
+            separates curves, like the noise sample time).
+        channel: the channel switched on (a static switch) when a level differs from neutral.
+        always_column: written to results.csv even when the config leaves it at its default.
+        steps_column: CSV column of the leaf in steps (times only).
+        solvers: solver kinds the axis applies to (None: every one); others get NaN.
+        description: one line for the schema.
+    """
+
+    name: str
+    leaf: str
+    title: str
+    unit: str = ""
+    time: bool = False
+    integer: bool = False
+    neutral: float | None = 0.0
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+    lt: float | None = None
+    allow_inf: bool = False
+    at_least_dt: bool = False
+    baseline: str = "min"
+    perturbation: bool = True
+    channel: str | None = None
+    always_column: bool = False
+    steps_column: str | None = None
+    solvers: tuple[str, ...] | None = None
+    description: str = ""
+
+    def neutral_seconds(self, dt: float) -> float:
+        """Return the neutral level in YAML units (times: None means dt)."""
+        return dt if self.neutral is None else float(self.neutral)
+
+    def leaf_value(self, level: float, dt: float):
+        """Return the Scenario leaf value of one YAML level (times in steps)."""
+        if self.time:
+            return int(round(level / dt))
+        return int(level) if self.integer else float(level)
+
+    def neutral_leaf(self, dt: float = 1.0):
+        """Return the leaf value of no perturbation (times: None means one step)."""
+        if self.time:
+            return 1 if self.neutral is None else int(round(self.neutral / dt))
+        return self.leaf_value(self.neutral, dt)
+
+    def leaf_dtype(self) -> str:
+        return "int32" if (self.time or self.integer) else "float"
+
+    def is_neutral(self, level: float, dt: float) -> bool:
+        return self.leaf_value(level, dt) == self.neutral_leaf(dt)
+
+    def baseline_of(self, levels) -> float | None:
+        """Return the unperturbed level among ``levels`` (NaN entries ignored)."""
+        vals = [float(v) for v in levels if v is not None and not _isnan(v)]
+        if not vals:
+            return None
+        if self.baseline == "max":
+            return max(vals)
+        if self.baseline == "neutral":
+            ref = 0.0 if self.neutral is None else float(self.neutral)
+            return min(vals, key=lambda v: (abs(v - ref), v))
+        return min(vals)
+
+    def label(self) -> str:
+        return f"{self.title} [{self.unit}]" if self.unit else self.title
+
+
+def _isnan(v) -> bool:
+    try:
+        return math.isnan(float(v))
+    except (TypeError, ValueError):
+        return False
+
+
+def _signal_axes(prefix: str, what: str, channel: str, unit: str) -> list[AxisSpec]:
+    """The three signal kinds of a disturbance: constant, sinusoid, band-limited noise."""
+    return [
+        AxisSpec(
+            prefix,
+            prefix,
+            f"{what} constant",
+            unit,
+            channel=channel,
+            description=f"constant part of the {what} [{unit or '-'}]",
+        ),
+        AxisSpec(
+            f"{prefix}_amplitude",
+            f"{prefix}_amplitude",
+            f"{what} sinusoid amplitude",
+            unit,
+            ge=0,
+            channel=channel,
+            description=f"amplitude of the {what}'s sinusoid",
+        ),
+        AxisSpec(
+            f"{prefix}_frequency",
+            f"{prefix}_frequency",
+            f"{what} frequency",
+            "Hz",
+            ge=0,
+            neutral=1.0,
+            baseline="neutral",
+            perturbation=False,
+            description=f"frequency of the {what}'s sinusoid [Hz]",
+        ),
+        AxisSpec(
+            f"{prefix}_phase",
+            f"{prefix}_phase",
+            f"{what} phase",
+            "rad",
+            perturbation=False,
+            description=f"phase of the {what}'s sinusoid [rad]",
+        ),
+        AxisSpec(
+            f"{prefix}_noise_power",
+            f"{prefix}_noise_power",
+            f"{what} noise power",
+            ge=0,
+            channel=channel,
+            description=f"band-limited white noise power of the {what}",
+        ),
+        AxisSpec(
+            f"{prefix}_noise_sample_time",
+            f"{prefix}_noise_hold_steps",
+            f"{what} noise sample time",
+            "s",
+            time=True,
+            integer=True,
+            neutral=None,
+            gt=0,
+            at_least_dt=True,
+            perturbation=False,
+            steps_column=f"{prefix}_noise_hold_steps",
+            description=f"sample time of the {what}'s noise [s] (default dt)",
+        ),
+    ]
+
+
+AXIS_LIST: tuple[AxisSpec, ...] = (
+    AxisSpec(
+        "noise_power",
+        "noise_power",
+        "noise power",
+        ge=0,
+        channel="noise",
+        always_column=True,
+        description="measurement noise power (Simulink band-limited white noise)",
+    ),
+    AxisSpec(
+        "noise_sample_time",
+        "noise_hold_steps",
+        "noise sample time",
+        "s",
+        time=True,
+        integer=True,
+        neutral=None,
+        gt=0,
+        at_least_dt=True,
+        perturbation=False,
+        always_column=True,
+        steps_column="noise_hold_steps",
+        description="the noise's sample time t_c [s] (default dt)",
+    ),
+    AxisSpec(
+        "delay",
+        "delay_steps",
+        "input delay",
+        "s",
+        time=True,
+        integer=True,
+        ge=0,
+        channel="delay",
+        always_column=True,
+        steps_column="delay_steps",
+        description="input delay [s]",
+    ),
+    AxisSpec(
+        "sampling_period",
+        "sample_steps",
+        "V sampling period",
+        "s",
+        time=True,
+        integer=True,
+        neutral=None,
+        gt=0,
+        at_least_dt=True,
+        always_column=True,
+        steps_column="sample_steps",
+        description="V (or control) update period [s] (default dt)",
+    ),
+    AxisSpec(
+        "v_min",
+        "v_min",
+        "paper solver floor Vmin",
+        neutral=1e-6,
+        gt=0,
+        lt=1,
+        always_column=True,
+        solvers=("paper",),
+        description="Remark 1's floor Vmin (paper solver only; default [1e-6])",
+    ),
+    AxisSpec(
+        "sampling_jitter",
+        "sampling_jitter",
+        "sampling jitter",
+        ge=0,
+        lt=1,
+        channel="sampling_jitter",
+        description="jitter fraction j in [0, 1): intervals uniform in h (1 - j, 1 + j)",
+    ),
+    AxisSpec(
+        "gain_scale",
+        "gain_scale",
+        "gain scale",
+        neutral=1.0,
+        gt=0,
+        baseline="neutral",
+        description="scalar multiplying the designed K",
+    ),
+    *_signal_axes("input_disturbance", "input disturbance", "input_disturbance", ""),
+    *_signal_axes("state_disturbance", "state disturbance", "state_disturbance", ""),
+    AxisSpec(
+        "uncertainty_scale",
+        "delta_A",
+        "model uncertainty scale",
+        ge=0,
+        channel="uncertainty",
+        description="scale of plant.uncertainty (delta_A and the sampled box) in A + dA",
+    ),
+    AxisSpec(
+        "input_gain",
+        "input_gain",
+        "input gain",
+        neutral=1.0,
+        gt=0,
+        baseline="neutral",
+        channel="uncertainty",
+        description="input-gain uncertainty: the plant's B is multiplied by this",
+    ),
+    AxisSpec(
+        "u_max",
+        "u_max",
+        "saturation u_max",
+        neutral=INF,
+        gt=0,
+        allow_inf=True,
+        baseline="max",
+        channel="saturation",
+        description="actuator saturation |u| <= u_max (.inf: none)",
+    ),
+    AxisSpec(
+        "quantization_y",
+        "quantization_y",
+        "measurement quantum q_y",
+        ge=0,
+        channel="quantization_y",
+        description="uniform quantiser step of the measurement (0: none)",
+    ),
+    AxisSpec(
+        "quantization_u",
+        "quantization_u",
+        "control quantum q_u",
+        ge=0,
+        channel="quantization_u",
+        description="uniform quantiser step of the control (0: none)",
+    ),
+    AxisSpec(
+        "actuator_lag",
+        "actuator_lag",
+        "actuator time constant",
+        "s",
+        ge=0,
+        channel="actuator_lag",
+        description="first-order actuator tau_a u_a' = u - u_a [s] (0: none)",
+    ),
+)
+
+AXES: dict[str, AxisSpec] = {a.name: a for a in AXIS_LIST}
+AXES_BY_LEAF: dict[str, AxisSpec] = {a.leaf: a for a in AXIS_LIST}
+
+
+@dataclass(frozen=True)
+class StaticAxis:
+    """An axis that is a static choice (a compiled program each), not a Scenario leaf."""
+
+    name: str
+    title: str
+    baseline: str = "max"
+    unit: str = ""
+
+    def baseline_of(self, levels) -> float | None:
+        vals = [float(v) for v in levels if v is not None and not _isnan(v)]
+        if not vals:
+            return None
+        return max(vals) if self.baseline == "max" else min(vals)
+
+    def label(self) -> str:
+        return self.title
+
+
+# more STEPs per update is closer to the exact V, so the unperturbed level is the maximum
+STATIC_AXES: dict[str, StaticAxis] = {
+    "steps_per_update": StaticAxis("steps_per_update", "paper solver STEPs per update", "max"),
+}
+
+
+def worst_level(axis: str, levels) -> float:
+    """The level farthest from the axis's baseline (its spec's rule: min, max or neutral)."""
+    spec, vals = axis_spec(axis), [float(v) for v in levels]
+    if spec.baseline == "max":
+        return min(vals)
+    if spec.baseline == "neutral":
+        return max(vals, key=lambda v: (abs(v - spec.neutral), v))
+    return max(vals)
+
+
+def perturbation_axes() -> tuple[str, ...]:
+    """Axes with degradation tables, in report order (grid axes, then static ones)."""
+    return (*(a.name for a in AXIS_LIST if a.perturbation), *STATIC_AXES)
+
+
+def context_axes() -> tuple[str, ...]:
+    """Grid axes that separate curves without being perturbations (sample times, ...)."""
+    return tuple(a.name for a in AXIS_LIST if not a.perturbation)
+
+
+def axis_spec(name: str) -> AxisSpec | StaticAxis:
+    """Return the spec of a grid or static axis; KeyError names the known ones."""
+    if name in AXES:
+        return AXES[name]
+    if name in STATIC_AXES:
+        return STATIC_AXES[name]
+    raise KeyError(f"unknown axis {name!r}; known: {', '.join([*AXES, *STATIC_AXES])}")
+
+
+def axis_title(name: str) -> tuple[str, str]:
+    """Return (title, unit) of an axis for reports (the name itself if unknown)."""
+    try:
+        spec = axis_spec(name)
+    except KeyError:
+        return name, ""
+    return spec.title, getattr(spec, "unit", "")
+
+
+@dataclass(frozen=True)
+class UncertaintyModel:
+    """plant.uncertainty: dA = scale * (delta_A + U(-box, box)), sampled per trajectory.
+
+    The box sample is drawn from the trajectory's seed (numpy, so the numpy reference and the
+    JAX rollout see the same matrix), independently of every noise stream.
+    """
+
+    delta_A: tuple[tuple[float, ...], ...] | None = None
+    box: tuple[tuple[float, ...], ...] | None = None
+    salt: int = field(default=0x0DA, repr=False)
+
+    def sample(self, n: int, scale: float, seed: int) -> np.ndarray:
+        """Return dA [n, n] for one trajectory."""
+        dA = np.zeros((n, n))
+        if self.delta_A is not None:
+            dA += np.asarray(self.delta_A, dtype=np.float64)
+        if self.box is not None:
+            rng = np.random.default_rng([int(seed), self.salt])
+            dA += np.asarray(self.box, dtype=np.float64) * rng.uniform(-1.0, 1.0, (n, n))
+        return scale * dA
+
+
+def leaf_defaults(n: int, dt: float = 1.0) -> dict[str, object]:
+    """Return every Scenario parameter at its neutral value (a scenario with no perturbation)."""
+    out: dict[str, object] = {
+        a.leaf: a.neutral_leaf(dt) for a in AXIS_LIST if a.leaf not in ("gain_scale", "delta_A")
+    }
+    out["delta_A"] = np.zeros((n, n))  # from uncertainty_scale and plant.uncertainty
+    out["state_disturbance_direction"] = np.eye(n)[-1]
+    return out
+
+
+def axis_column_names(names) -> list[str]:
+    """CSV columns of the given axes: each axis, followed by its steps column for times."""
+    cols = []
+    for name in names:
+        spec = AXES[name]
+        cols.append(name)
+        if spec.steps_column:
+            cols.append(spec.steps_column)
+    return cols
+
+
+__all__ = [
+    "AXES",
+    "AXES_BY_LEAF",
+    "AXIS_LIST",
+    "STATIC_AXES",
+    "AxisSpec",
+    "StaticAxis",
+    "UncertaintyModel",
+    "axis_column_names",
+    "axis_spec",
+    "axis_title",
+    "context_axes",
+    "leaf_defaults",
+    "perturbation_axes",
+    "worst_level",
+]

@@ -1,0 +1,359 @@
+"""Perturbation channels: each one small part applied at one named point of a rollout step.
+
+A channel has a static switch (its name in ``RolloutConfig.channels``, or a field the config
+already had: ``noise``, ``max_delay_steps``), dynamic leaves (``Scenario.params``, one per axis
+in ``hyperjax.engine.axes``) and a pair of pure functions in the style of optax:
+``init(scenario, ctx) -> state`` and ``apply(state, signal, scenario, ctx, k) -> (signal,
+state)``. The rollout composes the active channels of each point in the order of ``CHANNELS``:
+
+=============  ===============================================  ==============================
+point          signal                                           channels, in order
+=============  ===============================================  ==============================
+measurement    Measurement(y [n], noise [n]) from y = x         noise, quantization_y
+sampling       is_sample [] bool (a V / control update now)     sampling (periodic or jittered)
+actuator       u [] or [m]: computed control -> applied         delay, quantization_u,
+                                                                saturation, actuator_lag
+plant input    PlantInput(d, w): added input [m], state [n]     input_disturbance,
+                                                                state_disturbance
+plant          the simulated (A, B)                             uncertainty
+=============  ===============================================  ==============================
+
+Timing conventions (the numpy reference ``hyperjax.analysis.reference`` implements the same ones):
+
+* noise: Simulink band-limited white noise, N(0, power / t_c) per component, redrawn every
+  ``noise_hold_steps`` from ``fold_in(PRNGKey(seed), k // hold)``;
+* quantisers: ``q round(v / q)`` (q = 0: none), so the output is on the lattice q Z and the
+  error is at most q / 2;
+* sampling: instants every ``sample_steps``; with jitter j each interval is
+  ``max(1, round(h (1 + j U)))`` steps, U uniform in [-1, 1) from the seed (Corollary 2 allows
+  arbitrary instants);
+* delay: the control computed ``delay_steps`` earlier, zero before that;
+* saturation: ``clip(u, -u_max, u_max)``;
+* actuator lag: ``tau_a u_a' = u - u_a`` with the command u held over the step; the plant gets
+  the exact mean of u_a over the step, ``u + (u_a - u) (tau_a / dt) (1 - exp(-dt / tau_a))``,
+  and u_a its exact end value (tau_a = 0: u itself);
+* disturbances: ``c + a sin(2 pi f t + phase) + noise`` evaluated at the middle of the step
+  and held over it; the input disturbance d is added to the applied control (matched:
+  B (u + d)), the state disturbance w enters as ``direction * w`` in x';
+* uncertainty: the simulated plant is ``(A + dA, B * input_gain)``, dA a leaf [n, n] sampled
+  per trajectory (``hyperjax.engine.axes.UncertaintyModel``); the controller keeps the nominal
+  design.
+
+Channels at the actuator, plant-input and plant points, and the measurement quantiser, make
+the applied input piecewise constant over each step (``holds_input``): rk4 and the exact
+integrator then see the applied input, never a private copy of the feedback law.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+MEASUREMENT, SAMPLING, ACTUATOR, PLANT_INPUT, PLANT = (
+    "measurement",
+    "sampling",
+    "actuator",
+    "plant_input",
+    "plant",
+)
+POINTS = (MEASUREMENT, SAMPLING, ACTUATOR, PLANT_INPUT, PLANT)
+# fold_in data of the channels' own streams: above every block index k // hold (an int32 >= 0),
+# so that no stream of a channel ever equals a block of the measurement noise
+_SALT_JITTER = 0xFFFFFFFF
+_SALT_INPUT_DISTURBANCE = 0xFFFFFFFE
+_SALT_STATE_DISTURBANCE = 0xFFFFFFFD
+
+
+class Context(NamedTuple):
+    """Static facts a channel may use: dt [s], state size n, input shape, float dtype, config."""
+
+    dt: float
+    n: int
+    u_shape: tuple
+    dtype: object
+    config: object
+
+
+class Measurement(NamedTuple):
+    """y: [n] what the controller sees; noise: [n] the additive noise drawn this step."""
+
+    y: jnp.ndarray
+    noise: jnp.ndarray
+
+
+class PlantInput(NamedTuple):
+    """d: added to the applied control ([] or [m]); w: [n] additive state forcing."""
+
+    d: jnp.ndarray
+    w: jnp.ndarray
+
+
+class Channel:
+    """Base class: a perturbation applied at one point of the step (see the module table)."""
+
+    name: str = ""
+    point: str = ""
+    holds_input: bool = False
+
+    def active(self, config) -> bool:
+        return self.name in config.channels
+
+    def init(self, sc, ctx: Context):
+        return ()
+
+    def apply(self, state, signal, sc, ctx: Context, k):
+        raise NotImplementedError
+
+
+def quantize(v: jnp.ndarray, q: jnp.ndarray) -> jnp.ndarray:
+    """Uniform quantiser q round(v / q); q = 0 passes v through unchanged."""
+    safe = jnp.where(q > 0, q, 1.0)
+    return jnp.where(q > 0, safe * jnp.round(v / safe), v)
+
+
+def block_normal(key, k, hold, shape, dtype):
+    """N(0, 1) draws of shape ``shape``, constant over blocks of ``hold`` steps.
+
+    Drawn at the widest float JAX has (float64 unless x64 is off) and rounded to ``dtype``, so
+    that a float32 run sees the float64 run's realisation: precision studies then compare
+    arithmetic, not two different noise signals.
+    """
+    block_key = jax.random.fold_in(key, k // hold)
+    draw = jax.random.normal(block_key, shape, dtype=jnp.result_type(float))
+    return draw.astype(dtype)
+
+
+# Scenario leaves that give a signal as a table of held blocks instead of a random stream
+# (what a worst-case search optimises): [blocks, n] noise, [blocks] or [blocks, m] input
+# disturbance; block j holds over steps j h .. (j + 1) h - 1 (h: the channel's hold in steps),
+# the last block holds to the end of the run.
+NOISE_TABLE = "noise_table"
+INPUT_DISTURBANCE_TABLE = "input_disturbance_table"
+
+
+def table_block(table: jnp.ndarray, k: jnp.ndarray, hold_steps: jnp.ndarray) -> jnp.ndarray:
+    """Return the row of a block table [blocks, ...] that holds at step k."""
+    return table[jnp.minimum(k // hold_steps, table.shape[0] - 1)]
+
+
+class MeasurementNoise(Channel):
+    """Band-limited white noise from the seed, or the caller's table (leaf ``noise_table``)."""
+
+    name, point = "noise", MEASUREMENT
+
+    def active(self, config) -> bool:
+        return bool(config.noise)
+
+    def init(self, sc, ctx):
+        if NOISE_TABLE in sc.params:
+            return ()
+        std = jnp.sqrt(sc.params["noise_power"] / (sc.params["noise_hold_steps"] * ctx.dt))
+        return (jax.random.PRNGKey(sc.seed), std)
+
+    def apply(self, state, signal, sc, ctx, k):
+        if NOISE_TABLE in sc.params:
+            noise = table_block(sc.params[NOISE_TABLE], k, sc.params["noise_hold_steps"])
+            return Measurement(signal.y + noise, noise), state
+        key, std = state
+        noise = std * block_normal(key, k, sc.params["noise_hold_steps"], (ctx.n,), ctx.dtype)
+        return Measurement(signal.y + noise, noise), state
+
+
+class MeasurementQuantizer(Channel):
+    name, point, holds_input = "quantization_y", MEASUREMENT, True
+
+    def apply(self, state, signal, sc, ctx, k):
+        return signal._replace(y=quantize(signal.y, sc.params["quantization_y"])), state
+
+
+class Sampling(Channel):
+    """V (or control) update instants: periodic, or jittered when sampling_jitter is on."""
+
+    name, point = "sampling", SAMPLING
+
+    def active(self, config) -> bool:
+        return True
+
+    def jittered(self, config) -> bool:
+        return "sampling_jitter" in config.channels
+
+    def init(self, sc, ctx):
+        if not self.jittered(ctx.config):
+            return ()
+        key = jax.random.fold_in(jax.random.PRNGKey(sc.seed), jnp.uint32(_SALT_JITTER))
+        return (key, jnp.zeros((), dtype=jnp.int32))
+
+    def apply(self, state, signal, sc, ctx, k):
+        h = sc.params["sample_steps"]
+        if not self.jittered(ctx.config):
+            return (k % h) == 0, state
+        key, next_k = state
+        is_sample = k >= next_k
+        # drawn at the widest float, as block_normal: float32 runs jitter like float64 ones
+        u = jax.random.uniform(
+            jax.random.fold_in(key, k), (), dtype=jnp.result_type(float), minval=-1.0
+        ).astype(ctx.dtype)
+        j = sc.params["sampling_jitter"]
+        interval = jnp.maximum(1, jnp.round(h * (1.0 + j * u)).astype(jnp.int32))
+        return is_sample, (key, jnp.where(is_sample, k + interval, next_k))
+
+
+class Delay(Channel):
+    """Input delay: a ring buffer of max_delay_steps + 1 computed controls."""
+
+    name, point, holds_input = "delay", ACTUATOR, True
+
+    def active(self, config) -> bool:
+        return config.max_delay_steps > 0
+
+    def init(self, sc, ctx):
+        return jnp.zeros((ctx.config.max_delay_steps + 1, *ctx.u_shape), dtype=ctx.dtype)
+
+    def apply(self, state, signal, sc, ctx, k):
+        depth = ctx.config.max_delay_steps + 1
+        buffer = state.at[k % depth].set(signal)
+        d = sc.params["delay_steps"]
+        return jnp.where(k >= d, buffer[(k - d) % depth], 0.0), buffer
+
+
+class ControlQuantizer(Channel):
+    name, point, holds_input = "quantization_u", ACTUATOR, True
+
+    def apply(self, state, signal, sc, ctx, k):
+        return quantize(signal, sc.params["quantization_u"]), state
+
+
+class Saturation(Channel):
+    name, point, holds_input = "saturation", ACTUATOR, True
+
+    def apply(self, state, signal, sc, ctx, k):
+        u_max = sc.params["u_max"]
+        return jnp.clip(signal, -u_max, u_max), state
+
+
+class ActuatorLag(Channel):
+    """First-order actuator tau_a u_a' = u - u_a, exact over a step with u held."""
+
+    name, point, holds_input = "actuator_lag", ACTUATOR, True
+
+    def init(self, sc, ctx):
+        return jnp.zeros(ctx.u_shape, dtype=ctx.dtype)
+
+    def apply(self, state, signal, sc, ctx, k):
+        tau = sc.params["actuator_lag"]
+        lagged = tau > 0
+        safe = jnp.where(lagged, tau, 1.0)
+        ratio = ctx.dt / safe
+        decay = jnp.exp(-ratio)
+        # mean of u_a over the step: u + (u_a - u) (1 - e^-r) / r, with -expm1 for small r
+        mean = signal + (state - signal) * (-jnp.expm1(-ratio) / ratio)
+        end = signal + (state - signal) * decay
+        return jnp.where(lagged, mean, signal), jnp.where(lagged, end, signal)
+
+
+class _Disturbance(Channel):
+    """c + a sin(2 pi f t + phase) + band-limited noise, at the middle of the step."""
+
+    point, holds_input, salt = PLANT_INPUT, True, 0
+
+    def init(self, sc, ctx):
+        p, name = sc.params, self.name
+        key = jax.random.fold_in(jax.random.PRNGKey(sc.seed), jnp.uint32(self.salt))
+        std = jnp.sqrt(p[f"{name}_noise_power"] / (p[f"{name}_noise_hold_steps"] * ctx.dt))
+        return (key, std)
+
+    def signal(self, state, sc, ctx, k, shape):
+        p, name = sc.params, self.name
+        key, std = state
+        t = (k + 0.5) * ctx.dt
+        wave = p[f"{name}_amplitude"] * jnp.sin(
+            2.0 * jnp.pi * p[f"{name}_frequency"] * t + p[f"{name}_phase"]
+        )
+        noise = std * block_normal(key, k, p[f"{name}_noise_hold_steps"], shape, ctx.dtype)
+        return p[name] + wave + noise
+
+
+class InputDisturbance(_Disturbance):
+    """Matched disturbance d(t): the plant receives B (u_applied + d).
+
+    d(t) is the parametric signal, or the caller's block table (leaf
+    ``input_disturbance_table``, held for ``input_disturbance_noise_hold_steps``).
+    """
+
+    name, salt = "input_disturbance", _SALT_INPUT_DISTURBANCE
+
+    def init(self, sc, ctx):
+        return () if INPUT_DISTURBANCE_TABLE in sc.params else super().init(sc, ctx)
+
+    def apply(self, state, signal, sc, ctx, k):
+        if INPUT_DISTURBANCE_TABLE in sc.params:
+            hold = sc.params["input_disturbance_noise_hold_steps"]
+            d = table_block(sc.params[INPUT_DISTURBANCE_TABLE], k, hold)
+        else:
+            d = self.signal(state, sc, ctx, k, ctx.u_shape)
+        return signal._replace(d=signal.d + d), state
+
+
+class StateDisturbance(_Disturbance):
+    """State disturbance: x' = ... + direction * w(t)."""
+
+    name, salt = "state_disturbance", _SALT_STATE_DISTURBANCE
+
+    def apply(self, state, signal, sc, ctx, k):
+        w = self.signal(state, sc, ctx, k, ())
+        return signal._replace(w=signal.w + sc.params["state_disturbance_direction"] * w), state
+
+
+class ModelUncertainty(Channel):
+    """The simulated plant is (A + dA, B input_gain); the controller keeps the nominal design."""
+
+    name, point, holds_input = "uncertainty", PLANT, True
+
+    def matrices(self, sc, A: jnp.ndarray, B: jnp.ndarray):
+        return A + sc.params["delta_A"], B * sc.params["input_gain"]
+
+
+CHANNELS: tuple[Channel, ...] = (
+    MeasurementNoise(),
+    MeasurementQuantizer(),
+    Sampling(),
+    Delay(),
+    ControlQuantizer(),
+    Saturation(),
+    ActuatorLag(),
+    InputDisturbance(),
+    StateDisturbance(),
+    ModelUncertainty(),
+)
+CHANNEL_BY_NAME: dict[str, Channel] = {c.name: c for c in CHANNELS}
+# names that go into RolloutConfig.channels (noise and delay have fields of their own)
+OPTIONAL_CHANNELS = tuple(
+    c.name for c in CHANNELS if c.name not in ("noise", "delay", "sampling")
+) + ("sampling_jitter",)
+
+
+def active(config, point: str) -> list[Channel]:
+    """Return the active channels of one point, in composition order."""
+    return [c for c in CHANNELS if c.point == point and c.active(config)]
+
+
+def holds_input(config) -> bool:
+    """Whether the applied input is held constant over each step (zoh or a holding channel)."""
+    return config.sampling == "zoh" or any(c.holds_input and c.active(config) for c in CHANNELS)
+
+
+__all__ = [
+    "CHANNELS",
+    "CHANNEL_BY_NAME",
+    "OPTIONAL_CHANNELS",
+    "POINTS",
+    "Channel",
+    "Context",
+    "Measurement",
+    "PlantInput",
+    "active",
+    "holds_input",
+    "quantize",
+]

@@ -1,0 +1,689 @@
+"""One closed-loop rollout as a single ``lax.scan``: the plant, the V solver, the feedback law
+and the perturbation channels of ``hyperjax.engine.channels`` composed at named points of the step.
+
+Timing of one step k (t_k = k dt), every branch written with ``jnp.where`` (vmap friendly):
+
+1. measurement: ``y_k`` from x_k through the measurement channels (band-limited noise,
+   quantiser);
+2. sampling: at an update instant (periodic every ``sample_steps``, or jittered) the V solver
+   updates from y_k and fixes the gain level (the sampled "V_i");
+3. control: ``lyapunov`` sampling evaluates ``u(V_i, y(t))`` at the current measurement
+   (only V is sampled, Proposition 1 / Corollary 2); ``zoh`` computes ``u(V_i, y(t_i))`` at the
+   sampling instant and holds it (a digital controller);
+4. actuator: the computed control passes the actuator channels (delay, quantiser, saturation,
+   first-order lag) and becomes the applied control;
+5. plant input and plant: disturbances are added (matched d to the input, w to the state) and
+   the simulated plant (nominal, or perturbed per trajectory by the uncertainty channel) is
+   integrated over [t_k, t_k+1] by ``euler`` (the input at t_k, Simulink ode1), ``rk4`` or
+   ``exact``. Without a holding channel, with ``lyapunov`` sampling, on the chain, rk4 evaluates
+   the feedback law at each stage (V and the noise sample held) and ``exact`` integrates the
+   frozen linear loop ``z' = l^delta ((A + BK) z + BK D(l) n)`` in closed form. Otherwise
+   (``zoh``, a delay line, or any channel that holds the input) the applied input is held over
+   the step and rk4 / exact integrate ``x' = A x + B (u + d) + w`` with it (exact: the matrix
+   exponential of the augmented block, ``hyperjax.core.plant``);
+6. divergence: a non-finite state or |x| > divergence_bound freezes the trajectory at its last
+   finite state; its metrics stop accumulating there and it is flagged.
+
+Metrics (``hyperjax.engine.metrics``) are streamed in the carry, so memory does not grow with the
+horizon; traces are recorded every ``trace_every`` steps only when asked.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hyperjax.core.canonical import CanonicalForm
+from hyperjax.core.controllers import GainLevel, apply_level, gain_level
+from hyperjax.core.ilf import (
+    Family,
+    Gains,
+    dilate,
+    fold_sum,
+    pow2_normalize,
+    pow2_scale,
+    with_blocks,
+)
+from hyperjax.core.plant import (
+    LinearPlant,
+    chain,
+    check_order,
+    held_propagator_jax,
+    input_vector,
+    matvec,
+)
+from hyperjax.core.solvers import ExactSolver, PaperSolver, SolverState, VSolver
+from hyperjax.engine import channels as ch
+from hyperjax.engine import metrics as mt
+from hyperjax.engine.axes import AXES_BY_LEAF, leaf_defaults
+from hyperjax.engine.metrics import Metrics
+from hyperjax.errors import InvalidParameterError
+
+INTEGRATORS = ("euler", "rk4", "exact")
+# a canonical form whose residual on the config's plant exceeds this belongs to another plant
+_CANONICAL_RTOL = 1e-8
+SAMPLING_MODES = ("lyapunov", "zoh")
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    """Static settings of a rollout: everything that fixes a shape or a code path.
+
+    Attributes:
+        n: chain length (plant order).
+        controller: feedback family.
+        solver: V solver (ExactSolver or PaperSolver; static iteration counts).
+        dt: integration step [s].
+        steps: number of steps (horizon = steps * dt).
+        integrator: 'euler', 'rk4' or 'exact'.
+        sampling: 'lyapunov' (only V sampled) or 'zoh' (control computed and held).
+        max_delay_steps: size of the delay line; 0 disables it.
+        noise: whether measurement noise is generated at all (False skips the PRNG).
+        eps: thresholds for first-passage times of |x|.
+        tail_steps: length of the tail window (last steps) for tail max / RMS of |x|.
+        divergence_bound: |x| above this flags divergence.
+        trace_every: record t, x, u, ln V every this many steps; 0 records nothing.
+        checkpoint_every: for reverse-mode gradients, rematerialise the scan in segments of
+            this many steps (memory ~ steps / segment + segment instead of steps); 0: off.
+        plant: the simulated nominal plant (default: the chain of n integrators).
+        canonical: None (the controller acts on the measurement y itself), or the plant's
+            canonical form (``hyperjax.core.canonical``): the controller computes z = T^-1 y, the
+            ILF law v = K(V) z with the block weights, and applies u = F z + G v to the plant.
+        channels: the optional perturbation channels switched on (names from
+            ``hyperjax.engine.channels.OPTIONAL_CHANNELS``; noise and delay have their own fields).
+    """
+
+    n: int = 3
+    controller: Family = Family.HYPEREXPONENTIAL
+    solver: VSolver = field(default_factory=ExactSolver)
+    dt: float = 1e-3
+    steps: int = 2000
+    integrator: str = "euler"
+    sampling: str = "lyapunov"
+    max_delay_steps: int = 0
+    noise: bool = False
+    eps: tuple[float, ...] = (1e-2, 1e-4, 1e-6)
+    tail_steps: int = 100
+    divergence_bound: float = 1e6
+    trace_every: int = 0
+    checkpoint_every: int = 0
+    plant: LinearPlant | None = None
+    channels: tuple[str, ...] = ()
+    canonical: CanonicalForm | None = None
+
+    def __post_init__(self):
+        check_order(self.n)
+        if self.plant is None:
+            object.__setattr__(self, "plant", chain(self.n))
+        if not isinstance(self.plant, LinearPlant):
+            raise InvalidParameterError(f"plant must be a LinearPlant, got {self.plant!r}")
+        if self.plant.n != self.n:
+            raise InvalidParameterError(
+                f"the plant has order {self.plant.n} but n = {self.n}; make them agree"
+            )
+        if self.canonical is not None:
+            cf = self.canonical
+            if not isinstance(cf, CanonicalForm):
+                raise InvalidParameterError(
+                    f"canonical must be a hyperjax.core.canonical.CanonicalForm, got {cf!r}"
+                )
+            if cf.n != self.n or cf.m != self.plant.m:
+                raise InvalidParameterError(
+                    f"canonical is for n = {cf.n}, m = {cf.m}, but the plant has n = "
+                    f"{self.n}, m = {self.plant.m}; build it with canonical_form(plant)"
+                )
+            if cf.residuals(self.plant.A, self.plant.B) > _CANONICAL_RTOL:
+                raise InvalidParameterError(
+                    "canonical is not the canonical form of this plant (residual "
+                    f"{cf.residuals(self.plant.A, self.plant.B):.3g}); build it with "
+                    "canonical_form(plant)"
+                )
+        names = tuple(sorted(set(self.channels)))
+        unknown = [c for c in names if c not in ch.OPTIONAL_CHANNELS]
+        if unknown:
+            raise InvalidParameterError(
+                f"unknown channels {unknown}; known: {', '.join(ch.OPTIONAL_CHANNELS)}"
+            )
+        object.__setattr__(self, "channels", names)
+        object.__setattr__(self, "controller", Family(self.controller))
+        if not isinstance(self.solver, (ExactSolver, PaperSolver)):
+            raise InvalidParameterError(
+                f"solver must be ExactSolver or PaperSolver, got {self.solver!r}"
+            )
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise InvalidParameterError(f"dt must be a finite step > 0, got {self.dt!r}")
+        if not isinstance(self.steps, int) or self.steps < 1:
+            raise InvalidParameterError(f"steps must be an integer >= 1, got {self.steps!r}")
+        if self.integrator not in INTEGRATORS:
+            raise InvalidParameterError(
+                f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}"
+            )
+        if self.sampling not in SAMPLING_MODES:
+            raise InvalidParameterError(
+                f"sampling must be one of {SAMPLING_MODES}, got {self.sampling!r}"
+            )
+        if not isinstance(self.max_delay_steps, int) or self.max_delay_steps < 0:
+            raise InvalidParameterError(
+                f"max_delay_steps must be an integer >= 0, got {self.max_delay_steps!r}"
+            )
+        if not 1 <= self.tail_steps <= self.steps:
+            raise InvalidParameterError(
+                f"tail_steps must lie in [1, steps={self.steps}] (tail window within the horizon), "
+                f"got {self.tail_steps!r}"
+            )
+        if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
+            raise InvalidParameterError(
+                f"checkpoint_every must be an integer >= 0, got {self.checkpoint_every!r}"
+            )
+        if self.checkpoint_every and self.trace_every:
+            raise InvalidParameterError("checkpoint_every and trace_every cannot both be set")
+        if not isinstance(self.trace_every, int) or self.trace_every < 0:
+            raise InvalidParameterError(
+                f"trace_every must be an integer >= 0, got {self.trace_every!r}"
+            )
+        eps = tuple(float(e) for e in self.eps)
+        if not eps or any(not (math.isfinite(e) and e > 0) for e in eps):
+            raise InvalidParameterError(
+                f"eps must be a non-empty list of finite thresholds > 0, got {self.eps!r}"
+            )
+        object.__setattr__(self, "eps", eps)
+        if not self.divergence_bound > 0:
+            raise InvalidParameterError(
+                f"divergence_bound must be > 0, got {self.divergence_bound!r}"
+            )
+
+    @property
+    def horizon(self) -> float:
+        """Simulated time steps * dt [s]."""
+        return self.steps * self.dt
+
+    @property
+    def holds_input(self) -> bool:
+        """Whether the applied input is held constant over each integration step.
+
+        So it is under zoh sampling, with a delay line or any other holding channel, and on a
+        plant other than the chain (the frozen-loop closed form needs the chain's homogeneity).
+        """
+        return ch.holds_input(self) or not self.plant.is_chain or self.canonical is not None
+
+
+class Scenario(NamedTuple):
+    """Dynamic per-trajectory settings (array leaves; batch them with a leading axis).
+
+    x0: [n] initial state; seed: [] int seed of every random stream of the trajectory;
+    gains: Gains (P, K, mu, nu, gain_scale); params: {leaf name: array}, one leaf per axis of
+    ``hyperjax.engine.axes`` (``noise_power``, ``delay_steps``, ``sample_steps``, ``v_min``,
+    ``u_max``, ...) plus ``delta_A`` [n, n] and ``state_disturbance_direction`` [n]. Every leaf
+    is present (neutral when unused), so a scenario's structure does not depend on which
+    channels are on. ``scenario.noise_power`` reads ``scenario.params["noise_power"]``.
+    """
+
+    x0: jnp.ndarray
+    seed: jnp.ndarray
+    gains: Gains
+    params: dict
+
+    def __getattr__(self, name):
+        try:
+            return self.params[name]
+        except KeyError:
+            raise AttributeError(f"Scenario has no field or parameter {name!r}") from None
+
+    def replace_params(self, **values) -> Scenario:
+        """Return a copy with some parameters replaced."""
+        unknown = sorted(set(values) - set(self.params))
+        if unknown:
+            raise InvalidParameterError(f"unknown scenario parameters {unknown}")
+        return self._replace(params={**self.params, **values})
+
+
+def make_scenario(x0, gains: Gains, *, seed=0, **params) -> Scenario:
+    """Build one Scenario from Python / numpy values (float64 under hyperjax's default).
+
+    Args:
+        x0: [n] initial state.
+        gains: the design.
+        seed: seed of the noise, jitter, disturbance and uncertainty streams.
+        **params: leaf values by name (steps for times: ``delay_steps``, ``sample_steps``,
+            ``noise_hold_steps``, ...); the others stay neutral (``hyperjax.engine.axes``).
+
+    Example:
+        >>> sc = make_scenario([1.0, 0, 0], gains, delay_steps=50, u_max=2.0)  # doctest: +SKIP
+    """
+    x0 = jnp.asarray(x0, dtype=jnp.result_type(float))
+    values = leaf_defaults(int(x0.shape[-1]))
+    unknown = sorted(set(params) - set(values))
+    if unknown:
+        raise InvalidParameterError(
+            f"unknown scenario parameters {unknown}; known: {', '.join(sorted(values))}"
+        )
+    values.update(params)
+    return Scenario(
+        x0=x0,
+        seed=jnp.asarray(seed, dtype=jnp.int32),
+        gains=gains,
+        params={k: as_leaf(k, v) for k, v in values.items()},
+    )
+
+
+def as_leaf(name: str, value) -> jnp.ndarray:
+    """Return a parameter value as an array of its leaf dtype (int32 for step counts)."""
+    spec = AXES_BY_LEAF.get(name)
+    if spec is not None and spec.leaf_dtype() == "int32":
+        return jnp.asarray(value, dtype=jnp.int32)
+    return jnp.asarray(value, dtype=jnp.result_type(float))
+
+
+class Trace(NamedTuple):
+    """Decimated trace, sampled every trace_every steps.
+
+    t: [m] time at the end of the step; x: [m, n] state there; u_applied / u_computed: [m]
+    control applied during the step and computed at its start; log_v: [m] held ln V;
+    noise: [m, n] measurement noise used during the step.
+    """
+
+    t: jnp.ndarray
+    x: jnp.ndarray
+    u_applied: jnp.ndarray
+    u_computed: jnp.ndarray
+    log_v: jnp.ndarray
+    noise: jnp.ndarray
+
+
+class _Carry(NamedTuple):
+    x: jnp.ndarray
+    solver: SolverState
+    level: GainLevel
+    u_held: jnp.ndarray
+    u_prev: jnp.ndarray
+    diverged: jnp.ndarray
+    metrics: Metrics
+    channels: tuple
+
+
+def _norm(x: jnp.ndarray) -> jnp.ndarray:
+    """Return the Euclidean norm [] of x [n], scaled exactly by a power of two near max|x_i|."""
+    # a reciprocal 1 / max|x_i| is subnormal above ~4.5e307 and read |x| there as 0
+    x_hat, e = pow2_normalize(x)
+    return pow2_scale(jnp.sqrt(fold_sum(x_hat * x_hat)), e)
+
+
+def _rk4(f, x, dt):
+    k1 = f(x)
+    k2 = f(x + 0.5 * dt * k1)
+    k3 = f(x + 0.5 * dt * k2)
+    k4 = f(x + dt * k3)
+    return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def integrate_ode(
+    f, y0: jnp.ndarray, dt: float, steps: int, integrator: str = "rk4"
+) -> jnp.ndarray:
+    """Integrate y' = f(y) by the rollout's fixed-step euler or rk4 stepper; [steps + 1, ...].
+
+    The same steppers as the closed loop, exposed so that they can be checked against exact
+    solutions (e.g. the comparison equation of Theorem 4).
+    """
+    if integrator not in ("euler", "rk4"):
+        raise InvalidParameterError(
+            f"integrate_ode integrator must be 'euler' or 'rk4', got {integrator!r}"
+        )
+
+    def step(y, _):
+        y_next = y + dt * f(y) if integrator == "euler" else _rk4(f, y, dt)
+        return y_next, y_next
+
+    _, ys = jax.lax.scan(step, y0, None, length=steps)
+    return jnp.concatenate([y0[None], ys])
+
+
+# Squarings of the frozen-loop exponential: |A + BK| tau up to 2^63 (9e18) is resolved; past
+# that every mode of a Hurwitz closed loop has decayed below float64 and tau is capped there.
+_MAX_SQUARINGS = 64
+
+
+class _FrozenLoop(NamedTuple):
+    """The closed loop of the frozen step, computed once per trajectory outside the scan.
+
+    M: [n + m, n + m] augmented matrix [[A + B K, B], [0, 0]] (K with gain_scale);
+    norm: [] max row sum of |M|; E: exp(M dt) when the gain level never changes (the linear
+    law), else None (the level's time scale l^delta changes at every update).
+    """
+
+    M: jnp.ndarray
+    norm: jnp.ndarray
+    E: jnp.ndarray | None
+
+
+def _matmul(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """Return a b [k, k] for small a, b [k, k] as a fused elementwise sum (3x faster in loops)."""
+    return fold_sum(jnp.swapaxes(a[:, :, None] * b[None, :, :], 1, 2))
+
+
+# 1 / j! for the degree-15 Taylor series of exp: 0.5^16 / 16! = 7e-19 truncation at |X| <= 1/2
+_INV_FACTORIALS = tuple(1.0 / math.factorial(j) for j in range(16))
+
+
+def _expm_tau(M: jnp.ndarray, norm: jnp.ndarray, tau: jnp.ndarray) -> jnp.ndarray:
+    """Return exp(M tau) [k, k] for M [k, k] (norm: [] its max row sum) and a scalar tau >= 0.
+
+    Scaling and squaring, exact for any M (no eigenvectors, so a defective closed loop is as
+    accurate as a normal one): the degree-15 Taylor series of X = M tau 2^-j, |X| <= 1/2, by
+    Paterson-Stockmeyer (6 products), then j squarings, as many as this tau needs (a fixed
+    count of masked squarings, so that the step has a reverse-mode derivative).
+    """
+    cap = 0.5 * 2.0**_MAX_SQUARINGS / jnp.maximum(norm, jnp.finfo(M.dtype).tiny)
+    tau = jnp.minimum(tau, cap)
+    t = jnp.maximum(norm * tau, jnp.finfo(M.dtype).tiny)
+    j = jnp.clip(jnp.ceil(jnp.log2(t / 0.5)), 0, _MAX_SQUARINGS).astype(jnp.int32)
+    X = M * (tau * jnp.ldexp(jnp.ones((), M.dtype), -j))  # exact power-of-two scaling
+    eye = jnp.eye(M.shape[0], dtype=M.dtype)
+    X2 = _matmul(X, X)
+    X3 = _matmul(X2, X)
+    X4 = _matmul(X3, X)
+    c = _INV_FACTORIALS
+
+    def block(i):
+        return c[4 * i] * eye + c[4 * i + 1] * X + c[4 * i + 2] * X2 + c[4 * i + 3] * X3
+
+    E = block(3)
+    for i in (2, 1, 0):
+        E = block(i) + _matmul(X4, E)
+    # a fixed trip count with the squarings past j masked: a while_loop of j steps would be
+    # cheaper but has no reverse-mode derivative (tune and worst-case searches need one)
+    return jax.lax.fori_loop(0, _MAX_SQUARINGS, lambda i, E: jnp.where(i < j, _matmul(E, E), E), E)
+
+
+def _frozen_loop(config: RolloutConfig, gains: Gains, f) -> _FrozenLoop:
+    """Return the _FrozenLoop of the nominal plant closed by gain_scale K."""
+    A = jnp.asarray(config.plant.A, dtype=f)
+    B = jnp.asarray(config.plant.B, dtype=f)
+    n, m = B.shape
+    bk = gains.gain_scale * (gains.K[None, :] if gains.K.ndim == 1 else gains.K)
+    M = jnp.zeros((n + m, n + m), dtype=f).at[:n, :n].set(A + B @ bk).at[:n, n:].set(B)
+    norm = jnp.max(jnp.sum(jnp.abs(M), axis=1))
+    fixed = config.controller == Family.LINEAR
+    return _FrozenLoop(M, norm, _expm_tau(M, norm, jnp.asarray(config.dt, f)) if fixed else None)
+
+
+def _frozen_loop_step(x, noise, level: GainLevel, gains: Gains, loop: _FrozenLoop, dt):
+    """Exact step of x' = Ax + B l^(delta-w_n) K D_w(l)(x + noise) with the level held.
+
+    In z = D_w(l) x the loop is z' = l^delta ((A + BK) z + B c) with c = K D_w(l) noise held
+    (MATH.md point 4), so z advances by the exponential of the augmented matrix over
+    tau = l^delta dt.
+    """
+    z = dilate(x, level.s, level.w)
+    bk = gains.gain_scale * (gains.K[None, :] if gains.K.ndim == 1 else gains.K)
+    c = fold_sum(bk * dilate(noise, level.s, level.w)[None, :])
+    E = loop.E
+    if E is None:
+        E = _expm_tau(loop.M, loop.norm, jnp.exp(level.delta * level.s) * dt)
+    z_new = matvec(E[: z.shape[0]], jnp.concatenate([z, c]))
+    return dilate(z_new, -level.s, level.w)
+
+
+def _controller_coordinates(config: RolloutConfig, f):
+    """Return (to_z, plant_input): y -> z = T^-1 y and (z, v) -> u = F z + G v (or identities).
+
+    Without a canonical form the controller's coordinates are the plant's: z = y, u = v.
+    """
+    cf = config.canonical
+    if cf is None:
+        return (lambda y: y), (lambda z, v: v)
+    t_inv, F, G = (jnp.asarray(a, dtype=f) for a in (cf.T_inv, cf.F, cf.G))
+
+    def plant_input(z, v):
+        u = matvec(F, z) + matvec(G, jnp.reshape(v, (cf.m,)))
+        return u[0] if jnp.ndim(v) == 0 else u
+
+    return (lambda y: matvec(t_inv, y)), plant_input
+
+
+class _SimulatedPlant(NamedTuple):
+    """The plant a trajectory integrates: rhs and exact held-input propagator (Phi, Gamma)."""
+
+    A: jnp.ndarray | None  # None: the nominal plant (its own rhs)
+    B: jnp.ndarray | None
+    phi: jnp.ndarray
+    gamma: jnp.ndarray
+    gamma_w: jnp.ndarray | None  # propagator of an additive state forcing (state disturbance)
+
+
+def _simulated_plant(config: RolloutConfig, sc: Scenario, f) -> _SimulatedPlant:
+    """Nominal (numpy, computed once) or perturbed per trajectory (JAX, outside the scan)."""
+    plant, dt = config.plant, config.dt
+    forced = ch.CHANNEL_BY_NAME["state_disturbance"].active(config)
+    uncertainty = ch.CHANNEL_BY_NAME["uncertainty"]
+    if uncertainty.active(config):
+        A, B = uncertainty.matrices(sc, jnp.asarray(plant.A, f), jnp.asarray(plant.B, f))
+        G = jnp.concatenate([B, jnp.eye(config.n, dtype=f)], axis=1) if forced else B
+        phi, gamma = held_propagator_jax(A, G, dt)
+        gamma_w = gamma[:, plant.m :] if forced else None
+        return _SimulatedPlant(A, B, phi, gamma[:, : plant.m], gamma_w)
+    parts = plant.held_input_propagator(dt, np.eye(config.n) if forced else None)
+    phi, gamma = (jnp.asarray(a, dtype=f) for a in parts[:2])
+    gamma_w = jnp.asarray(parts[2], dtype=f) if forced else None
+    return _SimulatedPlant(None, None, phi, gamma, gamma_w)
+
+
+def _plant_step(config: RolloutConfig, sim: _SimulatedPlant, x, u, w):
+    """Advance x over one step with the input u (and state forcing w) held."""
+    dt = config.dt
+
+    def rhs(xx):
+        if sim.A is None:
+            dx = config.plant.rhs(xx, u)
+        else:
+            dx = matvec(sim.A, xx) + input_vector(sim.B, u)
+        return dx if w is None else dx + w
+
+    if config.integrator == "euler":
+        return x + dt * rhs(x)
+    if config.integrator == "rk4":
+        return _rk4(rhs, x, dt)
+    gamma_u = sim.gamma[:, 0] * u if jnp.ndim(u) == 0 else sim.gamma @ u
+    x_next = sim.phi @ x + gamma_u
+    return x_next if w is None else x_next + sim.gamma_w @ w
+
+
+def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace | None]:
+    """Simulate one closed loop; return its streaming Metrics and (if asked) a decimated Trace.
+
+    Pure and un-jitted: batch it with ``hyperjax.engine.batch.simulate`` (one jit(vmap) boundary).
+
+    Args:
+        config: static settings.
+        scenario: one trajectory's dynamic settings (x0: [n], scalars, gains, parameters).
+    Returns:
+        (Metrics with scalar leaves and first_hit_time [len(eps)], Trace or None).
+
+    Example:
+        >>> cfg = RolloutConfig(n=3, controller="hyperexponential", steps=1000)   # doctest: +SKIP
+        >>> metrics, _ = rollout(cfg, make_scenario([1.0, 0, 0], gains))           # doctest: +SKIP
+    """
+    n, dt, family, solver = config.n, config.dt, config.controller, config.solver
+    gains = scenario.gains
+    f = scenario.x0.dtype
+    u_shape = () if gains.K.ndim == 1 else (gains.K.shape[0],)
+    to_z, plant_input = _controller_coordinates(config, f)
+    if config.canonical is not None:
+        gains = with_blocks(gains, config.canonical.indices)  # the block form's weights
+    ctx = ch.Context(dt, n, u_shape, f, config)
+    eps = jnp.asarray(config.eps, dtype=f)
+    tail_start = config.steps - config.tail_steps
+    holds = config.holds_input
+    has_floor = solver.has_floor and family != Family.LINEAR
+    log_v_min = jnp.log(jnp.asarray(scenario.v_min, dtype=f))
+    sim = _simulated_plant(config, scenario, f)
+    point = {p: ch.active(config, p) for p in ch.POINTS}
+    exact_frozen = config.integrator == "exact" and not holds
+    if exact_frozen:
+        loop = _frozen_loop(config, gains, f)
+    order = [c for p in ch.POINTS for c in point[p]]
+    index = {c.name: i for i, c in enumerate(order)}
+
+    def through(channels, signal, states, new_states, k):
+        for c in channels:
+            signal, new_states[index[c.name]] = c.apply(
+                states[index[c.name]], signal, scenario, ctx, k
+            )
+        return signal
+
+    def step(carry: _Carry, k):
+        states, new = carry.channels, list(carry.channels)
+        meas = through(
+            point[ch.MEASUREMENT], ch.Measurement(carry.x, jnp.zeros((n,), f)), states, new, k
+        )
+        y, noise = meas.y, meas.noise
+        is_sample = through(point[ch.SAMPLING], jnp.zeros((), bool), states, new, k)
+        z = to_z(y)
+        new_solver, log_v, outer, log_l = solver.solve(
+            carry.solver, family, z, gains, scenario.v_min
+        )
+        new_level = gain_level(family, log_v, outer, gains, log_l)
+        level = jax.tree_util.tree_map(
+            lambda a, b: jnp.where(is_sample, a, b), new_level, carry.level
+        )
+        solver_state = jax.tree_util.tree_map(
+            lambda a, b: jnp.where(is_sample, a, b), new_solver, carry.solver
+        )
+        u_now = plant_input(z, apply_level(level, z, gains))
+        u_held = jnp.where(is_sample, u_now, carry.u_held)
+        u_computed = u_held if config.sampling == "zoh" else u_now
+        u_applied = through(point[ch.ACTUATOR], u_computed, states, new, k)
+        forcing = through(
+            point[ch.PLANT_INPUT],
+            ch.PlantInput(jnp.zeros(u_shape, f), jnp.zeros((n,), f)),
+            states,
+            new,
+            k,
+        )
+
+        x = carry.x
+        if holds:
+            u_plant = (
+                u_applied + forcing.d if index.get("input_disturbance") is not None else u_applied
+            )
+            w = forcing.w if index.get("state_disturbance") is not None else None
+            x_next = _plant_step(config, sim, x, u_plant, w)
+        elif config.integrator == "euler":
+            x_next = x + dt * config.plant.rhs(x, u_applied)
+        elif config.integrator == "rk4":
+            x_next = _rk4(
+                lambda xx: config.plant.rhs(xx, apply_level(level, xx + noise, gains)), x, dt
+            )
+        else:
+            # ln V = -inf (measured y = 0) means u = 0: the plant alone, as in apply_level
+            x_next = jnp.where(
+                jnp.isneginf(level.log_v),
+                sim.phi @ x,
+                _frozen_loop_step(x, noise, level, gains, loop, dt),
+            )
+
+        norm_next = _norm(x_next)
+        bad = ~jnp.all(jnp.isfinite(x_next)) | (norm_next > config.divergence_bound)
+        newly = bad & ~carry.diverged
+        diverged = carry.diverged | bad
+        live = ~diverged
+        x_next = jnp.where(live, x_next, carry.x)
+        norm_next = jnp.where(live, norm_next, carry.metrics.final_norm)
+        t_next = (k + 1) * dt
+        view = mt.StepView(
+            k=k,
+            t_next=t_next,
+            dt=dt,
+            live=live,
+            newly=newly,
+            diverged=diverged,
+            in_tail=k >= tail_start,
+            norm_prev=carry.metrics.final_norm,
+            norm_next=norm_next,
+            u=u_applied,
+            u_prev=carry.u_prev,
+            is_sample=is_sample,
+            log_v=log_v,
+            eps=eps,
+            # finite: V = 0 (y = 0 exactly) is the origin, not the floor
+            at_floor=(jnp.isfinite(level.log_v) & (level.log_v <= log_v_min))
+            if has_floor
+            else jnp.zeros((), bool),
+            log_gain=level.s,
+        )
+        u_ok = jnp.where(live, u_applied, carry.u_prev)
+        new_carry = _Carry(
+            x_next,
+            solver_state,
+            level,
+            u_held,
+            u_ok,
+            diverged,
+            mt.update(carry.metrics, view),
+            tuple(new),
+        )
+        return new_carry, (t_next, x_next, u_applied, u_computed, level.log_v, noise)
+
+    x0 = scenario.x0
+    zero = jnp.zeros((), dtype=f)
+    init_state = solver.warm_start(solver.init(f), family, to_z(scenario.x0), gains)
+    init_level = gain_level(family, zero, jnp.zeros((), dtype=bool), gains)
+    carry = _Carry(
+        x0,
+        init_state,
+        init_level,
+        jnp.zeros(u_shape, dtype=f),
+        jnp.zeros(u_shape, dtype=f),
+        jnp.zeros((), dtype=bool),
+        mt.initial(mt.InitView(_norm(x0), eps, zero)),
+        tuple(c.init(scenario, ctx) for c in order),
+    )
+
+    ks = jnp.arange(config.steps, dtype=jnp.int32)
+    if config.trace_every > 0:
+        m_out = config.steps // config.trace_every
+        head = m_out * config.trace_every
+
+        def segment(c, ks_seg):
+            c, outs = jax.lax.scan(step, c, ks_seg)
+            return c, jax.tree_util.tree_map(lambda a: a[-1], outs)
+
+        carry, outs = jax.lax.scan(segment, carry, ks[:head].reshape(m_out, config.trace_every))
+        if head < config.steps:
+            carry, _ = jax.lax.scan(step, carry, ks[head:])
+        trace = Trace(*outs)
+    elif config.checkpoint_every > 0:
+        seg = config.checkpoint_every
+        m_seg = config.steps // seg
+        head = m_seg * seg
+
+        @jax.checkpoint
+        def segment(c, ks_seg):
+            return jax.lax.scan(lambda c, k: (step(c, k)[0], None), c, ks_seg)[0], None
+
+        carry, _ = jax.lax.scan(segment, carry, ks[:head].reshape(m_seg, seg))
+        if head < config.steps:
+            carry, _ = jax.lax.scan(lambda c, k: (step(c, k)[0], None), carry, ks[head:])
+        trace = None
+    else:
+        carry, _ = jax.lax.scan(lambda c, k: (step(c, k)[0], None), carry, ks)
+        trace = None
+
+    return mt.finalize(carry.metrics, mt.FinalView(config.tail_steps, config.steps)), trace
+
+
+__all__ = [
+    "INTEGRATORS",
+    "SAMPLING_MODES",
+    "Metrics",
+    "RolloutConfig",
+    "Scenario",
+    "Trace",
+    "integrate_ode",
+    "make_scenario",
+    "rollout",
+]

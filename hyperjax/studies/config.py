@@ -1,0 +1,1079 @@
+"""Sweep configuration: a typed YAML schema, ``--set`` overrides, and times converted to steps.
+
+A config is read in three passes, each of which stops with a ``ConfigError`` that names the key
+path (``grid.delay[1]``) and its YAML line, before anything is simulated:
+
+1. YAML syntax (the error gives the line and column); duplicate keys are rejected;
+2. the pydantic schema below: unknown keys, wrong types and out-of-range values;
+3. cross-field rules: times that must be multiples of ``simulation.dt`` (within 1e-9
+   relative), the tail window within the horizon, initial states of length ``plant.n``, ...
+
+The schema (every section but ``design`` has defaults)::
+
+    name: default                  # output folder results/<name>/ (default: the file's stem)
+    description: "..."             # one line, copied into the report
+    plant: {n: 3}                  # chain length >= 2
+    design: {preset: paper, mu: 0.2}            # the paper's P, K (n = 3), or an LMI design:
+    #       {lmi: hyperexponential | finite_time | hyperexponential_fixed_time,
+    #        mu: 0.2, rate: 0.3 | gain_bound: 10 | cond_bound: 100, max_rate:, nu: 0.5}
+    #       a list of such sections, or mu: [0.2, 0.5], is the design axis (columns design, mu;
+    #       every design runs in the same compiled program)
+    controllers: [linear, finite_time, hyperexponential, hyperexponential_fixed_time]
+    solvers:                       # V solvers (static: each entry, each steps_per_update compiles)
+      - {kind: exact, iterations: 64}
+      - {kind: paper, v_min: [1.0e-6, 1.0e-9], steps_per_update: [1, 4]}
+      #  paper also takes recursion: combined (Q1 / Q2, default) | printed (D(rho(V)) always)
+    simulation: {dt: 0.001, horizon: 10.0, integrator: [euler], sampling: [lyapunov, zoh],
+                 precision: float64}
+    grid:                          # dynamic axes (one compiled program serves all of them)
+      x0: [[0.5, 0, 0]]            # initial states, each of length n (default e_1)
+      seeds: 3                     # a count (0, 1, 2) or a list of seeds
+      noise_power: [0, 1.0e-5]     # Simulink band-limited white noise power
+      noise_sample_time: [0.001]   # its sample time t_c [s] (default dt)
+      delay: [0, 0.05]             # input delay [s]
+      sampling_period: [0.001, 0.1]  # V (or control) update period [s] (default dt)
+    metrics: {tail_window: 1.0, eps: [1.0e-2, 1.0e-4, 1.0e-6], divergence_bound: 1.0e6}
+    outputs: {chunk_size: 512, traces: 2, trace_points: 1000}
+
+Scalars are accepted where a list is expected (``integrator: rk4``). Numbers such as ``1e-6``
+are read as floats (plain PyYAML would read them as strings). ``precision: float32`` casts every
+array of the grid to float32 (hyperjax enables float64 at import; with ``HYPERJAX_X64=0`` set
+before the import, float64 is unavailable and rejected).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import jax
+import yaml
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    create_model,
+    model_validator,
+)
+from pydantic import ValidationError as _ValidationError
+
+from hyperjax import __version__
+from hyperjax.core.canonical import CanonicalForm, canonical_form
+from hyperjax.core.plant import LinearPlant, chain
+from hyperjax.core.solvers import DEFAULT_NEWTON_ITERATIONS
+from hyperjax.engine.axes import AXES, AXIS_LIST, AxisSpec, UncertaintyModel
+from hyperjax.errors import ConfigError, HyperjaxError
+
+CONTROLLERS = ("linear", "finite_time", "hyperexponential", "hyperexponential_fixed_time")
+LMI_KINDS = ("finite_time", "hyperexponential", "hyperexponential_fixed_time")
+# Times must be integer multiples of dt up to this relative error (float rounding of decimals).
+MULTIPLE_RTOL = 1e-9
+# PRNGKey takes int32 seeds.
+MAX_SEED = 2**31 - 1
+MAX_SEED_COUNT = 1_000_000
+# Size guards, checked from the config arithmetic before anything is allocated; the CLI's
+# --max-trajectories and --max-steps raise the first two.
+MAX_TRAJECTORIES = 2_000_000
+MAX_TRAJECTORY_STEPS = 10**12
+MAX_STEPS = 10**9
+# YAML: a config is small; an alias-expanded document of more nodes than this is refused
+MAX_YAML_NODES = 200_000
+
+
+# ---------------------------------------------------------------- YAML with line numbers
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads 1e-6 (no dot) as a float, as YAML 1.2 does."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+Path_ = tuple[str | int, ...]
+
+
+def _node_lines(
+    node: yaml.Node, path: Path_, lines: dict[Path_, int], source: str, budget: list | None = None
+) -> None:
+    """Record the 1-based line of every key path below ``node``; reject duplicate keys.
+
+    ``budget`` counts the nodes visited with aliases expanded: a document that expands to more
+    than MAX_YAML_NODES (a YAML alias bomb) is refused before anything uses it.
+    """
+    budget = [MAX_YAML_NODES] if budget is None else budget
+    budget[0] -= 1
+    if budget[0] < 0:
+        raise ConfigError(
+            f"{source}: the YAML expands to more than {MAX_YAML_NODES} values (through "
+            "aliases '*name'?); a config is a few hundred values: write it out plainly"
+        )
+    lines[path] = node.start_mark.line + 1
+    if isinstance(node, yaml.MappingNode):
+        seen: dict[Any, int] = {}
+        for key_node, value_node in node.value:
+            key = key_node.value
+            if key in seen:
+                raise ConfigError(
+                    f"{source}:{key_node.start_mark.line + 1}: duplicate key "
+                    f"{format_path((*path, key))!r} (first defined on line {seen[key]})"
+                )
+            seen[key] = key_node.start_mark.line + 1
+            _node_lines(value_node, (*path, key), lines, source, budget)
+            lines[(*path, key)] = key_node.start_mark.line + 1
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            _node_lines(item, (*path, i), lines, source, budget)
+
+
+def parse_yaml(text: str, source: str = "<config>") -> tuple[Any, dict[Path_, int]]:
+    """Parse YAML text; return (data, {key path: line}). Syntax errors raise ConfigError.
+
+    Example:
+        >>> data, lines = parse_yaml("grid:\\n  delay: [0, 1e-2]\\n")
+        >>> data["grid"]["delay"], lines[("grid", "delay")]
+        ([0, 0.01], 2)
+    """
+    loader = _Loader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None, {}
+        data = loader.construct_document(node)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
+        problem = exc.problem or "invalid YAML"
+        context = f" ({exc.context})" if exc.context else ""
+        raise ConfigError(f"{where}: YAML syntax error: {problem}{context}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{source}: YAML error: {exc}") from None
+    finally:
+        loader.dispose()
+    lines: dict[Path_, int] = {}
+    try:
+        _node_lines(node, (), lines, source)
+    except RecursionError:
+        raise ConfigError(f"{source}: the YAML is nested too deeply to be a config") from None
+    return data, lines
+
+
+def format_path(path: Iterable[str | int]) -> str:
+    """Return a key path as written in messages: ``solvers[1].v_min``."""
+    out = ""
+    for part in path:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out or "<root>"
+
+
+def _split_path(key: str) -> list[str | int]:
+    """Split ``a.b[1].c`` or ``a.b.1.c`` into ['a', 'b', 1, 'c']."""
+    parts: list[str | int] = []
+    for token in key.replace("[", ".").replace("]", "").split("."):
+        if token == "":
+            raise ConfigError(f"--set {key!r}: empty key in the path")
+        parts.append(int(token) if token.isdigit() else token)
+    return parts
+
+
+def apply_overrides(data: dict, overrides: Sequence[str], lines: dict[Path_, int]) -> dict:
+    """Apply ``key.path=value`` overrides in place (value read as YAML: scalar, list or map).
+
+    Missing mapping keys are created (the schema then rejects unknown ones); list indices must
+    exist. Overridden paths are marked in ``lines`` so that messages say '--set'.
+    """
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected key.path=value")
+        key, raw = item.split("=", 1)
+        path = _split_path(key.strip())
+        try:
+            value = yaml.load(raw, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--set {key}: cannot read {raw!r} as YAML ({exc})") from None
+        node: Any = data
+        for depth, part in enumerate(path):
+            last = depth == len(path) - 1
+            where = format_path(path[: depth + 1])
+            if isinstance(node, list):
+                if not isinstance(part, int) or not -len(node) <= part < len(node):
+                    raise ConfigError(
+                        f"--set {key}: {where}: no such list index (length {len(node)})"
+                    )
+            elif isinstance(node, dict):
+                if isinstance(part, int):
+                    raise ConfigError(
+                        f"--set {key}: {format_path(path[:depth])} is a mapping, not a list"
+                    )
+                if not last and part not in node:
+                    node[part] = {}
+            else:
+                raise ConfigError(
+                    f"--set {key}: {format_path(path[:depth])} is a value, not a section"
+                )
+            if last:
+                node[part] = value
+            else:
+                node = node[part]
+        lines[tuple(path)] = -1
+        for sub in [p for p in lines if p[: len(path)] == tuple(path) and len(p) > len(path)]:
+            lines[sub] = -1  # sub-keys now come from the override
+    return data
+
+
+# ---------------------------------------------------------------- schema
+
+
+def _as_list(value: Any) -> Any:
+    """Accept a scalar where a list is expected."""
+    return value if isinstance(value, list) else [value]
+
+
+def _unique(values: list) -> list:
+    """Refuse duplicate levels (linear time: a set of hashable keys)."""
+    seen = set()
+    for v in values:
+        key = json.dumps(v, sort_keys=True) if isinstance(v, (list, dict)) else v
+        if key in seen:
+            raise ValueError(f"duplicate value {v!r}; every level must appear once")
+        seen.add(key)
+    return values
+
+
+def _plain_name(value: str) -> str:
+    if set(value) == {"."}:
+        raise ValueError(f"{value!r} is not a folder name: use letters, digits, _ or -")
+    return value
+
+
+def _seeds(value: Any) -> Any:
+    """A seed count N means seeds 0 .. N-1."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        if value < 1:
+            raise ValueError(f"a seed count must be >= 1, got {value}")
+        if value > MAX_SEED_COUNT:
+            raise ValueError(
+                f"a seed count of at most {MAX_SEED_COUNT} is accepted, got {value} "
+                "(a sweep of that size needs several runs)"
+            )
+        return list(range(value))
+    return _as_list(value)
+
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+
+
+def _levels(item):
+    """A list axis: scalars accepted, at least one level, no duplicates."""
+    return Annotated[
+        list[item], BeforeValidator(_as_list), Field(min_length=1), AfterValidator(_unique)
+    ]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+Matrix = Annotated[list[Annotated[list[Finite], Field(min_length=1)]], Field(min_length=1)]
+
+
+class UncertaintySection(_Section):
+    """plant.uncertainty: dA = grid.uncertainty_scale * (delta_A + U(-box, box) per trajectory)."""
+
+    delta_A: Matrix | None = Field(None, description="fixed perturbation of A [n, n]")
+    box: Matrix | None = Field(
+        None, description="half-widths [n, n] of a box sampled uniformly per trajectory (seed)"
+    )
+
+    def model(self) -> UncertaintyModel:
+        def frozen(m):
+            return None if m is None else tuple(tuple(row) for row in m)
+
+        return UncertaintyModel(frozen(self.delta_A), frozen(self.box))
+
+
+class PlantConfig(_Section):
+    """plant: the chain of n integrators, or x' = A x + B u (y = C x) given as matrices; its
+    uncertainty model, the state disturbance direction.
+
+    With A and B the controller works in the plant's canonical form (``hyperjax.core.canonical``):
+    z = T^-1 y, v = K(V) z, u = F z + G v; a pair that is already the chain is the chain.
+    """
+
+    n: int = Field(3, ge=2, description="chain length (plant order) >= 2; with A: len(A)")
+    A: Matrix | None = Field(None, description="state matrix [n, n] (with B; else the chain)")
+    B: Matrix | None = Field(None, description="input matrix [n, m], independent columns")
+    C: Matrix | None = Field(None, description="output matrix [p, n] (recorded, optional)")
+    uncertainty: UncertaintySection = Field(default_factory=UncertaintySection)
+    state_disturbance_direction: Annotated[list[Finite], Field(min_length=1)] | None = Field(
+        None, description="direction [n] of the state disturbance w in x' (default e_n)"
+    )
+
+    @model_validator(mode="after")
+    def _order_from_a(self):
+        # n follows A (its shape and the pair are checked with key paths in _check_plant)
+        if self.A is not None and "n" not in self.model_fields_set and len(self.A) >= 2:
+            self.n = len(self.A)
+        return self
+
+    def linear_plant(self) -> LinearPlant:
+        """Return the simulated nominal plant: chain(n), or LinearPlant.of(A, B)."""
+        if self.A is None:
+            return chain(self.n)
+        return LinearPlant.of(self.A, self.B)
+
+    def canonical(self) -> CanonicalForm | None:
+        """Return the plant's canonical form, or None for the chain (its own form)."""
+        plant = self.linear_plant()
+        return None if plant.is_chain else canonical_form(plant)
+
+    @property
+    def blocks(self) -> tuple[int, ...] | None:
+        """Controllability indices of a plant of several inputs (None: one chain)."""
+        cf = self.canonical()
+        return None if cf is None or cf.m == 1 else cf.indices
+
+
+def _check_plant(cfg: SweepConfig, problems: _Problems) -> None:
+    """Check plant.A, .B, .C: shapes, that B goes with A, controllability (key paths)."""
+    pl = cfg.plant
+    if pl.A is None and pl.B is None:
+        if pl.C is not None:
+            problems.add(("plant", "C"), "C needs the plant's A and B (the chain has no C here)")
+        return
+    if pl.A is None or pl.B is None:
+        missing = "A" if pl.A is None else "B"
+        problems.add(
+            ("plant", missing), f"give both plant.A and plant.B (plant.{missing} is missing)"
+        )
+        return
+    n = len(pl.A)
+    if n < 2 or any(len(row) != n for row in pl.A):
+        problems.add(
+            ("plant", "A"),
+            f"A must be a square matrix [n, n] with n >= 2, got {n} rows of lengths "
+            f"{sorted({len(r) for r in pl.A})}",
+        )
+        return
+    if "n" in pl.model_fields_set and pl.n != n:
+        problems.add(("plant", "n"), f"n = {pl.n} but A is [{n}, {n}]; drop n or make them agree")
+    widths = sorted({len(r) for r in pl.B})
+    if len(pl.B) != n or len(widths) != 1:
+        problems.add(
+            ("plant", "B"),
+            f"B must be a matrix [n, m] = [{n}, m] (one row per state), got {len(pl.B)} rows of "
+            f"lengths {widths}",
+        )
+        return
+    if pl.C is not None and any(len(row) != n for row in pl.C):
+        problems.add(("plant", "C"), f"C must be a matrix [p, n] = [p, {n}]")
+    try:
+        canonical_form(pl.linear_plant())
+    except HyperjaxError as exc:
+        problems.add(("plant", "B"), str(exc))
+
+
+class DesignConfig(_Section):
+    """design: the gains, from a preset or an LMI design (exactly one of ``preset``, ``lmi``)."""
+
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.=+ -]{1,60}$")] | None = Field(
+        None, description="label in the tables (default: the source and mu)"
+    )
+    preset: Literal["paper"] | None = Field(None, description="'paper': Example 1's P, K (n = 3)")
+    lmi: Literal["finite_time", "hyperexponential", "hyperexponential_fixed_time"] | None = None
+    mu: _levels(Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]) = Field(
+        description="homogeneity degree in (0, 1]; a list is a sweep axis (one design per level)"
+    )
+    nu: Positive | None = Field(
+        None, description="Corollary 1's nu (fixed-time weights); default 1"
+    )
+    rate: Positive | None = Field(None, description="LMI rate to meet; omit to maximise it")
+    max_rate: Positive | None = None
+    gain_bound: Positive | None = Field(None, description="LMI bound on |K|_2")
+    cond_bound: Annotated[float, Field(gt=1, allow_inf_nan=False)] | None = None
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        if (self.preset is None) == (self.lmi is None):
+            raise ValueError("give exactly one of 'preset: paper' or 'lmi: <kind>'")
+        lmi_only = [
+            k
+            for k in ("rate", "max_rate", "gain_bound", "cond_bound")
+            if getattr(self, k) is not None
+        ]
+        if self.preset is not None and lmi_only:
+            verb = "apply" if len(lmi_only) > 1 else "applies"
+            raise ValueError(f"{', '.join(lmi_only)} {verb} only to an LMI design, not to a preset")
+        if (
+            self.lmi is not None
+            and self.rate is None
+            and self.gain_bound is None
+            and self.cond_bound is None
+        ):
+            raise ValueError(
+                "an LMI design needs 'rate', or 'gain_bound' / 'cond_bound' to maximise it under"
+            )
+        if self.lmi == "hyperexponential_fixed_time" and self.nu is None:
+            raise ValueError("lmi: hyperexponential_fixed_time needs 'nu' (Corollary 1)")
+        return self
+
+    def choices(self) -> list[DesignChoice]:
+        """One DesignChoice per level of mu, labelled ``name`` or by its source and mu."""
+        source = self.preset or self.lmi
+        base = self.name if self.name is not None else source
+        several = len(self.mu) > 1 or self.name is None
+        return [DesignChoice(f"{base} mu={mu:g}" if several else base, self, mu) for mu in self.mu]
+
+
+@dataclass(frozen=True)
+class DesignChoice:
+    """One level of the design axis: its label, its ``design:`` entry and its mu."""
+
+    label: str
+    section: DesignConfig
+    mu: float
+
+
+class SolverSpec(_Section):
+    """One V-solver entry: ``exact`` (method, iterations) or ``paper`` (v_min, steps_per_update)."""
+
+    kind: Literal["exact", "paper"]
+    method: Literal["newton", "bisection"] | None = Field(
+        None, description="exact: safeguarded Newton (default) or plain bisection"
+    )
+    iterations: int | None = Field(
+        None,
+        ge=1,
+        description="exact: iterations per update (default 4 for newton, 64 for bisection)",
+    )
+    v_min: Any = Field(None, description="moved: Vmin is the grid axis grid.v_min")
+    steps_per_update: _levels(Annotated[int, Field(ge=1)]) | None = Field(
+        None, description="paper: STEPs per V update, a static axis (default [1])"
+    )
+    recursion: Literal["combined", "printed"] | None = Field(
+        None,
+        description="paper: compare the family's combined ILF (Q1 / Q2, default) or"
+        " D(rho(V)) for every V as Remark 1 prints it",
+    )
+
+    @model_validator(mode="after")
+    def _fill(self):
+        if self.v_min is not None:
+            raise ValueError(
+                "v_min is a grid axis now: move it to grid.v_min (it applies to the paper solver)"
+            )
+        if self.kind == "exact":
+            wrong = [k for k in ("steps_per_update", "recursion") if getattr(self, k) is not None]
+            if wrong:
+                verb = "apply" if len(wrong) > 1 else "applies"
+                raise ValueError(f"{' and '.join(wrong)} {verb} only to kind: paper")
+            self.method = self.method or "newton"
+            if self.iterations is None:
+                self.iterations = DEFAULT_NEWTON_ITERATIONS if self.method == "newton" else 64
+        else:
+            wrong = [k for k in ("iterations", "method") if getattr(self, k) is not None]
+            if wrong:
+                verb = "apply" if len(wrong) > 1 else "applies"
+                raise ValueError(f"{' and '.join(wrong)} {verb} only to kind: exact")
+            self.steps_per_update = [1] if self.steps_per_update is None else self.steps_per_update
+            self.recursion = self.recursion or "combined"
+        return self
+
+
+class SimulationConfig(_Section):
+    """simulation: time step, horizon, integration and sampling (static axes), precision."""
+
+    dt: Positive = Field(1e-3, description="integration step [s]")
+    horizon: Positive = Field(10.0, description="simulated time [s], a multiple of dt")
+    integrator: _levels(Literal["euler", "rk4", "exact"]) = ["euler"]
+    sampling: _levels(Literal["lyapunov", "zoh"]) = Field(
+        ["lyapunov"], description="lyapunov: only V is sampled; zoh: the control is held"
+    )
+    precision: Literal["float64", "float32"] = "float64"
+
+
+def _axis_level_type(spec: AxisSpec):
+    """The pydantic type of one level of an axis, with the spec's bounds."""
+    bounds = {k: getattr(spec, k) for k in ("ge", "gt", "le", "lt") if getattr(spec, k) is not None}
+    level = Annotated[float, Field(allow_inf_nan=spec.allow_inf, **bounds)]
+    if spec.allow_inf:
+        level = Annotated[level, AfterValidator(_not_nan)]
+    return level
+
+
+def _not_nan(v: float) -> float:
+    if v != v:
+        raise ValueError("NaN is not a level")
+    return v
+
+
+def _grid_fields() -> dict:
+    fields: dict[str, Any] = {
+        "x0": (
+            Annotated[list[Annotated[list[Finite], Field(min_length=1)]], Field(min_length=1)]
+            | None,
+            Field(None, description="initial states [m, n] (default [[1, 0, ..., 0]])"),
+        ),
+        "seeds": (
+            Annotated[
+                list[Annotated[int, Field(ge=0, le=MAX_SEED)]],
+                BeforeValidator(_seeds),
+                Field(min_length=1),
+                AfterValidator(_unique),
+            ],
+            [0],
+        ),
+    }
+    for spec in AXIS_LIST:
+        fields[spec.name] = (
+            _levels(_axis_level_type(spec)) | None,
+            Field(None, description=spec.description),
+        )
+    return fields
+
+
+GridConfig = create_model(
+    "GridConfig",
+    __base__=_Section,
+    __doc__=(
+        "grid: dynamic axes (hyperjax.engine.axes), crossed into one grid per static combination."
+    ),
+    **_grid_fields(),
+)
+
+
+class MetricsConfig(_Section):
+    """metrics: tail window [s], first-passage thresholds, divergence bound."""
+
+    tail_window: Positive = 1.0
+    eps: _levels(Positive) = [1e-2, 1e-4, 1e-6]
+    divergence_bound: Positive = 1e6
+
+
+class OutputsConfig(_Section):
+    """outputs: chunking and example traces."""
+
+    chunk_size: int = Field(512, ge=1, description="trajectories per chunk (per result file)")
+    traces: int = Field(2, ge=0, description="example grid points re-run with traces")
+    trace_points: int = Field(1000, ge=2, description="samples per example trace")
+    context_axes: Annotated[list[str], BeforeValidator(_as_list), AfterValidator(_unique)] = Field(
+        default_factory=list,
+        description="perturbation axes shown as separate curves instead of tables of their own",
+    )
+
+
+class SweepConfig(_Section):
+    """A whole sweep; see the module docstring for the YAML layout."""
+
+    name: (
+        Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]{1,100}$"), AfterValidator(_plain_name)]
+        | None
+    ) = Field(None, description="a plain folder name (letters, digits, _ . -; not . or ..)")
+    description: str = ""
+    plant: PlantConfig = Field(default_factory=PlantConfig)
+    design: Annotated[list[DesignConfig], BeforeValidator(_as_list), Field(min_length=1)] = Field(
+        description="one design section, or a list of them (the design axis)"
+    )
+    controllers: _levels(Literal[CONTROLLERS]) = ["finite_time", "hyperexponential"]
+    solvers: Annotated[list[SolverSpec], BeforeValidator(_as_list), Field(min_length=1)] = Field(
+        default_factory=lambda: [SolverSpec(kind="exact")]
+    )
+    simulation: SimulationConfig = Field(default_factory=SimulationConfig)
+    grid: GridConfig = Field(default_factory=GridConfig)
+    metrics: MetricsConfig = Field(default_factory=MetricsConfig)
+    outputs: OutputsConfig = Field(default_factory=OutputsConfig)
+    provenance: dict[str, Any] | None = Field(
+        None, description="written by the sweep into the resolved config; ignored on input"
+    )
+
+    kind: Literal["sweep"] | None = Field(None, description="the config's kind (optional)")
+    _set_axes: frozenset = PrivateAttr(default=frozenset())
+
+    # ---- derived quantities (valid after validate_cross_fields)
+
+    def designs(self) -> list[DesignChoice]:
+        """The levels of the design axis, in config order (each entry's mu levels in turn)."""
+        return [c for d in self.design for c in d.choices()]
+
+    def steps_of(self, seconds: float) -> int:
+        """Return a time [s] in steps (it was checked to be a multiple of dt)."""
+        return steps_of(seconds, self.simulation.dt)
+
+    @property
+    def steps(self) -> int:
+        return self.steps_of(self.simulation.horizon)
+
+    @property
+    def tail_steps(self) -> int:
+        return self.steps_of(self.metrics.tail_window)
+
+    def levels(self, axis: str) -> list[float]:
+        """Return the levels of a grid axis (defaults filled by validation)."""
+        return list(getattr(self.grid, axis))
+
+    @property
+    def max_delay_steps(self) -> int:
+        return max(self.steps_of(d) for d in self.grid.delay)
+
+    @property
+    def has_noise(self) -> bool:
+        return any(p > 0 for p in self.grid.noise_power)
+
+    @property
+    def given_axes(self) -> list[str]:
+        """Axes written to the tables: the core ones and every axis the config sets."""
+        return [a.name for a in AXIS_LIST if a.always_column or a.name in self._set_axes]
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """Optional channels switched on: those with a level away from neutral on some axis."""
+        dt = self.simulation.dt
+        on = set()
+        for spec in AXIS_LIST:
+            if spec.channel in (None, "noise", "delay"):
+                continue
+            if any(not spec.is_neutral(v, dt) for v in self.levels(spec.name)):
+                on.add(spec.channel)
+        return tuple(sorted(on))
+
+    def uncertainty(self) -> UncertaintyModel:
+        return self.plant.uncertainty.model()
+
+
+# ---------------------------------------------------------------- validation
+
+
+class _Problems:
+    """Collects (path, message) pairs and raises them together with YAML lines."""
+
+    def __init__(self, source: str, lines: dict[Path_, int]):
+        self.source, self.lines, self.items = source, lines, []
+
+    def add(self, path: Path_, message: str) -> None:
+        self.items.append((tuple(path), message))
+
+    def _where(self, path: Path_) -> str:
+        for cut in range(len(path), -1, -1):
+            line = self.lines.get(tuple(path[:cut]))
+            if line is not None and (cut > 0 or not path):
+                return " (from --set)" if line < 0 else f" (line {line})"
+        return ""
+
+    def raise_if_any(self) -> None:
+        if not self.items:
+            return
+        body = "\n".join(f"  {format_path(p)}{self._where(p)}: {m}" for p, m in self.items)
+        count = len(self.items)
+        raise ConfigError(f"{self.source}: {count} invalid setting{'s' * (count > 1)}:\n{body}")
+
+
+def _loc_path(loc: tuple, data: Any) -> Path_:
+    """Map a pydantic error location onto the data's key path (drop validator tags)."""
+    path: list[str | int] = []
+    node = data
+    for part in loc:
+        if isinstance(node, dict) and part in node:
+            node = node[part]
+        elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
+            node = node[part]
+        elif isinstance(node, dict) and isinstance(part, str):
+            node = None  # a key that is missing from the data
+        else:
+            continue  # a validator tag (unions, wrapped validators)
+        path.append(part)
+    return tuple(path)
+
+
+def _message(err: dict) -> str:
+    msg = err["msg"].removeprefix("Value error, ").removeprefix("Assertion failed, ")
+    if err["type"] == "extra_forbidden":
+        return "unknown key (not part of the schema; check the spelling)"
+    if err["type"] == "missing":
+        return "required key is missing"
+    if (
+        "input" in err
+        and err["type"] not in ("value_error",)
+        and not isinstance(err["input"], dict)
+    ):
+        msg += f" (got {err['input']!r})"
+    return msg
+
+
+def _check_multiple(
+    problems: _Problems, path: Path_, seconds: float, dt: float, *, at_least_dt: bool
+) -> None:
+    ratio = seconds / dt
+    if not is_close_multiple(seconds, dt):
+        problems.add(
+            path,
+            f"{seconds!r} s is not a multiple of simulation.dt = {dt!r} s "
+            f"({seconds!r} / {dt!r} = {ratio:.6g})",
+        )
+    elif at_least_dt and round(ratio) < 1:
+        problems.add(path, f"{seconds!r} s must be at least simulation.dt = {dt!r} s")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Size guards, checked from the config arithmetic alone before anything is allocated."""
+
+    max_trajectories: int = MAX_TRAJECTORIES
+    max_steps: int = MAX_STEPS
+    max_trajectory_steps: int = MAX_TRAJECTORY_STEPS
+
+
+def planned_size(cfg: SweepConfig) -> tuple[int, int]:
+    """Return (trajectories, steps per trajectory) that ``plan`` would build, by arithmetic."""
+    base = len(cfg.grid.x0) * len(cfg.grid.seeds)
+    total = 0
+    samplings, integrators = len(cfg.simulation.sampling), len(cfg.simulation.integrator)
+    for controller in cfg.controllers:
+        kinds = ["none"] if controller == "linear" else []
+        for spec in cfg.solvers if controller != "linear" else []:
+            kinds.extend(
+                ["exact"] if spec.kind == "exact" else ["paper"] * len(spec.steps_per_update)
+            )
+        for kind in kinds:
+            size = base
+            for name in cfg.given_axes:
+                applies = AXES[name].solvers is None or kind in AXES[name].solvers
+                size *= len(cfg.levels(name)) if applies else 1
+            total += size * samplings * integrators
+    return total, cfg.steps
+
+
+def validate_cross_fields(
+    cfg: SweepConfig, problems: _Problems, limits: Limits | None = None
+) -> None:
+    """Check the rules that involve several keys; fill defaults that depend on dt and n."""
+    limits = limits or Limits()
+    lines = problems.lines
+    _check_plant(cfg, problems)
+    problems.raise_if_any()  # every later check reads plant.n
+    n, dt, sim, grid = cfg.plant.n, cfg.simulation.dt, cfg.simulation, cfg.grid
+    labels: dict[str, int] = {}
+    for i, d in enumerate(cfg.design):
+        where = ("design", i) if len(cfg.design) > 1 else ("design",)
+        if d.preset == "paper" and n != 3:
+            problems.add((*where, "preset"), f"the paper's P, K are for n = 3, but plant.n = {n}")
+        for choice in d.choices():
+            if choice.label in labels:
+                problems.add(
+                    (*where, "name"),
+                    f"design label {choice.label!r} is also design entry {labels[choice.label]}'s;"
+                    " give each entry a distinct 'name'",
+                )
+            labels[choice.label] = i
+    if grid.x0 is None:
+        grid.x0 = [[1.0] + [0.0] * (n - 1)]
+    for i, x0 in enumerate(grid.x0):
+        if len(x0) != n:
+            problems.add(
+                ("grid", "x0", i), f"an initial state needs plant.n = {n} entries, got {len(x0)}"
+            )
+    cfg._set_axes = frozenset(a.name for a in AXIS_LIST if getattr(grid, a.name) is not None)
+    for spec in AXIS_LIST:
+        if getattr(grid, spec.name) is None:
+            setattr(grid, spec.name, [spec.neutral_seconds(dt)])
+    unc = cfg.plant.uncertainty
+    for key in ("delta_A", "box"):
+        m = getattr(unc, key)
+        if m is not None and (len(m) != n or any(len(row) != n for row in m)):
+            problems.add(
+                ("plant", "uncertainty", key),
+                f"needs an [n, n] = [{n}, {n}] matrix, got {len(m)} rows of lengths "
+                f"{sorted({len(r) for r in m})}",
+            )
+    if any(v > 0 for v in grid.uncertainty_scale) and unc.delta_A is None and unc.box is None:
+        problems.add(
+            ("grid", "uncertainty_scale"),
+            "scales plant.uncertainty, which is empty: give plant.uncertainty.delta_A or .box",
+        )
+    for i, axis in enumerate(cfg.outputs.context_axes):
+        if axis not in AXES:
+            problems.add(("outputs", "context_axes", i), f"unknown axis {axis!r}")
+    direction = cfg.plant.state_disturbance_direction
+    if direction is not None and len(direction) != n:
+        problems.add(
+            ("plant", "state_disturbance_direction"),
+            f"needs plant.n = {n} entries, got {len(direction)}",
+        )
+    if sim.horizon / dt > limits.max_steps:
+        problems.add(
+            ("simulation", "horizon"),
+            f"{sim.horizon!r} s / dt {dt!r} s = {sim.horizon / dt:.3g} steps is more than the "
+            f"limit of {limits.max_steps:.3g} steps per trajectory (raise it with --max-steps)",
+        )
+        problems.raise_if_any()
+    _check_multiple(problems, ("simulation", "horizon"), sim.horizon, dt, at_least_dt=True)
+    _check_multiple(
+        problems, ("metrics", "tail_window"), cfg.metrics.tail_window, dt, at_least_dt=True
+    )
+    if cfg.metrics.tail_window > sim.horizon * (1 + MULTIPLE_RTOL):
+        where = ("simulation", "horizon") if ("simulation", "horizon") in lines else None
+        problems.add(
+            where or ("metrics", "tail_window"),
+            f"the horizon {sim.horizon!r} s is shorter than the tail window "
+            f"metrics.tail_window = {cfg.metrics.tail_window!r} s",
+        )
+    for spec in AXIS_LIST:
+        if spec.time:
+            for i, t in enumerate(getattr(grid, spec.name)):
+                _check_multiple(
+                    problems, ("grid", spec.name, i), t, dt, at_least_dt=spec.at_least_dt
+                )
+    for i, d in enumerate(grid.delay):
+        if d >= sim.horizon:
+            problems.add(
+                ("grid", "delay", i),
+                f"delay {d!r} s is not shorter than the horizon {sim.horizon!r} s",
+            )
+    seen = []
+    for i, spec in enumerate(cfg.solvers):
+        key = spec.model_dump(exclude_none=True)
+        if key in seen:
+            problems.add(("solvers", i), f"duplicates solvers[{seen.index(key)}]")
+        seen.append(key)
+    if sim.precision == "float64" and not jax.config.jax_enable_x64:
+        problems.add(
+            ("simulation", "precision"),
+            "float64 needs JAX x64; unset HYPERJAX_X64=0 or use precision: float32",
+        )
+    if not problems.items:
+        trajectories, steps = planned_size(cfg)
+        if trajectories > limits.max_trajectories:
+            problems.add(
+                ("grid",),
+                f"the sweep plans {trajectories:,} trajectories, more than the limit of "
+                f"{limits.max_trajectories:,} (the grid table alone would take about "
+                f"{trajectories * 600 / 1e9:.1f} GB); use fewer levels or raise the limit "
+                "with --max-trajectories",
+            )
+        elif trajectories * steps > limits.max_trajectory_steps:
+            problems.add(
+                ("simulation", "horizon"),
+                f"the sweep plans {trajectories:,} x {steps:,} = {trajectories * steps:.3g} "
+                f"trajectory-steps, more than the limit of {limits.max_trajectory_steps:.3g}; "
+                "shorten the horizon, coarsen dt or use fewer levels",
+            )
+
+
+def validate(
+    data: Any,
+    *,
+    source: str = "<config>",
+    lines: dict[Path_, int] | None = None,
+    name: str | None = None,
+    limits: Limits | None = None,
+) -> SweepConfig:
+    """Validate parsed YAML data into a SweepConfig; raise ConfigError listing every problem.
+
+    Args:
+        data: the parsed mapping.
+        source: file name used in messages.
+        lines: {key path: YAML line} from parse_yaml (-1 for --set).
+        name: default for ``name`` (the file's stem).
+    Returns:
+        SweepConfig with every default filled in.
+    """
+    lines = lines or {}
+    problems = _Problems(source, lines)
+    check_kind(data, "sweep", source)
+    if not isinstance(data, dict):
+        raise ConfigError(
+            f"{source}: a config must be a YAML mapping of sections, got "
+            f"{type(data).__name__ if data is not None else 'an empty file'}"
+        )
+    try:
+        cfg = SweepConfig.model_validate(data)
+    except _ValidationError as exc:
+        for err in exc.errors():
+            problems.add(_loc_path(err["loc"], data), _message(err))
+        problems.raise_if_any()
+        raise  # unreachable: a ValidationError has at least one error
+    if cfg.name is None:
+        cfg.name = name or "sweep"
+    validate_cross_fields(cfg, problems, limits)
+    problems.raise_if_any()
+    return cfg
+
+
+# Config kinds: the subcommand that runs each, and keys that only that kind has.
+KINDS = {
+    "sweep": ("hyperjax sweep", ("grid", "controllers", "solvers", "simulation", "design")),
+    "figures": ("hyperjax figures", ("example1", "example2", "fig6", "fig7", "fig8", "claims")),
+    "tune": ("hyperjax tune", ("scenarios", "objective", "optimizer", "parameters")),
+    "worstcase": ("hyperjax worstcase", ("loop", "search", "margins", "exponents")),
+}
+
+
+def read_config(path: str | Path, overrides: Sequence[str] = ()) -> tuple[Any, dict]:
+    """Read a YAML config file; return (data, {key path: line}) with overrides applied.
+
+    The one loader of every subcommand: a file that cannot be read, is not UTF-8, or is not
+    valid YAML raises ConfigError naming the file (and the line and column for YAML).
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a config file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the config ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not a UTF-8 text file (byte {exc.start}: {raw[exc.start : exc.start + 1]!r});"
+            " save the config as UTF-8 YAML"
+        ) from None
+    data, lines = parse_yaml(text, str(path))
+    if overrides:
+        if data is None:
+            data = {}
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: a config must be a YAML mapping of sections")
+        apply_overrides(data, overrides, lines)
+    return data, lines
+
+
+def config_kind(data: Any) -> str | None:
+    """Return the kind of a parsed config: its ``kind`` key, else the kind its keys imply."""
+    if not isinstance(data, dict):
+        return None
+    if data.get("kind") in KINDS:
+        return data["kind"]
+    scores = {k: sum(key in data for key in keys) for k, (_, keys) in KINDS.items()}
+    best = max(scores, key=scores.get)
+    return best if scores[best] > 0 else None
+
+
+def check_kind(data: Any, expected: str, source: str) -> None:
+    """Raise ConfigError when the config is of another kind than ``expected``."""
+    kind = config_kind(data)
+    if kind is not None and kind != expected:
+        command = KINDS[kind][0]
+        raise ConfigError(
+            f"{source}: this is a {kind} config; run `{command} {source}` "
+            f"(`{KINDS[expected][0]}` takes a {expected} config)"
+        )
+
+
+def validate_model(model, data: Any, *, source: str, lines: dict, kind: str):
+    """Validate parsed YAML against a pydantic model; ConfigError lists every problem.
+
+    Every message names the key path and its YAML line (or '--set'), as for sweep configs.
+    """
+    check_kind(data, kind, source)
+    if not isinstance(data, dict):
+        raise ConfigError(
+            f"{source}: a config must be a YAML mapping of sections, got "
+            f"{type(data).__name__ if data is not None else 'an empty file'}"
+        )
+    data = {k: v for k, v in data.items() if k != "kind"}
+    problems = _Problems(source, lines)
+    try:
+        return model.model_validate(data)
+    except _ValidationError as exc:
+        for err in exc.errors():
+            problems.add(_loc_path(err["loc"], data), _message(err))
+        problems.raise_if_any()
+        raise
+
+
+def load_config(
+    path: str | Path, overrides: Sequence[str] = (), limits: Limits | None = None
+) -> SweepConfig:
+    """Read, override and validate a sweep config file.
+
+    Args:
+        path: YAML file.
+        overrides: ``key.path=value`` strings (the value is read as YAML).
+    Returns:
+        SweepConfig (defaults filled in; ``name`` defaults to the file's stem).
+    Raises:
+        ConfigError: unreadable file, YAML syntax, schema or cross-field problem.
+
+    Example:
+        >>> cfg = load_config("configs/default.yaml", ["grid.seeds=2"])   # doctest: +SKIP
+    """
+    path = Path(path)
+    data, lines = read_config(path, overrides)
+    check_kind(data, "sweep", str(path))
+    return validate(data, source=str(path), lines=lines, name=path.stem, limits=limits)
+
+
+def resolved_dict(cfg: SweepConfig) -> dict:
+    """Return the config with defaults filled, as plain YAML-ready data (no provenance).
+
+    Grid axes that the config leaves at their neutral default are omitted (so that a new axis
+    in a later version neither changes an old config's hash nor clutters its resolved file).
+    """
+    unset = {a.name for a in AXIS_LIST} - set(cfg.given_axes)
+    data = cfg.model_dump(mode="json", exclude_none=True, exclude={"provenance"})
+    for name in unset:
+        data["grid"].pop(name, None)
+    if not data["outputs"].get("context_axes"):
+        data["outputs"].pop("context_axes", None)
+    return data
+
+
+def config_hash(cfg: SweepConfig) -> str:
+    """Return a hash of everything that changes a chunk's rows (not names, traces or provenance)."""
+    data = resolved_dict(cfg)
+    for key in ("name", "description"):
+        data.pop(key, None)
+    data["outputs"] = {"chunk_size": cfg.outputs.chunk_size}
+    data["hyperjax_version"] = __version__
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def dump_yaml(data: Any) -> str:
+    """Return data as block-style YAML in the key order given."""
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
+
+
+def steps_of(seconds: float, dt: float) -> int:
+    """Return a time [s] as a whole number of steps of dt (validate with is_close_multiple)."""
+    return int(round(seconds / dt))
+
+
+def is_close_multiple(seconds: float, dt: float) -> bool:
+    """Return whether seconds is a multiple of dt within MULTIPLE_RTOL (relative)."""
+    return abs(seconds - round(seconds / dt) * dt) <= MULTIPLE_RTOL * max(abs(seconds), dt)
+
+
+__all__ = [
+    "CONTROLLERS",
+    "ConfigError",
+    "DesignChoice",
+    "DesignConfig",
+    "GridConfig",
+    "MetricsConfig",
+    "OutputsConfig",
+    "PlantConfig",
+    "SimulationConfig",
+    "SolverSpec",
+    "SweepConfig",
+    "apply_overrides",
+    "config_hash",
+    "dump_yaml",
+    "format_path",
+    "load_config",
+    "parse_yaml",
+    "resolved_dict",
+    "validate",
+]

@@ -1,0 +1,832 @@
+"""Reports of a sweep: PNG plots (matplotlib, Agg canvas) and a Markdown report.
+
+Figures are drawn on ``matplotlib.figure.Figure`` with the Agg canvas directly, so importing
+this module never changes pyplot's global backend. Every file is written atomically.
+
+Files written into the sweep folder:
+
+- ``plots/axis_<axis>.png``: each degradation metric (and the diverged fraction) against one
+  perturbation axis, other axes at baseline, one line per controller and solver;
+- ``plots/he_over_ft.png``: hyperexponential over finite-time medians against each axis;
+- ``plots/trace_<j>.png``: example |x|(t) and ln V(t);
+- ``report.md``: the setup, tables and figures, one sentence each.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from hyperjax.engine.axes import AXES, axis_title, perturbation_axes, worst_level
+from hyperjax.engine.metrics import DEGRADATION_METRICS, METRIC_TITLES
+from hyperjax.studies.io import to_csv, write_atomic
+from hyperjax.studies.plan import solver_label
+from hyperjax.studies.stats import curve_context
+from hyperjax.studies.sweep import SweepResult
+
+PERTURBATION_AXES = perturbation_axes()
+CONTROLLER_COLORS = {
+    "linear": "0.45",
+    "finite_time": "tab:blue",
+    "hyperexponential": "tab:red",
+    "hyperexponential_fixed_time": "tab:orange",
+}
+CONTROLLER_SHORT = {
+    "linear": "linear",
+    "finite_time": "FT",
+    "hyperexponential": "HE",
+    "hyperexponential_fixed_time": "HE fixed-time",
+}
+_LINESTYLES = ("-", "--", ":", "-.", (0, (5, 1)), (0, (1, 3)))
+_MARKERS = ("o", "s", "^", "v", "D", "x")
+
+
+# ---------------------------------------------------------------- helpers
+
+
+def subplots(*args, figsize, **kwargs):
+    """Return (Figure, axes) like pyplot.subplots, without pyplot (no global backend state)."""
+    fig = Figure(figsize=figsize, layout=kwargs.pop("layout", None))
+    return fig, fig.subplots(*args, **kwargs)
+
+
+def _save(fig: Figure, path: Path) -> None:
+    """Render a figure to PNG bytes and write them atomically."""
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90, metadata={"Software": None})
+    write_atomic(path, buf.getvalue())
+
+
+def _fmt(v) -> str:
+    """Format a number for a table: 3 significant digits, '-' for missing."""
+    if v is None or (isinstance(v, float) and math.isnan(v)) or v is pd.NA:
+        return "-"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    return f"{float(v):.3g}"
+
+
+def _level(axis: str, v) -> str:
+    unit = axis_title(axis)[1]
+    return f"{float(v):g}{' ' + unit if unit else ''}"
+
+
+def _ratio(v) -> str:
+    """Format a ratio with 3 significant digits, keeping zeros (1.00x, 0.989x)."""
+    if v is None or v is pd.NA or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    return f"{float(v):#.3g}".rstrip(".") + "x"
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """Return a GitHub Markdown table (cells may contain '|', which is escaped)."""
+
+    def cell(c) -> str:
+        return str(c).replace("|", "\\|")
+
+    lines = [
+        "| " + " | ".join(cell(c) for c in header) + " |",
+        "|" + "|".join("---" for _ in header) + "|",
+    ]
+    lines += ["| " + " | ".join(cell(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _context_label(row, multi: dict[str, bool]) -> str:
+    """Label a degradation context: solver, plus sampling / integrator / t_c when they vary."""
+    along_spu = row.get("axis") == "steps_per_update"  # the STEP count is the x axis there
+    parts = [solver_label(row["solver"], None if along_spu else row.get("steps_per_update"))]
+    if multi.get("solver_spec") and row["solver"] != "none":
+        parts[0] += f" #{int(row['solver_spec'])}"
+    if multi.get("design"):
+        parts.insert(0, str(row["design"]))
+    if multi.get("sampling"):
+        parts.append(str(row["sampling"]))
+    if multi.get("integrator"):
+        parts.append(str(row["integrator"]))
+    for k in AXES:
+        if k != "v_min" and multi.get(k):
+            unit = f" {AXES[k].unit}" if AXES[k].unit else ""
+            parts.append(f"{AXES[k].title} = {float(row[k]):g}{unit}")
+    return ", ".join(parts)
+
+
+def _multi(df: pd.DataFrame) -> dict[str, bool]:
+    """Which context keys take several values (and so must appear in labels)."""
+    out = {}
+    for k in ("sampling", "integrator", "design", *[a for a in AXES if a != "v_min"]):
+        out[k] = df[k].nunique(dropna=True) > 1 if k in df else False
+    paper = df[df["solver"] == "paper"] if "solver" in df else df.iloc[:0]
+    exact = df[df["solver"] == "exact"] if "solver" in df else df.iloc[:0]
+    out["solver_spec"] = paper["solver_spec"].nunique() > 1 or exact["solver_spec"].nunique() > 1
+    return out
+
+
+def _join_key(df: pd.DataFrame, cols: Sequence[str]) -> pd.Series:
+    """Return one string per row joining the given columns (NA-safe)."""
+    keys = ["|".join(str(v) for v in row) for row in df[list(cols)].itertuples(index=False)]
+    return pd.Series(keys, index=df.index, dtype=object)
+
+
+def _curve_key(df: pd.DataFrame) -> pd.Series:
+    """Identify a degradation curve: controller + context (spu varies along its own axis)."""
+    return _join_key(df, ["controller", *curve_context(df)])
+
+
+def _plot_x(levels) -> np.ndarray:
+    """Plot positions of axis levels: +inf (u_max: no saturation) drawn at 4x the largest."""
+    x = np.asarray(levels, dtype=float)
+    finite = x[np.isfinite(x)]
+    stand_in = 4.0 * finite.max() if finite.size and finite.max() > 0 else 1.0
+    return np.where(np.isposinf(x), stand_in, x)
+
+
+def _set_xscale(ax, levels: np.ndarray) -> None:
+    raw = np.asarray(levels, dtype=float)
+    levels = _plot_x(raw)
+    if np.isposinf(raw).any():  # label where the +inf level is drawn
+        ax.set_xticks([levels[np.isposinf(raw)][0]], labels=["inf"], minor=True)
+    pos = levels[levels > 0]
+    if pos.size >= 2 and pos.max() / pos.min() >= 10:
+        if (levels <= 0).any():
+            ax.set_xscale("symlog", linthresh=pos.min(), linscale=0.5)
+            ax.set_xlim(-0.3 * pos.min(), pos.max() * 1.6)  # no empty negative half
+        else:
+            ax.set_xscale("log")
+
+
+def _set_yscale(ax, values: np.ndarray) -> None:
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size and (v > 0).all() and v.max() / v.min() >= 10:  # spans a decade or more
+        ax.set_yscale("log")
+
+
+def _styles(keys: Sequence[str]) -> dict[str, int]:
+    """Give each distinct context (ignoring the controller) a line-style index."""
+    contexts = []
+    for k in keys:
+        ctx = k.split("|", 1)[1]
+        if ctx not in contexts:
+            contexts.append(ctx)
+    return {k: contexts.index(k.split("|", 1)[1]) for k in keys}
+
+
+# ---------------------------------------------------------------- figures
+
+
+def plot_axis(degr: pd.DataFrame, axis: str, path: Path) -> None:
+    """Plot each degradation metric and the diverged fraction against one axis."""
+    d = degr[degr["axis"] == axis].copy()
+    d["_curve"] = _curve_key(d)
+    multi = _multi(d)
+    curves = list(dict.fromkeys(d["_curve"]))
+    style = _styles(curves)
+    panels = [*DEGRADATION_METRICS, "diverged"]
+    fig = Figure(figsize=(13, 8.0), layout="constrained")
+    axes = fig.subplots(2, 3).ravel()
+    title, unit = axis_title(axis)
+    for ax, metric in zip(axes, panels, strict=True):
+        m = d[d["metric"] == (DEGRADATION_METRICS[0] if metric == "diverged" else metric)]
+        for curve in curves:
+            c = m[m["_curve"] == curve].sort_values("level")
+            if c.empty:
+                continue
+            first = c.iloc[0]
+            y = (c["n_diverged"] / c["n_trajectories"]) if metric == "diverged" else c["median"]
+            label = (
+                f"{CONTROLLER_SHORT.get(first['controller'], first['controller'])}, "
+                f"{_context_label(first, multi)}"
+            )
+            ax.plot(
+                _plot_x(c["level"]),
+                y,
+                label=label,
+                color=CONTROLLER_COLORS.get(first["controller"]),
+                linestyle=_LINESTYLES[style[curve] % len(_LINESTYLES)],
+                marker=_MARKERS[style[curve] % len(_MARKERS)],
+                markersize=4,
+            )
+        _set_xscale(ax, d["level"].to_numpy())
+        if metric == "diverged":
+            ax.set_ylabel("fraction diverged")
+            ax.set_ylim(-0.05, 1.05)
+        else:
+            _set_yscale(ax, m["median"].to_numpy())
+            ax.set_ylabel(f"median {METRIC_TITLES[metric]}")
+        ax.set_xlabel(f"{title}{f' [{unit}]' if unit else ''}")
+        ax.grid(True, which="both", alpha=0.3)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(
+        handles,
+        labels,
+        loc="outside lower center",
+        ncol=min(4, max(1, len(labels))),
+        fontsize=8,
+    )
+    fig.suptitle(f"Degradation against {title} (other axes at baseline; medians over seeds and x0)")
+    _save(fig, path)
+
+
+def seen_estimate(d: pd.DataFrame, metrics: Sequence[str]) -> list[str]:
+    """Return the distinct (study, context) x metric legend entries (to size the figure)."""
+    keys = _join_key(d, ["study", *curve_context(d)]) if len(d) else pd.Series(dtype=object)
+    n = len(set(keys)) * (1 if len(metrics) == 1 else len(metrics))
+    return [""] * ((n + 2) // 3)
+
+
+def plot_he_over_ft(
+    degr: pd.DataFrame,
+    path: Path,
+    title_prefix: str = "",
+    metrics: Sequence[str] = DEGRADATION_METRICS,
+) -> bool:
+    """Plot HE / FT median ratios against each axis; return False when there is nothing to plot.
+
+    With several metrics each metric gets a row of panels (one column per axis) and each solver
+    context a colour and line style, so the legend lists the contexts only; with one metric
+    (the combined report) there is one row and each study gets a colour instead.
+    """
+    d = degr[(degr["controller"] == "hyperexponential") & degr["vs_finite_time"].notna()]
+    d = d[d["metric"].isin(metrics)].copy()
+    if "study" not in d:
+        d["study"] = ""
+    axes_present = [a for a in PERTURBATION_AXES if (d["axis"] == a).any()]
+    if not axes_present:
+        return False
+    studies = list(dict.fromkeys(d["study"]))
+    d["_solver_ctx"] = _join_key(d, curve_context(d))
+    contexts = {st: list(dict.fromkeys(d.loc[d["study"] == st, "_solver_ctx"])) for st in studies}
+    by_study = len(metrics) == 1
+    rows = [m for m in metrics if (d["metric"] == m).any()] if not by_study else list(metrics)
+    n_entries = len(seen_estimate(d, metrics[:1]))
+    fig = Figure(
+        figsize=(4.2 * len(axes_present), 0.4 + 2.6 * len(rows) + 0.13 * n_entries),
+        layout="constrained",
+    )
+    axs = np.asarray(fig.subplots(len(rows), len(axes_present), squeeze=False))
+    multi = _multi(d)
+    seen: dict[str, object] = {}
+    for ri, metric in enumerate(rows):
+        for ax, axis in zip(axs[ri], axes_present, strict=True):
+            a = d[(d["axis"] == axis) & (d["metric"] == metric)]
+            a = a.assign(_ctx=_join_key(a, ["study", *curve_context(a)]))
+            for ctx in dict.fromkeys(a["_ctx"]):
+                c = a[a["_ctx"] == ctx].sort_values("level")
+                first = c.iloc[0]
+                study = f"{first['study']}: " if first["study"] else ""
+                label = f"{study}{_context_label(first, multi)}"
+                # one colour and line style per context within its study, stable across panels
+                ci = contexts[first["study"]].index(c["_solver_ctx"].iloc[0])
+                colour = f"C{studies.index(first['study']) if by_study else ci}"
+                (line,) = ax.plot(
+                    _plot_x(c["level"]),
+                    c["vs_finite_time"],
+                    label=label,
+                    color=colour,
+                    linestyle=_LINESTYLES[ci % len(_LINESTYLES)],
+                    marker=_MARKERS[ci % len(_MARKERS)],
+                    markersize=4,
+                )
+                seen.setdefault(label, line)
+            ax.axhline(1.0, color="k", linewidth=0.8)
+            _set_xscale(ax, d.loc[d["axis"] == axis, "level"].to_numpy())
+            _set_yscale(ax, a["vs_finite_time"].to_numpy())
+            title, unit = axis_title(axis)
+            ax.set_xlabel(f"{title}{f' [{unit}]' if unit else ''}")
+            ax.set_ylabel("HE / FT")
+            ax.set_title(METRIC_TITLES[metric], fontsize=9)
+            ax.grid(True, which="both", alpha=0.3)
+    fig.legend(
+        list(seen.values()),
+        list(seen),
+        loc="outside lower center",
+        ncol=min(3, len(seen)),
+        fontsize=8,
+    )
+    fig.suptitle(f"{title_prefix}Hyperexponential median / finite-time median (below 1: HE better)")
+    _save(fig, path)
+    return True
+
+
+def plot_trace(traces: pd.DataFrame, example: int, path: Path) -> None:
+    """Plot |x|(t) and -ln V(t) (both on log scales) of one example point.
+
+    The linear controller has no V: it appears in the |x| panel only. -ln V is drawn where
+    V < 1 (ln V < 0), which is where the controllers part ways.
+    """
+    t = traces[traces["example"] == example]
+    fig = Figure(figsize=(12, 4.2), layout="constrained")
+    ax_x, ax_v = fig.subplots(1, 2)
+    keys = _join_key(t, ["controller", "solver", "steps_per_update"])
+    curves = list(dict.fromkeys(keys))
+    style = _styles(curves)
+    for curve in curves:
+        c = t[keys == curve]
+        first = c.iloc[0]
+        label = (
+            f"{CONTROLLER_SHORT.get(first['controller'], first['controller'])}, "
+            f"{solver_label(first['solver'], first['steps_per_update'])}"
+        )
+        kw = dict(
+            color=CONTROLLER_COLORS.get(first["controller"]),
+            label=label,
+            linewidth=1.2,
+            linestyle=_LINESTYLES[style[curve] % len(_LINESTYLES)],
+        )
+        ax_x.plot(c["t"], np.maximum(c["norm_x"], 1e-300), **kw)
+        if first["controller"] != "linear":
+            minus = -c["log_v"]
+            ax_v.plot(c["t"], minus.where(np.isfinite(minus) & (minus > 0)), **kw)
+    ax_x.set_yscale("log")
+    ax_x.set_ylabel("|x(t)|")
+    ax_v.set_yscale("log")
+    ax_v.set_ylabel("-ln V(t) (held sample; where V < 1)")
+    for ax in (ax_x, ax_v):
+        ax.set_xlabel("t [s]")
+        ax.grid(True, which="both", alpha=0.3)
+    ax_x.legend(fontsize=8)
+    ax_v.legend(fontsize=8)
+    fig.suptitle(f"Example trajectory: {t['example_label'].iloc[0]}")
+    _save(fig, path)
+
+
+# ---------------------------------------------------------------- text
+
+
+def _he_ft_sentence(degr: pd.DataFrame, axis: str, multi: dict) -> str:
+    """One sentence: HE / FT and each one's growth at the axis's worst level."""
+    d = degr[(degr["axis"] == axis) & (degr["metric"] == "tail_rms_norm")]
+    he = d[d["controller"] == "hyperexponential"]
+    ft = d[d["controller"] == "finite_time"]
+    title = axis_title(axis)[0]
+    if he.empty or ft.empty:
+        return f"The table gives each controller's median tail RMS |x| against the {title}."
+    worst = worst_level(axis, he["level"])
+    # the FT curve of the same context (solver, design, sampling, integrator, context axes)
+    keys = [*curve_context(d), "steps_per_update"]
+    ft_at = ft[ft["level"] == worst]
+    ft_rel_of = dict(zip(_join_key(ft_at, keys), ft_at["relative"], strict=True))
+    he_at = he[he["level"] == worst]
+    parts = []
+    for key, (_, row) in zip(_join_key(he_at, keys), he_at.iterrows(), strict=True):
+        ft_rel = ft_rel_of.get(key, float("nan"))
+        parts.append(
+            f"{_ratio(row['vs_finite_time'])} with {_context_label(row, multi)} "
+            f"(FT at {_ratio(ft_rel)} its unperturbed value, HE at "
+            f"{_ratio(row['relative'])})"
+        )
+    return (
+        f"At {title} {_level(axis, worst)}, the hyperexponential controller's median tail "
+        f"RMS |x| is, relative to the finite-time one's, {'; '.join(parts)}."
+    )
+
+
+def _axis_table(degr: pd.DataFrame, axis: str, multi: dict) -> str:
+    """Level x (controller, context) table of median tail RMS |x| with relative growth."""
+    d = degr[(degr["axis"] == axis) & (degr["metric"] == "tail_rms_norm")].copy()
+    d["_curve"] = _curve_key(d)
+    curves = list(dict.fromkeys(d["_curve"]))
+    header = [axis_title(axis)[0]]
+    for curve in curves:
+        first = d[d["_curve"] == curve].iloc[0]
+        header.append(
+            f"{CONTROLLER_SHORT.get(first['controller'], first['controller'])}, "
+            f"{_context_label(first, multi)}"
+        )
+    rows = []
+    levels = list(dict.fromkeys(d["level"]))
+    for level in levels:
+        row = [_level(axis, level)]
+        for curve in curves:
+            c = d[(d["_curve"] == curve) & (d["level"] == level)]
+            if c.empty:
+                row.append("-")
+                continue
+            r = c.iloc[0]
+            div = (
+                f", {int(r['n_diverged'])}/{int(r['n_trajectories'])} div."
+                if r["n_diverged"]
+                else ""
+            )
+            row.append(f"{_fmt(r['median'])} ({_ratio(r['relative'])}{div})")
+        rows.append(row)
+    return markdown_table(header, rows)
+
+
+def he_ft_table(degr: pd.DataFrame, multi: dict | None = None, study: str | None = None) -> str:
+    """Table of HE / FT median ratios for every degradation metric at every axis level."""
+    d = degr[(degr["controller"] == "hyperexponential") & degr["vs_finite_time"].notna()]
+    if d.empty:
+        return "(no finite-time / hyperexponential pair in this sweep)"
+    multi = multi if multi is not None else _multi(degr)
+    header = (
+        (["study"] if study else [])
+        + ["axis", "level", "solver"]
+        + [METRIC_TITLES[m] for m in DEGRADATION_METRICS]
+    )
+    rows = []
+    keys = ["axis", "level", *curve_context(d), "steps_per_update"]
+    for _, g in d.groupby(keys, sort=False, dropna=False):
+        first = g.iloc[0]
+        vals = {r["metric"]: r["vs_finite_time"] for _, r in g.iterrows()}
+        row = ([study] if study else []) + [
+            axis_title(first["axis"])[0],
+            _level(first["axis"], first["level"]),
+            _context_label(first, multi),
+        ]
+        rows.append(row + [_ratio(vals.get(m)) for m in DEGRADATION_METRICS])
+    return markdown_table(header, rows)
+
+
+def _setup(result: SweepResult) -> str:
+    cfg, p = result.plan.config, result.plan
+    sim, g, m = cfg.simulation, cfg.grid, cfg.metrics
+    solvers = []
+    for spec in cfg.solvers:
+        if spec.kind == "exact":
+            what = "safeguarded Newton" if spec.method == "newton" else "bisection"
+            solvers.append(f"exact ({spec.iterations} {what} steps on ln l, every update)")
+        else:
+            solvers.append(
+                f"paper (Remark 1's recurrent bisection; Vmin in "
+                f"{{{', '.join(f'{v:g}' for v in g.v_min)}}}, STEPs per update in "
+                f"{{{', '.join(str(k) for k in spec.steps_per_update)}}})"
+            )
+    n_div = int(result.results["diverged"].astype(bool).sum())
+
+    def levels(values, unit=""):
+        return "{" + ", ".join(f"{v:g}" for v in values) + "}" + (f" {unit}" if unit else "")
+
+    design_lines = []
+    for _, d in p.designs:
+        P = np.array2string(np.asarray(d.P), precision=4, separator=", ").replace("\n", "")
+        K = np.array2string(np.asarray(d.K), precision=4, separator=", ")
+        design_lines.append(f"{d.name}; mu = {d.mu:g}; P = {P}; K = {K}")
+    if len(design_lines) == 1:
+        design_text = f"- **Design**: {design_lines[0]}."
+    else:
+        design_text = (
+            f"- **Designs** (the design axis, {len(design_lines)} levels; curves per design): "
+            + "; ".join(
+                f"**{label}**: {line}"
+                for (label, _), line in zip(p.designs, design_lines, strict=True)
+            )
+            + "."
+        )
+    lines = [
+        _plant_line(cfg),
+        design_text,
+        f"- **Controllers**: {', '.join(cfg.controllers)}.",
+        f"- **V solvers**: {'; '.join(solvers)}. "
+        "The linear controller does not use V (solver 'none').",
+        f"- **Simulation**: dt = {sim.dt:g} s, horizon {sim.horizon:g} s ({cfg.steps} steps), "
+        f"integrator {', '.join(sim.integrator)}, sampling {', '.join(sim.sampling)} "
+        f"(lyapunov: only V is sampled, u(V_i, x(t)); zoh: u is computed at the sample and held), "
+        f"{sim.precision}.",
+        f"- **Grid**: x0 in {g.x0}; seeds {g.seeds}; noise power {levels(g.noise_power)} "
+        f"(band-limited white noise, sample time {levels(g.noise_sample_time, 's')}); "
+        f"delay {levels(g.delay, 's')} (zero input before the delay has elapsed); "
+        f"sampling period {levels(g.sampling_period, 's')}"
+        + "".join(
+            f"; {AXES[a].title} {levels(cfg.levels(a), AXES[a].unit)}"
+            for a in cfg.given_axes
+            if not AXES[a].always_column
+        )
+        + ".",
+        *_channel_lines(cfg),
+        f"- **Metrics**: tail window {m.tail_window:g} s ({cfg.tail_steps} steps); "
+        f"first-passage thresholds {levels(m.eps)}; divergence when |x| > {m.divergence_bound:g} "
+        f"or non-finite.",
+        f"- **Size**: {len(p.combos)} static combinations (one compiled program each), "
+        f"{p.trajectories} trajectories, {n_div} diverged.",
+    ]
+    return "\n".join(lines)
+
+
+def _plant_line(cfg) -> str:
+    """Setup line for the plant: the chain, or the user's (A, B) and its canonical form."""
+    canon = cfg.plant.canonical()
+    if canon is None:
+        return f"- **Plant**: chain of {cfg.plant.n} integrators, x' = Ax + Bu."
+
+    def mat(M) -> str:
+        return np.array2string(np.asarray(M), precision=4, separator=", ").replace("\n", "")
+
+    plant = cfg.plant.linear_plant()
+    return (
+        f"- **Plant**: x' = Ax + Bu with A = {mat(plant.A)}, B = {mat(plant.B)} (n = {plant.n}, "
+        f"m = {plant.m}); the controller works in its canonical form (controllability indices "
+        f"{', '.join(str(i) for i in canon.indices)}, cond(T) = {canon.cond_T:.3g}): "
+        "z = T^-1 y, v = K(V) z, u = F z + G v applied to the real plant."
+    )
+
+
+def _channel_lines(cfg) -> list[str]:
+    """Setup lines for the optional perturbation channels a sweep switches on."""
+    on = cfg.channels
+    if not on:
+        return []
+    lines = [
+        f"- **Perturbation channels on**: {', '.join(on)} (hyperjax.engine.channels; with "
+        "any of them "
+        "on, the applied input is held over each integration step)."
+    ]
+    unc = cfg.plant.uncertainty
+    if "uncertainty" in on:
+        lines.append(
+            f"- **Model uncertainty**: simulated plant (A + dA, B x input gain), "
+            f"dA = uncertainty_scale x (delta_A = {unc.delta_A} + U(-box, box) per trajectory, "
+            f"box = {unc.box}); the controller keeps the nominal design."
+        )
+    if "state_disturbance" in on:
+        d = cfg.plant.state_disturbance_direction or [0.0] * (cfg.plant.n - 1) + [1.0]
+        lines.append(f"- **State disturbance direction**: {d}.")
+    return lines
+
+
+def _floor_section(results: pd.DataFrame) -> list[str]:
+    """Markdown lines on Remark 1's Vmin floor: who reaches it, when, with which gain."""
+    if "floor_time" not in results or not (results["solver"] == "paper").any():
+        return []
+    ok = results[(results["solver"] == "paper") & ~results["diverged"].astype(bool)]
+    keys = ["controller", *(["design"] if ok["design"].nunique() > 1 else []), "v_min"]
+    keys += ["steps_per_update"]
+    rows = []
+    for key, g in ok.groupby(keys, sort=False, dropna=False):
+        k = dict(zip(keys, key, strict=True))
+        hit = g[np.isfinite(g["floor_time"])]
+        rows.append(
+            [
+                CONTROLLER_SHORT.get(k["controller"], k["controller"]),
+                *([str(k["design"])] if "design" in k else []),
+                f"{k['v_min']:g}",
+                solver_label("paper", k["steps_per_update"]),
+                f"{len(hit)}/{len(g)}",
+                _fmt(float(np.median(hit["floor_time"]))) if len(hit) else "-",
+                _fmt(float(np.median(hit["floor_gain"]))) if len(hit) else "-",
+                _fmt(float(np.median(g["floor_fraction"]))),
+            ]
+        )
+    header = [
+        "controller",
+        *(["design"] if "design" in keys else []),
+        "Vmin",
+        "solver",
+        "reach the floor",
+        "median time [s]",
+        "gain l there",
+        "median fraction of the run",
+    ]
+    return [
+        "## Remark 1's floor",
+        "",
+        "With the paper solver V cannot go below Vmin: from the first time the held V sits "
+        "there (`floor_time`) the ILF controller is a fixed-gain linear loop with the gain "
+        "`floor_gain` (rho(Vmin) for HE, 1/Vmin for FT) for the `floor_fraction` of the run. Over "
+        "every grid point (non-diverged trajectories; time and gain over those that reach it):",
+        "",
+        markdown_table(header, rows),
+        "",
+    ]
+
+
+def _divergence_section(summary: pd.DataFrame) -> list[str]:
+    """Markdown lines listing where trajectories diverged (empty when none did)."""
+    bad = summary[summary["n_diverged"] > 0]
+    if bad.empty:
+        return []
+    axes = [a for a in AXES if a in summary.columns]
+    rows = []
+    for _, r in bad.sort_values("n_diverged", ascending=False, kind="stable").head(20).iterrows():
+        rows.append(
+            [
+                CONTROLLER_SHORT.get(r["controller"], r["controller"]),
+                solver_label(r["solver"], r["steps_per_update"]),
+                r["sampling"],
+                r["integrator"],
+                *[_fmt(r[a]) for a in axes],
+                f"{int(r['n_diverged'])}/{int(r['n_trajectories'])}",
+            ]
+        )
+    header = [
+        "controller",
+        "solver",
+        "sampling",
+        "integrator",
+        *[AXES[a].label() for a in axes],
+        "diverged",
+    ]
+    total = int(summary["n_diverged"].sum())
+    return [
+        "## Divergence",
+        "",
+        f"{total} trajectories diverged (|x| above metrics.divergence_bound or non-finite); "
+        "they are excluded from every median above. The grid points with the most "
+        f"divergences{' (first 20)' if len(bad) > 20 else ''}:",
+        "",
+        markdown_table(header, rows),
+        "",
+    ]
+
+
+_READING = (
+    "How to read this report: *unperturbed* means every perturbation axis at its baseline "
+    "(no noise, no delay, the shortest sampling period, the smallest Vmin, the most STEPs per "
+    "update). Medians pool seeds and initial states; diverged trajectories are counted and "
+    "excluded from medians. `(r x)` after a median is its ratio to the same controller's "
+    "unperturbed median. With the exact V solver and only V sampled, the finite-time and "
+    "hyperexponential feedbacks are the same function inside x'Px < 1 (hyperjax MATH.md, "
+    "point 1), so HE / FT = 1 there is expected: the two differ through the region x'Px >= 1 "
+    "and through how V is computed in real time (the paper solver's floor and STEP budget)."
+)
+
+
+def write_report(result: SweepResult) -> list[Path]:
+    """Write the plots and report.md of a finished sweep; return the files written.
+
+    Example:
+        >>> write_report(run_sweep(cfg, "results/default"))                  # doctest: +SKIP
+    """
+    out = Path(result.out_dir)
+    cfg = result.plan.config
+    degr = result.degradation
+    plots = out / "plots"
+    for pattern in ("axis_*.png", "trace_*.png", "he_over_ft.png"):  # figures of earlier runs
+        for stale in plots.glob(pattern):
+            stale.unlink()
+    written: list[Path] = []
+    multi = _multi(degr) if not degr.empty else {}
+    axes = [a for a in PERTURBATION_AXES if (degr["axis"] == a).any()] if not degr.empty else []
+
+    sections = [f"# {cfg.name}: finite-time vs hyperexponential degradation", ""]
+    if cfg.description:
+        sections += [cfg.description.strip(), ""]
+    sections += ["## Setup", "", _setup(result), "", _READING, ""]
+
+    if axes:
+        sections += [
+            "## Hyperexponential relative to finite time",
+            "",
+            "Each entry is the hyperexponential controller's median divided by the "
+            "finite-time controller's at the same level and solver (below 1: HE is better).",
+            "",
+            he_ft_table(degr, multi),
+            "",
+        ]
+        if plot_he_over_ft(degr, plots / "he_over_ft.png"):
+            written.append(plots / "he_over_ft.png")
+            sections += [
+                "![HE over FT](plots/he_over_ft.png)",
+                "",
+                "The figure plots the same ratios against each perturbation axis: one row "
+                "of panels per metric, one line per solver context.",
+                "",
+            ]
+    for axis in axes:
+        title, _ = axis_title(axis)
+        path = plots / f"axis_{axis}.png"
+        plot_axis(degr, axis, path)
+        written.append(path)
+        sections += [
+            f"## Against the {title}",
+            "",
+            _he_ft_sentence(degr, axis, multi),
+            "",
+            f"Median tail RMS |x| (last {cfg.metrics.tail_window:g} s) per level, other axes at "
+            "baseline:",
+            "",
+            _axis_table(degr, axis, multi),
+            "",
+            f"![{title}](plots/axis_{axis}.png)",
+            "",
+            f"The figure shows every degradation metric and the diverged fraction against the "
+            f"{title}, one colour per controller and one line style per solver.",
+            "",
+        ]
+    if not axes:
+        sections += [
+            "## Degradation",
+            "",
+            "No perturbation axis has more than one level, so "
+            "there is no degradation to tabulate; see summary.csv.",
+            "",
+        ]
+
+    sections += _floor_section(result.results)
+    sections += _divergence_section(result.summary)
+    if not result.traces.empty:
+        sections += ["## Example traces", ""]
+        labels = result.traces.groupby("example", sort=True)["example_label"].first()
+        for j, label in labels.items():
+            path = plots / f"trace_{j}.png"
+            plot_trace(result.traces, j, path)
+            written.append(path)
+            sections += [
+                f"![trace {j}](plots/trace_{j}.png)",
+                "",
+                f"Example {j} ({label}; x0 = {cfg.grid.x0[0]}, seed {cfg.grid.seeds[0]}): "
+                "|x|(t) on a log scale (left) and ln V(t) as held by each "
+                "controller's V solver (right, symmetric log scale), one colour per "
+                "controller and one line style per solver.",
+                "",
+            ]
+
+    n_div = result.summary["n_diverged"].sum()
+    sections += [
+        "## Files",
+        "",
+        "- [results.csv](results.csv): one row per trajectory: every axis value (seconds and "
+        "steps), controller, solver settings and every metric.",
+        "- [summary.csv](summary.csv): per grid point and controller, the median, 90th "
+        f"percentile and maximum of each metric over seeds and x0 ({int(n_div)} diverged "
+        "trajectories counted in n_diverged, excluded from the statistics).",
+        "- [degradation.csv](degradation.csv): per perturbation axis and level, each "
+        "controller's median relative to its unperturbed value and to finite time.",
+    ]
+    if not result.traces.empty:
+        sections.append("- [traces.csv](traces.csv): the example traces (t, |x|, ln V, u).")
+    sections += [
+        "- [config.resolved.yaml](config.resolved.yaml): the config with every "
+        "default filled in, package versions, device and date; rerun it with "
+        "`hyperjax sweep config.resolved.yaml`.",
+        "",
+    ]
+    write_atomic(out / "report.md", "\n".join(sections))
+    written.append(out / "report.md")
+    return written
+
+
+def write_combined_report(
+    out_dir: str | Path, studies: Sequence[tuple[str, pd.DataFrame, Path]]
+) -> Path:
+    """Write one report and CSV of FT vs HE degradation over several sweeps.
+
+    Args:
+        out_dir: folder for report.md, degradation.csv and he_over_ft.png.
+        studies: (name, degradation table, path of that study's report.md).
+    Returns:
+        the combined report's path.
+    """
+    out = Path(out_dir)
+    frames = [df.assign(study=name) for name, df, _ in studies if not df.empty]
+    combined = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    if not combined.empty:
+        combined = combined[["study", *[c for c in combined.columns if c != "study"]]]
+    write_atomic(out / "degradation.csv", to_csv(combined))
+    lines = [
+        "# Finite-time vs hyperexponential: combined degradation report",
+        "",
+        "Each study varies one family of perturbations (see its own report for the setup). "
+        "Entries are the hyperexponential controller's median divided by the finite-time "
+        "controller's at the same level and V solver (below 1: HE degrades less); medians "
+        "exclude diverged trajectories.",
+        "",
+    ]
+    figure = out / "he_over_ft.png"
+    if not combined.empty and plot_he_over_ft(
+        combined, figure, "All studies: ", metrics=("tail_rms_norm",)
+    ):
+        lines += [
+            "![HE over FT, all studies](he_over_ft.png)",
+            "",
+            "The figure overlays, for the tail RMS |x|, the HE / FT ratio of every study "
+            "(one colour per study, one line style per solver) against each perturbation axis.",
+            "",
+        ]
+    for name, df, report in studies:
+        rel = Path(report).resolve()
+        try:
+            link = rel.relative_to(out.resolve().parent)
+            link = f"../{link.as_posix()}"
+        except ValueError:
+            link = rel.as_posix()
+        lines += [f"## {name}", "", f"Full report: [{name}/report.md]({link}).", ""]
+        lines += [he_ft_table(df) if not df.empty else "(no degradation axes)", ""]
+    lines += [
+        "## Files",
+        "",
+        "- [degradation.csv](degradation.csv): every study's degradation "
+        "table, with a `study` column.",
+        "",
+    ]
+    write_atomic(out / "report.md", "\n".join(lines))
+    return out / "report.md"
+
+
+__all__ = [
+    "markdown_table",
+    "plot_axis",
+    "plot_he_over_ft",
+    "plot_trace",
+    "write_combined_report",
+    "write_report",
+]

@@ -1,0 +1,264 @@
+"""Plots and report.md of ``hyperjax worstcase`` (tables come from "
+"``hyperjax.studies.worstcase.study``)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from hyperjax.studies.figures import frame_markdown
+from hyperjax.studies.io import write_atomic
+from hyperjax.studies.report import _save, subplots
+
+_STYLE = {"gradient": "C0-", "random": "C1--", "cma": "C2-.", "typical": "C7:"}
+
+
+def _plot_budget(out: Path, study: str, curves: pd.DataFrame) -> str:
+    groups = list(curves.groupby(["controller", "solver"], sort=False))
+    fig, axes = subplots(
+        1, len(groups), figsize=(4.2 * len(groups), 3.2), squeeze=False, layout="constrained"
+    )
+    for ax, ((controller, solver), df) in zip(axes[0], groups, strict=True):
+        for method, d in df.groupby("search", sort=False):
+            ax.plot(d.rollouts, d.worst_so_far, _STYLE.get(method, "-"), label=method)
+        ax.set_xscale("log")
+        ax.set_title(f"{controller}, {solver}", fontsize=9)
+        ax.set_xlabel("cost [forward rollouts]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0][0].set_ylabel("worst objective so far")
+    name = f"plots/budget_{study}.png"
+    _save(fig, out / name)
+    return name
+
+
+def _plot_trajectories(out: Path, study: str, trajectories: dict) -> str:
+    items = [(k, v) for k, v in trajectories.items() if k[0] == study]
+    fig, axes = subplots(
+        1, len(items), figsize=(4.2 * len(items), 3.2), squeeze=False, layout="constrained"
+    )
+    for ax, ((_, controller, solver), tr) in zip(axes[0], items, strict=True):
+        t = np.asarray(tr["t"])
+        for label, y in tr.items():
+            if label == "t":
+                continue
+            lab = "typical (random draw)" if label == "typical" else f"worst ({label})"
+            ax.semilogy(t, np.maximum(np.asarray(y), 1e-300), _STYLE.get(label, "-"), label=lab)
+        ax.set_title(f"{controller}, {solver}", fontsize=9)
+        ax.set_xlabel("t [s]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0][0].set_ylabel("|x(t)|")
+    name = f"plots/trajectories_{study}.png"
+    _save(fig, out / name)
+    return name
+
+
+def _plot_margins(out: Path, margins: pd.DataFrame) -> str:
+    kinds = list(margins.margin.unique())
+    fig, axes = subplots(
+        1, len(kinds), figsize=(4.0 * len(kinds), 3.0), squeeze=False, layout="constrained"
+    )
+    for ax, kind in zip(axes[0], kinds, strict=True):
+        d = margins[margins.margin == kind]
+        labels = [f"{c}\n{s}" for c, s in zip(d.controller, d.solver, strict=True)]
+        vals = d.value.to_numpy(dtype=float)
+        err = np.vstack([vals - d.bracket_low, d.bracket_high - vals])
+        ax.bar(range(len(d)), np.nan_to_num(vals), yerr=np.nan_to_num(np.abs(err)), color="C0")
+        ax.set_xticks(range(len(d)), labels, fontsize=6)
+        ax.set_title(kind, fontsize=9)
+        ax.grid(alpha=0.3, axis="y")
+    name = "plots/margins.png"
+    _save(fig, out / name)
+    return name
+
+
+def _plot_exponents(out: Path, raw: list[dict]) -> str:
+    """One row per controller x solver, one column per axis: tail max |x_i| against level."""
+    loops = list(dict.fromkeys((r["controller"], r["solver"]) for r in raw))
+    # "worst_noise (random search)" shares the column of "worst_noise"
+    axes_names = list(dict.fromkeys(r["_raw"].split(" ")[0] for r in raw))
+    fig, axes = subplots(
+        len(loops),
+        len(axes_names),
+        figsize=(3.2 * len(axes_names), 2.6 * len(loops)),
+        squeeze=False,
+        layout="constrained",
+    )
+    for r in raw:
+        row, col = (
+            loops.index((r["controller"], r["solver"])),
+            axes_names.index(r["_raw"].split(" ")[0]),
+        )
+        ax = axes[row][col]
+        lv = np.asarray(r["levels"])
+        tm = np.asarray(r["tail_max"])
+        for i in range(tm.shape[1]):
+            ax.loglog(lv, np.maximum(tm[:, i], 1e-300), "o", ms=3, label=f"x{i + 1}")
+        ax.set_title(f"{r['controller']}, {r['solver']}: {r['_raw']}", fontsize=7)
+        ax.grid(alpha=0.3)
+    for j, name in enumerate(axes_names):
+        axes[-1][j].set_xlabel(name)
+    for i in range(len(loops)):
+        axes[i][0].set_ylabel("tail max |x_i|")
+    axes[0][0].legend(fontsize=7)
+    name = "plots/exponents.png"
+    _save(fig, out / name)
+    return name
+
+
+def _fmt_cost(v) -> str:
+    return "never" if v is None or (isinstance(v, float) and math.isinf(v)) else f"{v:.0f}"
+
+
+def _summary_table(search: pd.DataFrame) -> pd.DataFrame:
+    """Per study, controller and solver: each search's worst value, and the cost ratio.
+
+    cost_ratio: rollouts the second search needed to reach its own worst value over the
+    rollouts the first needed to reach that same value (> 1: the first got there cheaper).
+    """
+    rows = []
+    for (study, controller, solver), d in search.groupby(
+        ["study", "controller", "solver"], sort=False
+    ):
+        first, second = d.iloc[0], d.iloc[1]
+        reach = first.rollouts_to_other_worst
+        ratio = second.rollouts_to_worst / reach if math.isfinite(reach) else math.nan
+        rows.append(
+            {
+                "study": study,
+                "controller": controller,
+                "solver": solver,
+                "searches": f"{first.search} / {second.search}",
+                "worst_first": first.worst_value,
+                "worst_second": second.worst_value,
+                "gain_first_over_second": first.worst_value / second.worst_value,
+                "cost_ratio": ratio,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def write_outputs(cfg, out: Path, tables: dict, trajectories: dict, raw: list[dict]) -> None:
+    """Write plots/*.png and report.md from the tables of a worst-case run."""
+    s = cfg.search
+    text = [
+        f"# Worst-case robustness: {cfg.name}",
+        "",
+        cfg.description.strip(),
+        "",
+        f"Loop: design {cfg.loop.design.preset or cfg.loop.design.lmi} mu = "
+        f"{cfg.loop.design.mu[0]:g}; controllers {', '.join(cfg.loop.controllers)}; dt "
+        f"{cfg.loop.dt:g} s, horizon {cfg.loop.horizon:g} s, tail window "
+        f"{cfg.loop.tail_window:g} s, integrator {cfg.loop.integrator}, x0 {cfg.loop.x0}, "
+        f"Vmin {cfg.loop.v_min:g} (paper solver).",
+        "",
+        f"Objective: {s.objective}"
+        + (f" (eps {s.eps:g})" if s.objective == "time_above_eps" else "")
+        + f"; {s.restarts} restarts x {s.iterations} iterations, optimizer {s.optimizer} "
+        f"(optax, learning rate {s.learning_rate:g} with cosine decay), seed {s.seed}.",
+        "",
+        "## Worst case found, per search at equal cost",
+        "",
+        "Cost is counted in forward rollouts; a gradient evaluation counts as "
+        + (
+            "its measured cost (`gradient_cost`, the time of a batched value-and-gradient call "
+            "over a forward call, rounded up for the budget)"
+            if s.gradient_cost == "measured"
+            else f"{s.gradient_cost:g} forward rollouts (`search.gradient_cost` in the config)"
+        )
+        + ". With the exact V solver the searches are projected "
+        "gradient ascent (`gradient`) and random search (`random`, uniform on the extreme "
+        "points of the budget set); Remark 1's solver has no derivative, so there the searches "
+        "are `random` and CMA-ES (`cma`, the `cma` package), at the budget of the exact "
+        "solver's gradient search. `rollouts_to_worst`: cost at which a search reached its own "
+        f"worst value (within {1e-3:g} relative); `rollouts_to_other_worst`: cost at which it "
+        "reached the other search's worst value (`never`: not within its budget).",
+        "",
+    ]
+    search = tables["search"]
+    if not search.empty:
+        text += ["### Summary", "", frame_markdown(_summary_table(search), ".4g"), ""]
+        for study, d in search.groupby("study", sort=False):
+            view = d[
+                [
+                    "controller",
+                    "solver",
+                    "search",
+                    "worst_value",
+                    "tail_max_norm_at_worst",
+                    "typical_value",
+                    "budget_rollouts",
+                    "rollouts_to_worst",
+                    "rollouts_to_other_worst",
+                    "restart_median",
+                    "restart_min",
+                    "gradient_cost",
+                ]
+            ].copy()
+            for col in ("budget_rollouts", "rollouts_to_worst", "rollouts_to_other_worst"):
+                view[col] = [_fmt_cost(v) for v in view[col]]
+            text += [f"### Study `{study}`", "", frame_markdown(view, ".4g"), ""]
+            curves = tables["curves"]
+            text.append(f"![budget]({_plot_budget(out, study, curves[curves.study == study])})")
+            text.append("")
+            text.append(f"![trajectories]({_plot_trajectories(out, study, trajectories)})")
+            text.append("")
+    margins = tables["margins"]
+    if not margins.empty:
+        m = cfg.margins
+        text += [
+            "## Margins (batched bisection)",
+            "",
+            f"Converged means tail max |x| <= {m.threshold:g} and no divergence, from x0 = "
+            f"{cfg.loop.x0}. Delay: largest input delay; saturation: smallest u_max; "
+            "uncertainty: largest scale of the box whose worst case found (the search named "
+            "in the table, per level) still converges. `bracket_*`: the last passing and first "
+            "failing levels; status `none`: even the low end fails, `beyond`: the high end "
+            "still passes.",
+            "",
+            frame_markdown(margins, ".4g"),
+            "",
+            f"![margins]({_plot_margins(out, margins)})",
+            "",
+        ]
+    exps = tables["exponents"]
+    if not exps.empty:
+        text += [
+            "## Accuracy exponents",
+            "",
+            "Fit of ln tail max |x_i| = ln c + p_i ln(level) by least squares, 95% pairs-"
+            "bootstrap interval (`p_low`, `p_high`). Noise: band-limited white measurement "
+            "noise whose every component has standard deviation eps (the level), several seeds "
+            "per level. `worst_noise`: the worst noise bounded by eps in L-inf (piecewise "
+            "constant on its sample time) found at each level by the search of this loop's "
+            "solver (gradient for exact V, random search for Remark 1's): the case the "
+            "homogeneity bound is about. "
+            "`predicted_ft`: what homogeneity predicts for the finite-time design, "
+            "homogeneous of degree -mu with weights r_i = 1 + (n - i) mu (MATH.md): "
+            "p_i = r_i / r_1 for noise and p_i = r_i / mu for a delay or a sampling period "
+            "(A. Levant, Homogeneity approach to high-order sliding mode design, Automatica "
+            "41(5), 2005; E. Bernuau, D. Efimov, W. Perruquetti, A. Polyakov, On homogeneity "
+            "and its application in sliding mode control, J. Franklin Inst. 351(4), 2014). "
+            "With exact V the HE feedback equals the FT one inside x'Px < 1 (MATH.md point 1), "
+            "so the same prediction applies to it there; with Remark 1's solver the floor Vmin "
+            "caps the gain near the origin and the loop is no longer homogeneous there.",
+            "",
+            "`p_vs_lag`: the delay fit against the lag tau + dt / 2 (the applied input is held "
+            "over each integration step, which adds dt / 2 to the delay on average).",
+            "",
+            frame_markdown(exps.drop(columns=["levels", "log_c"]), ".3g"),
+            "",
+            f"![exponents]({_plot_exponents(out, raw)})",
+            "",
+        ]
+    text += [
+        "Files: search.csv, curves.csv (worst value so far against cost), margins.csv, "
+        "exponents.csv, config.resolved.yaml; parts/ holds one file per unit of work "
+        "(resume with --resume).",
+        "",
+    ]
+    write_atomic(out / "report.md", "\n".join(text))

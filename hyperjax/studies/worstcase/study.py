@@ -1,0 +1,983 @@
+"""``hyperjax worstcase CONFIG --out DIR``: worst-case search, margins and accuracy exponents.
+
+For each controller and V solver of the config:
+
+1. **search** (``hyperjax.studies.worstcase.search``): for each study (a set of perturbation
+spaces: x0 on a
+   sphere or ellipsoid, measurement-noise or input-disturbance sequences, the uncertainty box),
+   the perturbation that maximises the objective. Exact V: projected gradient ascent with
+   restarts, and random search at the same cost in forward rollouts (a gradient evaluation
+   counted as its measured cost). Remark 1's solver has no derivative: random search and
+   CMA-ES at that same budget, never a gradient. Every number says which search produced it.
+2. **margins** (``hyperjax.analysis.margins``): delay, saturation (smallest u_max) and uncertainty
+   (largest box scale whose worst case found still converges), by batched bisection.
+3. **exponents**: tail max |x_i| ~ c eps^p_i over noise amplitudes, delays and sampling
+   periods, with bootstrap intervals, beside the homogeneity prediction for the FT design.
+
+Writes search.csv, curves.csv, margins.csv, exponents.csv, plots/*.png, report.md and
+config.resolved.yaml. Each unit of work (one study x controller x solver, the margins and the
+exponents of one controller x solver) is a part file in DIR/parts/ written atomically with the
+config's hash; a folder holding parts is refused unless --resume (keep those of the same
+config) or --overwrite (discard them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import shutil
+import time
+from pathlib import Path
+from typing import Annotated, Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import yaml
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
+
+from hyperjax import __version__
+from hyperjax.analysis import margins as mg
+from hyperjax.core.ilf import make_gains
+from hyperjax.core.solvers import make_solver
+from hyperjax.engine.rollout import RolloutConfig, make_scenario
+from hyperjax.errors import ConfigError, OutputFolderError
+from hyperjax.studies.config import (
+    KINDS,
+    MAX_SEED,
+    MAX_STEPS,
+    DesignConfig,
+    Finite,
+    NonNegative,
+    Positive,
+    SolverSpec,
+    _plain_name,
+    is_close_multiple,
+    read_config,
+    steps_of,
+    validate_model,
+)
+from hyperjax.studies.io import FolderLock, prepare_output_folder, to_csv, write_atomic
+from hyperjax.studies.plan import design_of
+from hyperjax.studies.worstcase import search as srch
+
+# near-ties between searches: a value within this relative gap counts as reached
+REACH_RTOL = 1e-3
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+def _positive_pair(v):
+    if len(v) != 2 or not v[0] < v[1]:
+        raise ValueError(f"give a range [low, high] with low < high, got {v}")
+    return v
+
+
+Range = Annotated[list[NonNegative], AfterValidator(_positive_pair)]
+
+
+class LoopSection(_Model):
+    """loop: the closed loops under study (design, controllers, V solvers, time grid)."""
+
+    design: DesignConfig = Field(default_factory=lambda: DesignConfig(preset="paper", mu=[0.2]))
+    controllers: list[Literal["linear", "finite_time", "hyperexponential"]] = Field(
+        ["finite_time", "hyperexponential"], min_length=1
+    )
+    solvers: list[SolverSpec] = Field(
+        default_factory=lambda: [SolverSpec(kind="exact")], min_length=1
+    )
+    v_min: Positive = 1e-6
+    dt: Positive = 2e-3
+    horizon: Positive = 4.0
+    tail_window: Positive = 1.0
+    integrator: Literal["euler", "rk4", "exact"] = "rk4"
+    x0: Annotated[list[Finite], Field(min_length=2)] = [0.5, 0.0, 0.0]
+    divergence_bound: Positive = 1e6
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        problems = []
+        if len(self.design.mu) != 1:
+            problems.append(f"design: give one mu, got {self.design.mu}")
+        if self.horizon / self.dt > MAX_STEPS:
+            problems.append(f"horizon / dt = {self.horizon / self.dt:.3g} steps is too many")
+        for name in ("horizon", "tail_window"):
+            if not is_close_multiple(getattr(self, name), self.dt):
+                problems.append(f"{name} = {getattr(self, name)!r} s is not a multiple of dt")
+        if self.tail_window > self.horizon:
+            problems.append("tail_window is longer than the horizon")
+        for s in self.solvers:
+            if s.kind == "paper" and len(s.steps_per_update) != 1:
+                problems.append("a paper solver entry takes one steps_per_update here")
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
+
+class X0Space(_Model):
+    """x0 on a sphere |x0| = radius, or on the ellipsoid with these semi-axes."""
+
+    radius: Positive | None = None
+    semi_axes: Annotated[list[Positive], Field(min_length=2)] | None = None
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.radius is None) == (self.semi_axes is None):
+            raise ValueError("give exactly one of 'radius' (sphere) or 'semi_axes' (ellipsoid)")
+        return self
+
+
+class SignalSpace(_Model):
+    """A signal piecewise constant on sample_time [s], bounded in L-inf, power or L2."""
+
+    bound: Literal["linf", "power", "l2"]
+    level: Positive
+    sample_time: Positive
+
+
+class UncertaintySpace(_Model):
+    """dA in the box |dA_ij| <= box_ij (optionally times a scale), input gain in a range."""
+
+    box: Annotated[list[Annotated[list[NonNegative], Field(min_length=1)]], Field(min_length=1)]
+    input_gain: Annotated[list[Positive], AfterValidator(_positive_pair)] | None = None
+
+
+class Study(_Model):
+    """One search problem: the spaces searched together."""
+
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,40}$")]
+    x0: X0Space | None = None
+    noise: SignalSpace | None = None
+    disturbance: SignalSpace | None = None
+    uncertainty: UncertaintySpace | None = None
+
+    @model_validator(mode="after")
+    def _some(self):
+        if all(getattr(self, k) is None for k in ("x0", "noise", "disturbance", "uncertainty")):
+            raise ValueError("a study searches at least one of x0, noise, disturbance, uncertainty")
+        if self.noise is not None and self.noise.bound == "l2":
+            raise ValueError("noise.bound must be 'linf' or 'power' ('l2' is for disturbances)")
+        if self.disturbance is not None and self.disturbance.bound == "power":
+            raise ValueError("disturbance.bound must be 'linf' or 'l2'")
+        return self
+
+
+class SearchSection(_Model):
+    """search: objective, budget (restarts x iterations) and the studies."""
+
+    objective: Literal[srch.OBJECTIVES] = "soft_tail_max_norm"  # type: ignore[valid-type]
+    eps: Positive = 1e-2
+    restarts: int = Field(16, ge=1, le=4096)
+    iterations: int = Field(20, ge=1, le=10_000)
+    learning_rate: Positive = 1.0
+    optimizer: Literal["sgd", "adam"] = "sgd"
+    seed: int = Field(0, ge=0, le=MAX_SEED)
+    gradient_cost: Literal["measured"] | Positive = "measured"
+    studies: list[Study] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _unique(self):
+        names = [s.name for s in self.studies]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"study names must be unique, repeated: {dup}")
+        return self
+
+
+class MarginsSection(_Model):
+    """margins: convergence threshold and the ranges bisected."""
+
+    threshold: Positive = 1e-2
+    delay: Range | None = None
+    u_max: Range | None = None
+    uncertainty_scale: Range | None = None
+    box: (
+        Annotated[list[Annotated[list[NonNegative], Field(min_length=1)]], Field(min_length=1)]
+        | None
+    ) = None
+    points: int = Field(7, ge=1, le=64)
+    rounds: int = Field(3, ge=1, le=20)
+    restarts: int = Field(8, ge=1, le=1024)
+    iterations: int = Field(10, ge=1, le=1000)
+
+    @model_validator(mode="after")
+    def _box(self):
+        if self.uncertainty_scale is not None and self.box is None:
+            raise ValueError("uncertainty_scale needs 'box' (the half-widths it scales)")
+        if self.u_max is not None and self.u_max[0] <= 0:
+            raise ValueError("u_max range must be > 0 (it is bisected in log scale)")
+        return self
+
+
+class WorstNoise(_Model):
+    """exponents.worst_noise: the worst L-inf noise found per amplitude (a search per level)."""
+
+    levels: Annotated[list[Positive], Field(min_length=2)]
+    sample_time: Positive
+    restarts: int = Field(8, ge=1, le=1024)
+    iterations: int = Field(10, ge=1, le=1000)
+
+
+class ExponentsSection(_Model):
+    """exponents: levels of each perturbation, seeds for the noise, bootstrap size."""
+
+    noise: Annotated[list[Positive], Field(min_length=2)] | None = None
+    noise_sample_time: Positive | None = None
+    delay: Annotated[list[Positive], Field(min_length=2)] | None = None
+    sampling_period: Annotated[list[Positive], Field(min_length=2)] | None = None
+    seeds: int = Field(4, ge=1, le=1000)
+    bootstrap: int = Field(1000, ge=10, le=100_000)
+    trace_every: int = Field(5, ge=1)
+    worst_noise: WorstNoise | None = None
+
+
+class WorstcaseConfig(_Model):
+    """The whole worst-case config (``kind: worstcase``)."""
+
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]{1,100}$"), AfterValidator(_plain_name)] = (
+        "worstcase"
+    )
+    description: str = ""
+    loop: LoopSection = LoopSection()
+    search: SearchSection
+    margins: MarginsSection | None = None
+    exponents: ExponentsSection | None = None
+
+
+# ---------------------------------------------------------------- loading
+
+
+def load_worstcase_config(path: str | Path, overrides=()) -> WorstcaseConfig:
+    """Read and validate a worst-case config; ConfigError (exit 2) names the key and line."""
+    data, lines = read_config(path, overrides)
+    if isinstance(data, dict) and data.get("kind") not in (None, *KINDS):
+        raise ConfigError(f"{path}: kind must be 'worstcase', got {data.get('kind')!r}")
+    cfg = validate_model(WorstcaseConfig, data, source=str(path), lines=lines, kind="worstcase")
+    _cross_check(cfg, str(path), lines)
+    return cfg
+
+
+def _cross_check(cfg: WorstcaseConfig, source: str, lines: dict) -> None:
+    """Rules involving several sections: multiples of dt, sizes of x0 and boxes."""
+    loop, dt = cfg.loop, cfg.loop.dt
+    n = len(loop.x0)
+    problems = []
+
+    def add(path, msg):
+        line = lines.get(tuple(path))
+        where = "--set" if line == -1 else (f"line {line}" if line else "")
+        key = ".".join(str(p) for p in path)
+        problems.append(f"{source}: {key}{f' ({where})' if where else ''}: {msg}")
+
+    if loop.design.preset == "paper" and n != 3:
+        add(("loop", "x0"), f"the paper's design is for n = 3, x0 has {n} entries")
+    for i, st in enumerate(cfg.search.studies):
+        for key in ("noise", "disturbance"):
+            sig = getattr(st, key)
+            if sig is None:
+                continue
+            path = ("search", "studies", i, key, "sample_time")
+            if not is_close_multiple(sig.sample_time, dt):
+                add(path, f"{sig.sample_time} s is not a multiple of loop.dt = {dt} s")
+            elif not is_close_multiple(loop.horizon, sig.sample_time):
+                add(path, f"the horizon {loop.horizon} s is not a multiple of it")
+        if st.x0 is not None and st.x0.semi_axes is not None and len(st.x0.semi_axes) != n:
+            add(("search", "studies", i, "x0", "semi_axes"), f"needs {n} entries (as loop.x0)")
+        if st.uncertainty is not None:
+            box = st.uncertainty.box
+            if len(box) != n or any(len(r) != n for r in box):
+                add(("search", "studies", i, "uncertainty", "box"), f"needs an [{n}, {n}] matrix")
+    m = cfg.margins
+    if m is not None:
+        if m.box is not None and (len(m.box) != n or any(len(r) != n for r in m.box)):
+            add(("margins", "box"), f"needs an [{n}, {n}] matrix")
+        if m.delay is not None:
+            for j, d in enumerate(m.delay):
+                if not is_close_multiple(d, dt):
+                    add(("margins", "delay", j), f"{d} s is not a multiple of loop.dt = {dt} s")
+            if m.delay[1] >= loop.horizon:
+                add(("margins", "delay", 1), "the delay range must end before the horizon")
+    e = cfg.exponents
+    if e is not None:
+        for key in ("delay", "sampling_period"):
+            for j, t in enumerate(getattr(e, key) or []):
+                if not is_close_multiple(t, dt):
+                    add(("exponents", key, j), f"{t} s is not a multiple of loop.dt = {dt} s")
+        if e.noise_sample_time is not None and not is_close_multiple(e.noise_sample_time, dt):
+            add(("exponents", "noise_sample_time"), "must be a multiple of loop.dt")
+        wn = e.worst_noise
+        if wn is not None and not (
+            is_close_multiple(wn.sample_time, dt)
+            and is_close_multiple(loop.horizon, wn.sample_time)
+        ):
+            add(
+                ("exponents", "worst_noise", "sample_time"),
+                "must be a multiple of loop.dt and divide the horizon",
+            )
+    if problems:
+        raise ConfigError("invalid worst-case config:\n  " + "\n  ".join(problems))
+
+
+def resolved_dict(cfg: WorstcaseConfig) -> dict:
+    """Return the config with defaults filled, as YAML-ready data."""
+    return {"kind": "worstcase", **cfg.model_dump(mode="json", exclude_none=True)}
+
+
+def config_hash(cfg: WorstcaseConfig, unit: tuple = ()) -> str:
+    """Hash of what changes one unit's numbers: the loop section plus the unit's own part.
+
+    unit: ('study', name) for a search (the search settings and that study), ('margins',) or
+    ('exponents',); () hashes the whole config. Names and descriptions are left out, so a
+    rerun with --resume recomputes only the units whose settings changed.
+    """
+    data = resolved_dict(cfg)
+    data.pop("name", None)
+    data.pop("description", None)
+    if unit:
+        keep = {"loop": data["loop"]}
+        if unit[0] == "study":
+            search = dict(data["search"])
+            studies = search.pop("studies")
+            keep["search"] = search
+            keep["study"] = next(s for s in studies if s["name"] == unit[1])
+        else:
+            keep[unit[0]] = data.get(unit[0])
+        data = keep
+    data["version"] = __version__
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+
+
+# ---------------------------------------------------------------- building problems
+
+
+class _Loop:
+    """One controller x solver: its label, RolloutConfig factory and base scenario."""
+
+    def __init__(self, cfg: WorstcaseConfig, controller: str, spec: SolverSpec):
+        loop = cfg.loop
+        self.cfg, self.controller, self.spec = cfg, controller, spec
+        self.solver_label = (
+            "exact" if spec.kind == "exact" else f"paper(steps={spec.steps_per_update[0]})"
+        )
+        self.solver = (
+            make_solver("exact", iterations=spec.iterations, method=spec.method)
+            if spec.kind == "exact"
+            else make_solver("paper", steps_per_update=spec.steps_per_update[0])
+        )
+        self.n = len(loop.x0)
+        d = design_of(loop.design, self.n)
+        self.mu = float(d.mu)
+        self.gains = make_gains(d.P, d.K, d.mu, nu=loop.design.nu or d.nu or 1.0)
+        self.steps = steps_of(loop.horizon, loop.dt)
+        self.tail = steps_of(loop.tail_window, loop.dt)
+
+    @property
+    def key(self) -> str:
+        return (
+            f"{self.controller}-{self.solver_label}".replace("(", "")
+            .replace(")", "")
+            .replace("=", "")
+        )
+
+    def rollout_config(self, **kw) -> RolloutConfig:
+        loop = self.cfg.loop
+        return RolloutConfig(
+            n=self.n,
+            controller=self.controller,
+            solver=self.solver,
+            dt=loop.dt,
+            steps=self.steps,
+            integrator=loop.integrator,
+            eps=(self.cfg.search.eps,),
+            tail_steps=self.tail,
+            divergence_bound=loop.divergence_bound,
+            **kw,
+        )
+
+    def scenario(self, **params):
+        return make_scenario(self.cfg.loop.x0, self.gains, v_min=self.cfg.loop.v_min, **params)
+
+
+def study_problem(loop: _Loop, st: Study, trace_every: int = 0):
+    """Return (Problem, base scenario) of one study on one loop."""
+    dt = loop.cfg.loop.dt
+    spaces, channels, params, noise = [], [], {}, False
+    if st.x0 is not None:
+        axes = st.x0.semi_axes or [st.x0.radius] * loop.n
+        spaces.append(srch.initial_state_space(axes))
+    if st.noise is not None:
+        hold = steps_of(st.noise.sample_time, dt)
+        spaces.append(srch.noise_space(st.noise.bound, st.noise.level, loop.steps // hold, loop.n))
+        params["noise_hold_steps"] = hold
+        noise = True
+    if st.disturbance is not None:
+        hold = steps_of(st.disturbance.sample_time, dt)
+        spaces.append(
+            srch.disturbance_space(
+                st.disturbance.bound, st.disturbance.level, loop.steps // hold, hold * dt
+            )
+        )
+        params["input_disturbance_noise_hold_steps"] = hold
+        channels.append("input_disturbance")
+    if st.uncertainty is not None:
+        gain = st.uncertainty.input_gain
+        spaces.append(srch.uncertainty_space(st.uncertainty.box, gain))
+        channels.append("uncertainty")
+    rc = loop.rollout_config(noise=noise, channels=tuple(channels), trace_every=trace_every)
+    problem = srch.Problem(rc, tuple(spaces), loop.cfg.search.objective)
+    return problem, srch.base_scenario(loop.scenario(**params), problem)
+
+
+# ---------------------------------------------------------------- parts (resumable units)
+
+
+class _Parts:
+    """Part files DIR/parts/<key>.json: written atomically, each with its unit's hash."""
+
+    def __init__(self, out: Path, resume: bool, overwrite: bool):
+        self.dir = out / "parts"
+        existing = sorted(self.dir.glob("*.json")) if self.dir.exists() else []
+        if existing and not (resume or overwrite):
+            raise OutputFolderError(
+                f"{out}: holds {len(existing)} part files of an earlier run; add --resume to "
+                "keep those of the same config, or --overwrite to discard them"
+            )
+        if overwrite and self.dir.exists():
+            shutil.rmtree(self.dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+
+    def get(self, key: str, digest: str):
+        path = self.dir / f"{key}.json"
+        if not path.exists():
+            return None
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError):
+            return None  # a damaged part is recomputed
+        return data["payload"] if data.get("hash") == digest else None
+
+    def put(self, key: str, digest: str, payload) -> None:
+        text = json.dumps({"hash": digest, "payload": payload}, allow_nan=True)
+        write_atomic(self.dir / f"{key}.json", text)
+
+
+def _to_list(u: dict) -> dict:
+    return {k: np.asarray(v).tolist() for k, v in u.items()}
+
+
+def _curve(res: srch.SearchResult, points: int = 200) -> list[list[float]]:
+    """[[cost, best so far], ...] at most ``points`` rows (every change kept where it fits)."""
+    best = res.best_so_far()
+    idx = np.unique(np.linspace(0, len(best) - 1, min(points, len(best))).astype(int))
+    return [[float(res.costs[i]), float(best[i])] for i in idx]
+
+
+def _summary(res: srch.SearchResult) -> dict:
+    rb = res.restart_best[np.isfinite(res.restart_best)] if res.restart_best.size else []
+    return {
+        "worst_value": res.best_value,
+        "budget_rollouts": float(res.costs[-1]),
+        "rollouts_to_worst": res.cost_to_reach(res.best_value, REACH_RTOL),
+        "restart_median": float(np.median(rb)) if len(rb) else math.nan,
+        "restart_min": float(np.min(rb)) if len(rb) else math.nan,
+        "restart_max": float(np.max(res.restart_best)) if res.restart_best.size else math.nan,
+        "restarts": int(res.restart_best.size),
+    }
+
+
+def _trajectories(loop: _Loop, st: Study, points: dict):
+    """Return ({'t', label: |x(t)|} decimated, Metrics [len(points)]) of points {label: u}."""
+    every = max(1, loop.steps // 400)
+    problem, base = study_problem(loop, st, trace_every=every)
+    labels = list(points)
+    u = {k: jnp.stack([jnp.asarray(points[lab][k]) for lab in labels]) for k in points[labels[0]]}
+    sc = jax.vmap(lambda uu: problem.scenario(base, uu))(u)
+    metrics, trace = jax.jit(jax.vmap(lambda s: srch.rollout(problem.config, s)))(sc)
+    t = np.asarray(trace.t[0])
+    norm = np.linalg.norm(np.asarray(trace.x), axis=-1)
+    curves = {"t": t.tolist(), **{lab: norm[i].tolist() for i, lab in enumerate(labels)}}
+    return curves, metrics
+
+
+def run_study(loop: _Loop, st: Study, budgets: dict, log=print) -> dict:
+    """Search one study on one loop; return the part payload (rows, curves, trajectories)."""
+    s = loop.cfg.search
+    problem, base = study_problem(loop, st)
+    rows, curves, best_points = [], {}, {}
+    t0 = time.perf_counter()
+    if problem.differentiable:
+        if s.gradient_cost == "measured":
+            ratio, _, _ = srch.measure_gradient_cost(problem, base, s.restarts)
+        else:
+            ratio = float(s.gradient_cost)
+        cost = float(math.ceil(ratio))  # rounded up: random search gets at least equal cost
+        grad = srch.gradient_search(
+            problem,
+            base,
+            restarts=s.restarts,
+            iterations=s.iterations,
+            learning_rate=s.learning_rate,
+            optimizer=s.optimizer,
+            seed=s.seed,
+            gradient_cost=cost,
+        )
+        budget = int(grad.costs[-1])
+        budgets[(st.name, loop.controller)] = (budget, ratio)
+        rnd = srch.random_search(problem, base, budget=budget, batch=s.restarts, seed=s.seed)
+        results = [grad, rnd]
+    else:
+        budget, ratio = budgets.get(
+            (st.name, loop.controller), (s.restarts * (s.iterations + 1), math.nan)
+        )
+        rnd = srch.random_search(problem, base, budget=budget, batch=s.restarts, seed=s.seed)
+        cma = srch.cma_search(problem, base, budget=budget, batch=s.restarts, seed=s.seed)
+        results = [rnd, cma]
+    for res in results:
+        row = {
+            "study": st.name,
+            "controller": loop.controller,
+            "solver": loop.solver_label,
+            "search": res.method,
+            "gradient_cost": ratio if res.method == "gradient" else math.nan,
+            **_summary(res),
+        }
+        others = [r for r in results if r is not res]
+        row["rollouts_to_other_worst"] = res.cost_to_reach(others[0].best_value, REACH_RTOL)
+        rows.append(row)
+        curves[res.method] = _curve(res)
+        best_points[res.method] = _to_list(res.best_u)
+    # the worst case found by each search and a typical point (the first random draw)
+    first = srch.restart_points(problem, s.seed, 1)
+    typical = _to_list(jax.tree_util.tree_map(lambda a: a[0], first))
+    pts = {**best_points, "typical": typical}
+    traj, hard = _trajectories(loop, st, pts)
+    typical_value = float(
+        srch.objective_value(problem, jax.tree_util.tree_map(lambda a: a[-1], hard))
+    )
+    for row in rows:
+        i = list(pts).index(row["search"])
+        row["tail_max_norm_at_worst"] = float(hard.tail_max_norm[i])
+        row["diverged_at_worst"] = bool(hard.diverged[i])
+        row["typical_value"] = typical_value
+    log(
+        f"  {st.name} / {loop.controller} / {loop.solver_label}: "
+        + ", ".join(f"{r['search']} {r['worst_value']:.4g}" for r in rows)
+        + f" (budget {budget} rollouts, {time.perf_counter() - t0:.1f} s)"
+    )
+    return {"rows": rows, "curves": curves, "trajectories": traj}
+
+
+# ---------------------------------------------------------------- margins and exponents
+
+
+def _robust_config(loop: _Loop, max_delay: int, trace_every: int = 0) -> RolloutConfig:
+    """One program for margins and exponents: delay line, saturation, noise (leaves neutral)."""
+    return loop.rollout_config(
+        noise=True,
+        max_delay_steps=max_delay,
+        channels=("saturation",),
+        trace_every=trace_every,
+    )
+
+
+def _batch(loop: _Loop, rows: list[dict]):
+    scs = [loop.scenario(**r) for r in rows]
+    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *scs)
+
+
+_SIM = {}
+
+
+def _simulate(config: RolloutConfig, scenarios):
+    if config not in _SIM:
+        _SIM[config] = jax.jit(jax.vmap(lambda s: srch.rollout(config, s)))
+    return _SIM[config](scenarios)
+
+
+def _max_delay_steps(cfg: WorstcaseConfig) -> int:
+    dt = cfg.loop.dt
+    ends = [0.0]
+    if cfg.margins is not None and cfg.margins.delay is not None:
+        ends.append(cfg.margins.delay[1])
+    if cfg.exponents is not None and cfg.exponents.delay is not None:
+        ends.append(max(cfg.exponents.delay))
+    return steps_of(max(ends), dt)
+
+
+def _pad(rows: list[dict], size: int) -> list[dict]:
+    # a fixed batch size: every call reuses one compiled program
+    return rows + [rows[-1]] * (size - len(rows))
+
+
+def run_margins(loop: _Loop, log=print) -> dict:
+    """Delay, saturation and uncertainty margins of one loop by batched bisection."""
+    cfg, m = loop.cfg, loop.cfg.margins
+    dt = cfg.loop.dt
+    rc = _robust_config(loop, _max_delay_steps(cfg))
+    size = max(m.points, 2)
+
+    def converges(rows):
+        out = []
+        for i in range(0, len(rows), size):
+            chunk = rows[i : i + size]
+            metrics, _ = _simulate(rc, _batch(loop, _pad(chunk, size)))
+            ok = (np.asarray(metrics.tail_max_norm) <= m.threshold) & ~np.asarray(metrics.diverged)
+            out.extend(ok[: len(chunk)])
+        return np.asarray(out)
+
+    rows = []
+    t0 = time.perf_counter()
+    if m.delay is not None:
+        lo, hi = (steps_of(v, dt) for v in m.delay)
+        b = mg.bisect(
+            lambda lv: converges([{"delay_steps": int(v)} for v in lv]),
+            lo,
+            hi,
+            points=m.points,
+            rounds=m.rounds + 3,
+            integer=True,
+        )
+        rows.append(_margin_row(loop, "delay", "s", b, dt, "rollouts at each delay"))
+    if m.u_max is not None:
+        b = mg.bisect(
+            lambda lv: converges([{"u_max": float(v)} for v in lv]),
+            m.u_max[1],
+            m.u_max[0],
+            points=m.points,
+            rounds=m.rounds,
+            log=True,
+        )
+        rows.append(_margin_row(loop, "saturation u_max", "", b, 1.0, "rollouts at each u_max"))
+    if m.uncertainty_scale is not None:
+        rows.append(_uncertainty_margin(loop, log))
+    log(f"  margins / {loop.controller} / {loop.solver_label} ({time.perf_counter() - t0:.1f} s)")
+    return {"rows": rows}
+
+
+def _margin_row(loop, kind, unit, b: mg.Bracket, scale, how) -> dict:
+    return {
+        "controller": loop.controller,
+        "solver": loop.solver_label,
+        "margin": kind,
+        "unit": unit,
+        "value": b.margin * scale,
+        "bracket_low": min(b.good, b.bad) * scale,
+        "bracket_high": max(b.good, b.bad) * scale,
+        "status": b.status,
+        "rollouts": b.evaluations,
+        "search": how,
+    }
+
+
+def _uncertainty_margin(loop: _Loop, log=print) -> dict:
+    """Largest box scale whose worst case found (a search per level) still converges."""
+    cfg, m = loop.cfg, loop.cfg.margins
+    st = Study(name="uncertainty_margin", uncertainty=UncertaintySpace(box=m.box))
+    problem, base = study_problem(loop, st)
+    # the convergence test is on the hard tail max: search the soft one, judge by the hard one
+    ev = srch.evaluators(problem)
+    used = [0]
+
+    def worst_converges(level: float) -> bool:
+        b = base._replace(
+            params={**base.params, srch.UNCERTAINTY_SCALE: jnp.asarray(level, base.x0.dtype)}
+        )
+        res = _worst_of(problem, b, m.restarts, m.iterations, cfg.search.seed)
+        used[0] += int(res.values.size)
+        u = {k: jnp.asarray(v)[None] for k, v in res.best_u.items()}
+        hard = ev.metrics(b, jax.tree_util.tree_map(lambda a: jnp.repeat(a, m.restarts, 0), u))
+        return bool(hard.tail_max_norm[0] <= m.threshold and not hard.diverged[0])
+
+    lo, hi = m.uncertainty_scale
+    b = mg.bisect(
+        lambda lv: np.array([worst_converges(float(v)) for v in lv]),
+        lo,
+        hi,
+        points=min(m.points, 3),
+        rounds=m.rounds,
+    )
+    how = "gradient search per level" if problem.differentiable else "random search per level"
+    row = _margin_row(loop, "uncertainty box scale", "", b, 1.0, how)
+    row["rollouts"] = used[0]
+    return row
+
+
+def _worst_of(problem, base, restarts: int, iterations: int, seed: int):
+    """The worst case of one search: gradient ascent, or (no gradient: Remark 1's solver)
+    random search at the cost of restarts x (iterations + 1) forward rollouts."""
+    if problem.differentiable:
+        return srch.gradient_search(
+            problem, base, restarts=restarts, iterations=iterations, seed=seed
+        )
+    return srch.random_search(
+        problem, base, budget=restarts * (iterations + 1), batch=restarts, seed=seed
+    )
+
+
+def _tail_max(cfg: WorstcaseConfig, trace) -> np.ndarray:
+    """Per-component tail max |x_i| [b, n] from a decimated trace."""
+    x = np.abs(np.asarray(trace.x))  # [b, m, n]
+    t = np.asarray(trace.t)[0]
+    tail = t > cfg.loop.horizon - cfg.loop.tail_window + 1e-12
+    return x[:, tail, :].max(axis=1)
+
+
+def _worst_noise_tail_max(loop: _Loop):
+    """Search the worst L-inf noise at each amplitude; tail max |x_i| of each worst case."""
+    cfg, wn = loop.cfg, loop.cfg.exponents.worst_noise
+    st = Study(
+        name="worst_noise", noise=SignalSpace(bound="linf", level=1.0, sample_time=wn.sample_time)
+    )
+    problem, base = study_problem(loop, st)
+    traced, _ = study_problem(loop, st, trace_every=cfg.exponents.trace_every)
+    best = []
+    for eps in wn.levels:
+        b = base._replace(
+            params={**base.params, srch.SIGNAL_SCALE: jnp.asarray(eps, base.x0.dtype)}
+        )
+        best.append(_worst_of(problem, b, wn.restarts, wn.iterations, cfg.search.seed).best_u)
+    u = {k: jnp.stack([jnp.asarray(p[k]) for p in best]) for k in best[0]}
+    scale = jnp.asarray(wn.levels, base.x0.dtype)
+    sc = jax.vmap(
+        lambda uu, s: traced.scenario(
+            base._replace(params={**base.params, srch.SIGNAL_SCALE: s}), uu
+        )
+    )(u, scale)
+    metrics, trace = jax.jit(jax.vmap(lambda s: srch.rollout(traced.config, s)))(sc)
+    axis = "worst_noise" + ("" if problem.differentiable else " (random search)")
+    return axis, np.asarray(wn.levels), _tail_max(cfg, trace), ~np.asarray(metrics.diverged)
+
+
+def _fit_rows(loop: _Loop, axis: str, lv, tail_max, ok) -> list[dict]:
+    """One row per component: the fitted exponent, its interval and the FT prediction."""
+    e, dt = loop.cfg.exponents, loop.cfg.loop.dt
+    kind = "noise" if axis.startswith("worst_noise") else axis
+    predicted = (
+        mg.predicted_exponents(kind, loop.n, loop.mu)
+        if loop.controller != "linear"
+        else np.full(loop.n, np.nan)
+    )
+    # the applied input is held over each step: a delay tau acts as a lag tau + dt / 2
+    lag = lv + 0.5 * dt if axis == "delay" else None
+    rows = []
+    for i in range(loop.n):
+        fit = mg.fit_power_law(lv[ok], tail_max[ok, i], bootstrap=e.bootstrap, seed=i)
+        fit_lag = (
+            mg.fit_power_law(lag[ok], tail_max[ok, i], bootstrap=e.bootstrap, seed=i)
+            if lag is not None
+            else None
+        )
+        rows.append(
+            {
+                "controller": loop.controller,
+                "solver": loop.solver_label,
+                "axis": axis,
+                "component": f"x{i + 1}",
+                "p": fit.p,
+                "p_low": fit.low,
+                "p_high": fit.high,
+                "log_c": fit.log_c,
+                "points": fit.points,
+                "p_vs_lag": fit_lag.p if fit_lag else math.nan,
+                "p_vs_lag_low": fit_lag.low if fit_lag else math.nan,
+                "p_vs_lag_high": fit_lag.high if fit_lag else math.nan,
+                "predicted_ft": float(predicted[i]),
+                "levels": ";".join(f"{v:g}" for v in sorted(set(lv))),
+            }
+        )
+    return rows
+
+
+def run_exponents(loop: _Loop, log=print) -> dict:
+    """Fit tail max |x_i| ~ c level^p_i over each configured axis, bootstrap intervals."""
+    cfg, e = loop.cfg, loop.cfg.exponents
+    dt = cfg.loop.dt
+    rc = _robust_config(loop, _max_delay_steps(cfg), trace_every=e.trace_every)
+    t0 = time.perf_counter()
+    hold = steps_of(e.noise_sample_time or dt, dt)
+    axes = []
+    if e.noise is not None:
+        # amplitude eps = the std of each component: power = eps^2 t_c (hyperjax.engine.channels)
+        axes.append(
+            (
+                "noise",
+                [
+                    ({"noise_power": eps**2 * hold * dt, "noise_hold_steps": hold}, eps, s)
+                    for eps in e.noise
+                    for s in range(e.seeds)
+                ],
+            )
+        )
+    if e.delay is not None:
+        axes.append(("delay", [({"delay_steps": steps_of(d, dt)}, d, 0) for d in e.delay]))
+    if e.sampling_period is not None:
+        axes.append(
+            (
+                "sampling_period",
+                [({"sample_steps": steps_of(h, dt)}, h, 0) for h in e.sampling_period],
+            )
+        )
+    size = max((len(lv) for _, lv in axes), default=1)
+    observed = []  # (axis, levels [k], tail max [k, n], not diverged [k])
+    for axis, levels in axes:
+        params = [dict(p) for p, _, _ in levels]
+        scs = [loop.scenario(seed=s, **p) for p, (_, _, s) in zip(params, levels, strict=True)]
+        scs = scs + [scs[-1]] * (size - len(scs))
+        batch = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *scs)
+        metrics, trace = _simulate(rc, batch)
+        ok = ~np.asarray(metrics.diverged)[: len(levels)]
+        lv = np.array([v for _, v, _ in levels])
+        observed.append((axis, lv, _tail_max(cfg, trace)[: len(levels)], ok))
+    if e.worst_noise is not None:
+        observed.append(_worst_noise_tail_max(loop))
+    rows = []
+    for axis, lv, tail_max, ok in observed:
+        rows.extend(_fit_rows(loop, axis, lv, tail_max, ok))
+        rows.append(
+            {
+                "_raw": axis,
+                "levels": lv.tolist(),
+                "tail_max": tail_max.tolist(),
+                "diverged": (~ok).tolist(),
+            }
+        )
+    log(f"  exponents / {loop.controller} / {loop.solver_label} ({time.perf_counter() - t0:.1f} s)")
+    return {"rows": rows}
+
+
+# ---------------------------------------------------------------- the run
+
+
+def run_worstcase(
+    cfg: WorstcaseConfig,
+    out: Path,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    log=print,
+) -> dict[str, pd.DataFrame]:
+    """Run every part (resuming those already done), then write the tables, plots and report."""
+    parts = _Parts(out, resume, overwrite)
+    loops = [
+        _Loop(cfg, c, spec)
+        for c in cfg.loop.controllers
+        for spec in sorted(cfg.loop.solvers, key=lambda s: s.kind != "exact")
+    ]
+    search_rows, curves, trajectories, margin_rows, exp_rows, raw = [], [], {}, [], [], []
+    budgets: dict = {}
+    for st in cfg.search.studies:
+        for loop in loops:
+            key, digest = f"search-{st.name}-{loop.key}", config_hash(cfg, ("study", st.name))
+            payload = parts.get(key, digest)
+            if payload is None:
+                payload = run_study(loop, st, budgets, log)
+                parts.put(key, digest, payload)
+            else:
+                log(f"  {key}: kept from the earlier run")
+                for r in payload["rows"]:
+                    if r["search"] == "gradient":
+                        budgets[(st.name, loop.controller)] = (
+                            int(r["budget_rollouts"]),
+                            r["gradient_cost"],
+                        )
+            search_rows.extend(payload["rows"])
+            for method, pts in payload["curves"].items():
+                curves.extend(
+                    {
+                        "study": st.name,
+                        "controller": loop.controller,
+                        "solver": loop.solver_label,
+                        "search": method,
+                        "rollouts": c,
+                        "worst_so_far": v,
+                    }
+                    for c, v in pts
+                )
+            trajectories[(st.name, loop.controller, loop.solver_label)] = payload["trajectories"]
+    for loop in loops:
+        for what, fn, sink in (
+            ("margins", run_margins, margin_rows),
+            ("exponents", run_exponents, exp_rows),
+        ):
+            if getattr(cfg, what) is None:
+                continue
+            key, digest = f"{what}-{loop.key}", config_hash(cfg, (what,))
+            payload = parts.get(key, digest)
+            if payload is None:
+                payload = fn(loop, log)
+                parts.put(key, digest, payload)
+            else:
+                log(f"  {key}: kept from the earlier run")
+            for r in payload["rows"]:
+                if "_raw" in r:
+                    raw.append({"controller": loop.controller, "solver": loop.solver_label, **r})
+                else:
+                    sink.append(r)
+    tables = {
+        "search": pd.DataFrame(search_rows),
+        "curves": pd.DataFrame(curves),
+        "margins": pd.DataFrame(margin_rows),
+        "exponents": pd.DataFrame(exp_rows),
+    }
+    for name, df in tables.items():
+        if not df.empty:
+            write_atomic(out / f"{name}.csv", to_csv(df, float_format="%.6g"))
+    from hyperjax.studies.worstcase.report import write_outputs
+
+    write_outputs(cfg, out, tables, trajectories, raw)
+    write_atomic(
+        out / "config.resolved.yaml",
+        yaml.safe_dump(resolved_dict(cfg), sort_keys=False, default_flow_style=None),
+    )
+    return tables
+
+
+def configure_cli(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``hyperjax worstcase``."""
+    parser.add_argument(
+        "config", metavar="CONFIG", help="worst-case config (configs/worstcase.yaml)"
+    )
+    parser.add_argument(
+        "--out", metavar="DIR", default=None, help="output folder (default: results/<name>/)"
+    )
+    parser.add_argument(
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        dest="overrides",
+        help="override a config key, e.g. --set search.restarts=8 (value read as YAML)",
+    )
+    again = parser.add_mutually_exclusive_group()
+    again.add_argument(
+        "--resume", action="store_true", help="keep the finished parts of the same config in DIR"
+    )
+    again.add_argument(
+        "--overwrite", action="store_true", help="discard the part files already in DIR"
+    )
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    """Run ``hyperjax worstcase``; 0 on success (ConfigError: exit 2, raised to the CLI)."""
+    cfg = load_worstcase_config(args.config, args.overrides)
+    out = prepare_output_folder(Path(args.out) if args.out else Path("results") / cfg.name)
+    with FolderLock(out):
+        run_worstcase(cfg, out, resume=args.resume, overwrite=args.overwrite)
+    print(out / "report.md")
+    return 0
+
+
+__all__ = [
+    "WorstcaseConfig",
+    "config_hash",
+    "configure_cli",
+    "load_worstcase_config",
+    "run_cli",
+    "run_worstcase",
+    "study_problem",
+]
