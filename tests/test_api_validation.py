@@ -101,7 +101,7 @@ def no_compilation(monkeypatch):
     def refuse(*_, **__):
         raise AssertionError("simulate reached the compiled program: validation came too late")
 
-    monkeypatch.setattr(batch, "_simulate_jit", refuse)
+    monkeypatch.setattr(batch, "_run_chunk", refuse)
 
 
 SHAPE_ROWS = {"P_wrong_shape", "K_wrong_length", "K_too_long", "K_two_rows_one_input"}

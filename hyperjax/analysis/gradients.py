@@ -15,16 +15,16 @@ piecewise constant on the time grid, so it is refused in favour of its smooth va
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from functools import partial
 
-import jax
 import jax.numpy as jnp
 
-from hyperjax.core.solvers import PaperSolver
 from hyperjax.engine.metrics import KINKED_METRICS as _KINKED
 from hyperjax.engine.metrics import SMOOTH_METRICS as _SMOOTH
 from hyperjax.engine.metrics import Metrics
-from hyperjax.engine.rollout import RolloutConfig, Scenario, rollout
+from hyperjax.engine.rollout import RolloutConfig, Scenario
+from hyperjax.engine.simulator import program, rollouts
 from hyperjax.errors import InvalidParameterError, NotDifferentiableError
 
 PARAMETERS = ("K", "mu", "nu", "gain_scale", "P", "x0")
@@ -35,7 +35,7 @@ REDUCTIONS = ("mean", "max", "log_mean")
 
 
 def _check(config: RolloutConfig, metric: str, reduce: str, params: Mapping[str, object]) -> None:
-    if isinstance(config.solver, PaperSolver):
+    if not config.solver.differentiable:
         raise NotDifferentiableError(
             "gradients need the exact V solver: the paper solver (Remark 1) has no derivative; "
             "set the V solver to 'exact'"
@@ -114,26 +114,30 @@ def robustness_objective(
     return lambda params: f(params)[0]
 
 
-def _objective_with_divergence(config, scenarios, metric, reduce, eps_index):
-    """f(params) -> (objective, number of diverged trajectories)."""
-    _check(config, metric, reduce, {})
-    field = Metrics._fields.index(metric)
+@dataclass(frozen=True)
+class _Objective:
+    """objective(rollouts, params, scenarios) -> (value [], number diverged []): the reduced
+    metric of the scenarios with ``params`` substituted (hashable: one compile per key)."""
 
-    def f(params):
-        _check(config, metric, reduce, params)
-        sc = with_parameters(scenarios, params)
-        metrics, _ = jax.vmap(lambda s: rollout(config, s))(sc)
-        values = metrics[field]
+    config: RolloutConfig
+    metric: str
+    reduce: str
+    eps_index: int
+
+    def __call__(self, rollouts, params, scenarios):
+        _check(self.config, self.metric, self.reduce, params)
+        metrics, _ = rollouts(with_parameters(scenarios, params))
+        values = metrics[Metrics._fields.index(self.metric)]
         if values.ndim == 2:
-            values = values[:, eps_index]
-        return _reduce(values, reduce), jnp.sum(metrics.diverged)
-
-    return f
+            values = values[:, self.eps_index]
+        return _reduce(values, self.reduce), jnp.sum(metrics.diverged)
 
 
-@partial(jax.jit, static_argnums=(0, 2, 3, 4))
-def _value(config, scenarios, metric, reduce, eps_index, params):
-    return _objective_with_divergence(config, scenarios, metric, reduce, eps_index)(params)
+def _objective_with_divergence(config, scenarios, metric, reduce, eps_index):
+    """f(params) -> (objective, number of diverged trajectories), pure (for jax transforms)."""
+    _check(config, metric, reduce, {})
+    objective = _Objective(config, metric, reduce, eps_index)
+    return lambda params: objective(partial(rollouts, config), params, scenarios)
 
 
 def objective_value(
@@ -148,15 +152,9 @@ def objective_value(
     """Return (objective, number of diverged trajectories) without a gradient (line searches)."""
     _check(config, metric, reduce, params)
     params = {k: jnp.asarray(v, dtype=jnp.result_type(float)) for k, v in params.items()}
-    value, diverged = _value(config, scenarios, metric, reduce, eps_index, params)
+    objective = _Objective(config, metric, reduce, eps_index)
+    value, diverged = program(config, objective)(params, scenarios)
     return float(value), int(diverged)
-
-
-@partial(jax.jit, static_argnums=(0, 2, 3, 4))
-def _value_and_grad(config, scenarios, metric, reduce, eps_index, params):
-    f = _objective_with_divergence(config, scenarios, metric, reduce, eps_index)
-    (value, diverged), grads = jax.value_and_grad(f, has_aux=True)(params)
-    return value, grads, diverged
 
 
 def value_and_grad(
@@ -176,7 +174,9 @@ def value_and_grad(
     """
     _check(config, metric, reduce, params)
     params = {k: jnp.asarray(v, dtype=jnp.result_type(float)) for k, v in params.items()}
-    value, grads, diverged = _value_and_grad(config, scenarios, metric, reduce, eps_index, params)
+    objective = _Objective(config, metric, reduce, eps_index)
+    compiled = program(config, objective, gradient=True, has_aux=True)
+    (value, diverged), grads = compiled(params, scenarios)
     return float(value), dict(grads), int(diverged)
 
 

@@ -76,10 +76,12 @@ from collections.abc import Mapping
 from typing import Any, NamedTuple
 
 import numpy as np
+import scipy.optimize
 
 from hyperjax.core.ilf import Family
 from hyperjax.core.solvers import PaperSolver
 from hyperjax.engine.axes import AXES_BY_LEAF, leaf_defaults
+from hyperjax.engine.channels import CHANNELS, OPTIONAL_CHANNELS
 from hyperjax.engine.metrics import METRIC_NAMES, SMOOTH_PASSAGE_WIDTH, SOFT_MAX_POWER
 from hyperjax.engine.rollout import RolloutConfig
 
@@ -404,6 +406,101 @@ def _level(family: Family, log_v: float, outer: bool, g: ReferenceGains, n: int)
     return log_rho(log_v), q, g.mu
 
 
+# ------------------------------------------------------------- digital implementations
+
+
+def _block_chain(n: int, blocks) -> tuple[np.ndarray, np.ndarray]:
+    """(A_c, B_c) of the chain (blocks None) or of the block chain of lengths ``blocks``."""
+    lengths = [n] if blocks is None else [int(b) for b in blocks]
+    A, B = np.zeros((n, n)), np.zeros((n, len(lengths)))
+    start = 0
+    for j, nj in enumerate(lengths):
+        for i in range(nj - 1):
+            A[start + i, start + i + 1] = 1.0
+        B[start + nj - 1, j] = 1.0
+        start += nj
+    return A, B
+
+
+def _branch(family: Family, outer: bool, g: ReferenceGains, n: int, blocks):
+    """(weights w, delta, dilated): the ILF branch's weights and time-scale exponent, and
+    whether l varies on it (False: the linear law u = Kx)."""
+    w = np.array(_weights(family, outer, n, g.mu, g.nu, blocks))
+    if family == Family.LINEAR or (family == Family.HYPEREXPONENTIAL and outer):
+        return w, g.mu, False
+    return w, (-g.nu if outer and family == Family.HYPEREXPONENTIAL_FIXED_TIME else g.mu), True
+
+
+def _held_log_l(family: Family, log_v: float, outer: bool) -> float:
+    """ln l of the law for the held ln V (0 on the linear branches)."""
+    if family == Family.LINEAR or (family == Family.HYPEREXPONENTIAL and outer):
+        return 0.0
+    if family == Family.FINITE_TIME or outer:
+        return -log_v
+    return log_rho(log_v)
+
+
+def _predicted_form(s: float, z, P, M, w, delta: float, h: float):
+    """(ln y'Py, y) for y = (I - h e^(delta s) M)^-1 D_w(e^s) z (numpy's LAPACK solve)."""
+    nz = z != 0.0
+    expo = np.where(nz, w * s + np.log(np.where(nz, np.abs(z), 1.0)), -np.inf)
+    top = float(np.max(expo))
+    v = np.sign(z) * np.exp(expo - top)
+    r = np.linalg.solve(np.eye(len(z)) - h * math.exp(delta * s) * M, v)
+    return 2.0 * top + math.log(float(r @ P @ r)), r * math.exp(top)
+
+
+def digital_control(
+    kind: str, family: Family, log_v: float, outer: bool, z, g: ReferenceGains, h: float, blocks
+):
+    """Return (v, zeta, ln V of the level) of the ``semi_implicit`` or ``implicit`` scheme at z.
+
+    semi_implicit: zeta = (I - h (A + B K_h))^-1 z at the held V's gain K_h, v = K_h zeta;
+    implicit: zeta = z+ solving z+ = (I - h (A + B K_h(z+)))^-1 z with the gain at z+ (the
+    level equation solved by Brent's method), v = K_h(z+) z+. (A, B) is the (block) chain.
+    """
+    n = len(z)
+    A, B = _block_chain(n, blocks)
+    K = g.gain_scale * (g.K.reshape(1, -1) if g.K.ndim == 1 else g.K)
+    M = A + B @ K
+    if log_v == -math.inf or not np.any(z):
+        return control(family, -math.inf, outer, z, g, blocks), z, -math.inf
+    if kind == "semi_implicit":
+        w, delta, _ = _branch(family, outer, g, n, blocks)
+        s = _held_log_l(family, log_v, outer)
+        dil = np.exp(w * s)
+        zeta = np.linalg.solve(np.eye(n) - h * math.exp(delta * s) * M, dil * z) / dil
+        return control(family, log_v, outer, zeta, g, blocks), zeta, log_v
+    linear = np.linalg.solve(np.eye(n) - h * M, z)
+    out = family in (Family.HYPEREXPONENTIAL, Family.HYPEREXPONENTIAL_FIXED_TIME) and bool(
+        linear @ g.P @ linear >= 1.0
+    )
+    w, delta, dilated = _branch(family, out, g, n, blocks)
+    if not dilated:
+        log_v_linear = 0.5 * math.log(float(linear @ g.P @ linear))
+        return control(family, log_v_linear, out, linear, g, blocks), linear, log_v_linear
+
+    def form(s):
+        return _predicted_form(s, z, g.P, M, w, delta, h)[0]
+
+    lo = hi = _held_log_l(family, log_v, outer)
+    step = 1.0
+    while form(lo) > 0.0:
+        lo -= step
+        step *= 2.0
+    step = 1.0
+    while form(hi) < 0.0:
+        hi += step
+        step *= 2.0
+    s = scipy.optimize.brentq(form, lo, hi, xtol=1e-15, rtol=4.0 * np.finfo(float).eps)
+    zeta = _predicted_form(s, z, g.P, M, w, delta, h)[1] / np.exp(w * s)
+    if family == Family.FINITE_TIME or out:
+        new_log_v = -s
+    else:
+        new_log_v = _LOG_E_MINUS_1 - _log_expm1(math.exp(min(s, 700.0)))
+    return control(family, new_log_v, out, zeta, g, blocks), zeta, new_log_v
+
+
 # ----------------------------------------------------------------------------- plant
 
 
@@ -498,17 +595,10 @@ def _quantize(v, q: float):
 
 # ----------------------------------------------------------------------------- rollout
 
-# channels that make the applied input piecewise constant over a step (channels.py docstring);
-# zoh sampling, a delay line and a plant other than the chain do as well
-HOLDING_CHANNELS = (
-    "quantization_y",
-    "quantization_u",
-    "saturation",
-    "actuator_lag",
-    "input_disturbance",
-    "state_disturbance",
-    "uncertainty",
-)
+# channels that make the applied input piecewise constant over a step, read from the channels
+# themselves (their ``holds_input`` flags); the delay line, a held implementation and a plant
+# other than the chain do as well
+HOLDING_CHANNELS = tuple(c.name for c in CHANNELS if c.holds_input and c.name in OPTIONAL_CHANNELS)
 
 
 def _scenario_params(config: RolloutConfig, params: Mapping[str, Any]) -> dict[str, Any]:
@@ -723,6 +813,7 @@ def reference_rollout(
     samples = _sample_instants(config, p, sample_mask)
     delay_steps, v_min = p["delay_steps"], p["v_min"]
     q_y, q_u, u_max, tau_a = p["quantization_y"], p["quantization_u"], p["u_max"], p["actuator_lag"]
+    h_model = int(p["sample_steps"]) * dt  # the implicit schemes' sampling period
 
     cf = config.canonical
     # with a canonical form the controller works in z = T^-1 y and applies u = F z + G v
@@ -733,7 +824,7 @@ def reference_rollout(
     paper = isinstance(config.solver, PaperSolver)
     chain = _is_chain(A_nom, B_nom)
     holds = (
-        config.sampling == "zoh"
+        config.sampling != "lyapunov"
         or config.max_delay_steps > 0
         or any(on(c) for c in HOLDING_CHANNELS)
         or not chain
@@ -766,6 +857,7 @@ def reference_rollout(
     # solver state (Remark 1's INITIALIZATION: b = V_0 = 1, a set to Vmin on the first STEP)
     pa, pb = 0.0, 1.0
     log_v_i, outer_i = 0.0, False  # held V_i and its branch (before the first update)
+    log_v_held = 0.0  # the level an implicit scheme holds (its V at the predicted state)
     zero_u = _as_u(np.zeros(u_shape))
     u_held = zero_u
     u_lag = np.zeros(u_shape)  # actuator lag state u_a
@@ -803,13 +895,21 @@ def reference_rollout(
             else:
                 log_v_i, outer_i = ilf.exact_log_v(z)
         # 3. control
-        u_now = control(family, log_v_i, outer_i, z, g, blocks)
+        zeta = z
+        if config.sampling in ("semi_implicit", "implicit"):
+            u_now, zeta, log_v_level = digital_control(
+                config.sampling, family, log_v_i, outer_i, z, g, h_model, blocks
+            )
+            if is_sample:
+                log_v_held = log_v_level  # the implicit scheme holds the level of z+
+        else:
+            u_now = control(family, log_v_i, outer_i, z, g, blocks)
         if cf is not None:
-            u_now = _as_u(f_pre @ z + g_pre @ np.reshape(u_now, (m,)))
+            u_now = _as_u(f_pre @ zeta + g_pre @ np.reshape(u_now, (m,)))
             u_now = float(u_now[0]) if u_shape == () else u_now
         if is_sample:
             u_held = u_now
-        u_computed = u_held if config.sampling == "zoh" else u_now
+        u_computed = u_now if config.sampling == "lyapunov" else u_held
         # 4. actuator: delay, quantiser, saturation, lag
         if config.max_delay_steps > 0:
             ring[k % depth] = u_computed
@@ -896,7 +996,7 @@ def reference_rollout(
             rec["x"].append(x.copy())
             rec["u_applied"].append(u_applied)
             rec["u_computed"].append(u_computed)
-            rec["log_v"].append(log_v_i)
+            rec["log_v"].append(log_v_i if config.sampling != "implicit" else log_v_held)
             rec["noise"].append(nk)
             rec["y"].append(np.array(y, dtype=np.float64))
             rec["sample"].append(is_sample)

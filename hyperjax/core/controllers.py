@@ -29,7 +29,8 @@ With V exact, finite_time and hyperexponential are the same function inside x'Px
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
+from typing import ClassVar, NamedTuple
 
 import jax.numpy as jnp
 
@@ -50,6 +51,142 @@ class GainLevel(NamedTuple):
     log_v: jnp.ndarray
 
 
+@dataclass(frozen=True)
+class ControllerFamily:
+    """One feedback family: what a V update fixes (its GainLevel) and what the family needs.
+
+    A family is a part: the rollout, the reference, the schema and the reports read it from
+    ``CONTROLLERS`` and never branch on its name. Subclasses set the class attributes and
+    implement ``level``.
+
+    Attributes:
+        name: the YAML / CSV name (``Family`` value: which ILF V refers to).
+        short: the label of plots and tables ("FT", "HE", ...).
+        title: one line for reports.
+        color: its colour in every plot (matplotlib colour name).
+        uses_v: whether the law depends on V at all (linear: no, so V solvers and Vmin do not
+            apply to it and a sweep runs it once per solver-independent context).
+    """
+
+    name: ClassVar[str]
+    short: ClassVar[str]
+    title: ClassVar[str]
+    color: ClassVar[str]
+    uses_v: ClassVar[bool] = True
+
+    @property
+    def family(self) -> Family:
+        """The ILF family (``hyperjax.core.ilf.Family``) this law is built on."""
+        return Family(self.name)
+
+    def level(self, log_v, outer, gains: Gains, log_l) -> GainLevel:
+        """Return the GainLevel for ln V [] on branch ``outer`` [] (bool); see ``gain_level``."""
+        raise NotImplementedError
+
+    def branch(self, outer, gains: Gains):
+        """Return (w [n], delta [], dilated [] bool) of the branch ``outer``: its weights, its
+        time-scale exponent, and whether l varies there (False: l = 1, the law is u = Kx)."""
+        raise NotImplementedError
+
+
+def _finite(log_v):
+    return jnp.where(jnp.isfinite(log_v), log_v, 0.0)
+
+
+def _chain_weights(gains: Gains):
+    return jnp_weights(weight_structure(gains), gains.mu)
+
+
+@dataclass(frozen=True)
+class LinearLaw(ControllerFamily):
+    """u = K x: l = 1 on every branch."""
+
+    name, short, title, color = "linear", "linear", "linear state feedback u = Kx", "0.45"
+    uses_v = False
+
+    def level(self, log_v, outer, gains, log_l):
+        return GainLevel(jnp.zeros_like(log_v), _chain_weights(gains), gains.mu, log_v)
+
+    def branch(self, outer, gains):
+        return _chain_weights(gains), gains.mu, jnp.zeros_like(outer)
+
+
+@dataclass(frozen=True)
+class FiniteTimeLaw(ControllerFamily):
+    """contrmimo: u = V^(1-mu) K D(1/V) x, l = 1/V everywhere."""
+
+    name, short, title = "finite_time", "FT", "finite-time ILF control (l = 1/V)"
+    color = "tab:blue"
+
+    def level(self, log_v, outer, gains, log_l):
+        s = -_finite(log_v) if log_l is None else log_l
+        return GainLevel(s, _chain_weights(gains), gains.mu, log_v)
+
+    def branch(self, outer, gains):
+        return _chain_weights(gains), gains.mu, jnp.ones_like(outer)
+
+
+@dataclass(frozen=True)
+class HyperexponentialLaw(ControllerFamily):
+    """hypcon (Theorem 5): l = rho(V) inside x'Px < 1, u = Kx outside."""
+
+    name, short, title = "hyperexponential", "HE", "hyperexponential ILF control (Theorem 5)"
+    color = "tab:red"
+
+    def level(self, log_v, outer, gains, log_l):
+        inner_s = log_rho(jnp.where(outer, 0.0, _finite(log_v))) if log_l is None else log_l
+        return GainLevel(jnp.where(outer, 0.0, inner_s), _chain_weights(gains), gains.mu, log_v)
+
+    def branch(self, outer, gains):
+        return _chain_weights(gains), gains.mu, ~outer
+
+
+@dataclass(frozen=True)
+class HyperexponentialFixedTimeLaw(ControllerFamily):
+    """hypcon2 (Corollary 1): rho(V) inside, the fixed-time law with weights p outside."""
+
+    name, short, title = (
+        "hyperexponential_fixed_time",
+        "HE fixed-time",
+        "nearly fixed-time + hyperexponential ILF control (Corollary 1)",
+    )
+    color = "tab:orange"
+
+    def level(self, log_v, outer, gains, log_l):
+        structure = weight_structure(gains)
+        if log_l is None:
+            inner_s = log_rho(jnp.where(outer, 0.0, _finite(log_v)))
+            outer_s = -_finite(log_v)
+        else:
+            inner_s = outer_s = log_l
+        return GainLevel(
+            jnp.where(outer, outer_s, inner_s),
+            jnp.where(outer, jnp_fixed_time_weights(structure, gains.nu), _chain_weights(gains)),
+            jnp.where(outer, -gains.nu, gains.mu),
+            log_v,
+        )
+
+    def branch(self, outer, gains):
+        p = jnp_fixed_time_weights(weight_structure(gains), gains.nu)
+        w = jnp.where(outer, p, _chain_weights(gains))
+        return w, jnp.where(outer, -gains.nu, gains.mu), jnp.ones_like(outer)
+
+
+# The registry of feedback families, in the order reports list them.
+CONTROLLERS: dict[str, ControllerFamily] = {
+    law.name: law
+    for law in (LinearLaw(), FiniteTimeLaw(), HyperexponentialLaw(), HyperexponentialFixedTimeLaw())
+}
+
+
+def controller(name) -> ControllerFamily:
+    """Return the registered family named ``name`` (a str or Family); raise with the names."""
+    law = CONTROLLERS.get(str(name.value if isinstance(name, Family) else name))
+    if law is None:
+        raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLERS)}")
+    return law
+
+
 def gain_level(
     family: Family,
     log_v: jnp.ndarray,
@@ -64,30 +201,7 @@ def gain_level(
     branch, where u = Kx), so it saves recomputing ln rho(V) from ln V; the two agree to
     rounding (ln V is itself computed from that root).
     """
-    n = weight_structure(gains)
-    q = jnp_weights(n, gains.mu)
-    zero = jnp.zeros_like(log_v)
-    finite_log_v = jnp.where(jnp.isfinite(log_v), log_v, 0.0)
-    if family == Family.LINEAR:
-        return GainLevel(zero, q, gains.mu, log_v)
-    if family == Family.FINITE_TIME:
-        return GainLevel(-finite_log_v if log_l is None else log_l, q, gains.mu, log_v)
-    if log_l is None:
-        inner_s = log_rho(jnp.where(outer, 0.0, finite_log_v))
-        outer_s = -finite_log_v
-    else:
-        inner_s = outer_s = log_l
-    if family == Family.HYPEREXPONENTIAL:
-        return GainLevel(jnp.where(outer, 0.0, inner_s), q, gains.mu, log_v)
-    if family == Family.HYPEREXPONENTIAL_FIXED_TIME:
-        p = jnp_fixed_time_weights(n, gains.nu)
-        return GainLevel(
-            jnp.where(outer, outer_s, inner_s),
-            jnp.where(outer, p, q),
-            jnp.where(outer, -gains.nu, gains.mu),
-            log_v,
-        )
-    raise ValueError(f"unknown controller family {family!r}")
+    return controller(family).level(log_v, outer, gains, log_l)
 
 
 def apply_level(level: GainLevel, y: jnp.ndarray, gains: Gains) -> jnp.ndarray:
@@ -118,8 +232,4 @@ def feedback(
 
 def parse_family(name: str) -> Family:
     """Return the Family named ``name``; raise with the allowed names otherwise."""
-    try:
-        return Family(name)
-    except ValueError:
-        allowed = ", ".join(f.value for f in Family)
-        raise ValueError(f"unknown controller {name!r}; allowed: {allowed}") from None
+    return controller(name).family

@@ -259,7 +259,38 @@ def _log_dilation_root_jvp(iterations, method, primals, tangents):
 
 
 @dataclass(frozen=True)
-class ExactSolver:
+class VSolver:
+    """The interface of a V solver (a part of the step; registered in ``SOLVERS``).
+
+    A solver is a small immutable object whose static fields (iteration counts, methods) fix
+    the compiled program; its persistent state is a ``SolverState`` in the rollout's carry:
+
+    - ``init(dtype) -> SolverState``; ``warm_start(state, family, x0, gains) -> SolverState``;
+    - ``solve(state, family, y, gains, v_min) -> Solve`` (new state, ln V, branch, ln l or
+      None); ``update`` returns the first three.
+
+    Class attributes: ``has_floor`` (V is clamped at Vmin, so floor metrics apply) and, as
+    fields of each subclass, ``name`` (its YAML name) and ``differentiable``.
+    """
+
+    has_floor: ClassVar[bool] = False
+
+    def init(self, dtype=None) -> SolverState:
+        raise NotImplementedError
+
+    def warm_start(self, state: SolverState, family: Family, x: jnp.ndarray, gains: Gains):
+        raise NotImplementedError
+
+    def solve(self, state: SolverState, family: Family, y: jnp.ndarray, gains: Gains, v_min):
+        raise NotImplementedError
+
+    def update(self, state: SolverState, family: Family, y: jnp.ndarray, gains: Gains, v_min):
+        """Return (state, ln V [], outer []) for measurement y [n]."""
+        return self.solve(state, family, y, gains, v_min)[:3]
+
+
+@dataclass(frozen=True)
+class ExactSolver(VSolver):
     """Exact V: s = ln l solved to the last few ulp of s at every update.
 
     method: 'bisection' (a fixed count of halvings of the (normus) bracket, then one Newton
@@ -327,7 +358,7 @@ class ExactSolver:
 
 
 @dataclass(frozen=True)
-class PaperSolver:
+class PaperSolver(VSolver):
     """Remark 1's recurrent bisection in V-space; a state machine, not a root finder.
 
     One update applies ``steps_per_update`` STEPs to the bracket (a, b) carried from the last
@@ -436,7 +467,8 @@ def _paper_update_jvp(solver, family, primals, tangents):
     )
 
 
-VSolver = ExactSolver | PaperSolver
+# The registry of V solvers by YAML name; ``make_solver`` builds one from its options.
+SOLVERS: dict[str, type[VSolver]] = {"exact": ExactSolver, "paper": PaperSolver}
 
 
 def make_solver(
@@ -451,11 +483,15 @@ def make_solver(
 
     method and iterations: exact's; steps_per_update and recursion: paper's.
     """
-    if kind == "exact":
-        return ExactSolver(iterations=iterations, method=method)
-    if kind == "paper":
-        return PaperSolver(steps_per_update=steps_per_update, recursion=recursion)
-    raise InvalidParameterError(f"V solver must be 'exact' or 'paper', got {kind!r}")
+    options = {
+        "exact": {"iterations": iterations, "method": method},
+        "paper": {"steps_per_update": steps_per_update, "recursion": recursion},
+    }
+    if kind not in SOLVERS:
+        raise InvalidParameterError(
+            f"V solver must be one of {', '.join(repr(k) for k in SOLVERS)}, got {kind!r}"
+        )
+    return SOLVERS[kind](**options[kind])
 
 
 def exact_log_v(
@@ -476,6 +512,7 @@ __all__ = [
     "ExactSolver",
     "PaperSolver",
     "RECURSIONS",
+    "SOLVERS",
     "Solve",
     "SolverState",
     "VSolver",

@@ -1,4 +1,5 @@
-"""Batches of rollouts: a grid of scenarios, one ``jit(vmap(rollout))`` per static config.
+"""Batches of rollouts: a grid of scenarios run by the compiled entry point, one program per
+static config (``hyperjax.engine.simulator``).
 
 The static RolloutConfig is the only thing that triggers compilation: arrays of new values with
 the same shapes reuse the compiled program, and grids are cut into equal chunks (the last one
@@ -9,7 +10,6 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Iterable, Sequence
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -18,15 +18,17 @@ import pandas as pd
 
 from hyperjax.core.ilf import Gains
 from hyperjax.design.certify import SYMMETRY_RTOL
+from hyperjax.engine import simulator
 from hyperjax.engine.axes import AXES, AXES_BY_LEAF, leaf_defaults
 from hyperjax.engine.metrics import Metrics, metrics_frame
-from hyperjax.engine.rollout import RolloutConfig, Scenario, Trace, as_leaf, rollout
+from hyperjax.engine.rollout import RolloutConfig, Scenario, Trace, as_leaf
+from hyperjax.engine.simulator import program
 from hyperjax.errors import InvalidParameterError
 
 
-@partial(jax.jit, static_argnums=0)
-def _simulate_jit(config: RolloutConfig, scenarios: Scenario) -> tuple[Metrics, Trace | None]:
-    return jax.vmap(lambda sc: rollout(config, sc))(scenarios)
+def _run_chunk(config: RolloutConfig, scenarios: Scenario) -> tuple[Metrics, Trace | None]:
+    """One chunk through the compiled program of ``config`` (device arrays)."""
+    return program(config)(scenarios)
 
 
 def batch_size(scenarios: Scenario) -> int:
@@ -277,7 +279,7 @@ def simulate(
         part = jax.tree_util.tree_map(lambda a, idx=idx: a[idx], scenarios)
         if sharding is not None:
             part = jax.device_put(part, sharding)
-        result = jax.device_get(_simulate_jit(config, part))
+        result = jax.device_get(_run_chunk(config, part))
         outs.append(jax.tree_util.tree_map(lambda a, n=stop - start: np.asarray(a)[:n], result))
         if on_chunk is not None:
             on_chunk(stop, b)
@@ -285,8 +287,8 @@ def simulate(
 
 
 def compiled_programs() -> int:
-    """Return how many programs the batch entry point has compiled (to check reuse)."""
-    return _simulate_jit._cache_size()
+    """Return how many programs the compiled entry point holds (to check reuse)."""
+    return simulator.compiled_programs()
 
 
 def grid(

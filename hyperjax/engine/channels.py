@@ -96,6 +96,9 @@ class Channel:
     name: str = ""
     point: str = ""
     holds_input: bool = False
+    # plant-input channels: whether the channel adds to the input d or to the state forcing w
+    forces_input: bool = False
+    forces_state: bool = False
 
     def active(self, config) -> bool:
         return self.name in config.channels
@@ -282,7 +285,7 @@ class InputDisturbance(_Disturbance):
     ``input_disturbance_table``, held for ``input_disturbance_noise_hold_steps``).
     """
 
-    name, salt = "input_disturbance", _SALT_INPUT_DISTURBANCE
+    name, salt, forces_input = "input_disturbance", _SALT_INPUT_DISTURBANCE, True
 
     def init(self, sc, ctx):
         return () if INPUT_DISTURBANCE_TABLE in sc.params else super().init(sc, ctx)
@@ -299,7 +302,7 @@ class InputDisturbance(_Disturbance):
 class StateDisturbance(_Disturbance):
     """State disturbance: x' = ... + direction * w(t)."""
 
-    name, salt = "state_disturbance", _SALT_STATE_DISTURBANCE
+    name, salt, forces_state = "state_disturbance", _SALT_STATE_DISTURBANCE, True
 
     def apply(self, state, signal, sc, ctx, k):
         w = self.signal(state, sc, ctx, k, ())
@@ -311,8 +314,10 @@ class ModelUncertainty(Channel):
 
     name, point, holds_input = "uncertainty", PLANT, True
 
-    def matrices(self, sc, A: jnp.ndarray, B: jnp.ndarray):
-        return A + sc.params["delta_A"], B * sc.params["input_gain"]
+    def apply(self, state, signal, sc, ctx, k):
+        """signal: the simulated (A, B); applied once per trajectory, outside the scan."""
+        A, B = signal
+        return (A + sc.params["delta_A"], B * sc.params["input_gain"]), state
 
 
 CHANNELS: tuple[Channel, ...] = (
@@ -340,8 +345,8 @@ def active(config, point: str) -> list[Channel]:
 
 
 def holds_input(config) -> bool:
-    """Whether the applied input is held constant over each step (zoh or a holding channel)."""
-    return config.sampling == "zoh" or any(c.holds_input and c.active(config) for c in CHANNELS)
+    """Whether an active channel holds the applied input constant over each step."""
+    return any(c.holds_input and c.active(config) for c in CHANNELS)
 
 
 __all__ = [

@@ -36,14 +36,12 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from hyperjax.core.canonical import CanonicalForm
-from hyperjax.core.controllers import GainLevel, apply_level, gain_level
+from hyperjax.core.canonical import CanonicalForm, block_chain
+from hyperjax.core.controllers import GainLevel, apply_level, controller, gain_level
 from hyperjax.core.ilf import (
     Family,
     Gains,
-    dilate,
     fold_sum,
     pow2_normalize,
     pow2_scale,
@@ -53,21 +51,23 @@ from hyperjax.core.plant import (
     LinearPlant,
     chain,
     check_order,
-    held_propagator_jax,
-    input_vector,
     matvec,
 )
-from hyperjax.core.solvers import ExactSolver, PaperSolver, SolverState, VSolver
+from hyperjax.core.solvers import SOLVERS, ExactSolver, SolverState, VSolver
 from hyperjax.engine import channels as ch
+from hyperjax.engine import integrators as integ
 from hyperjax.engine import metrics as mt
 from hyperjax.engine.axes import AXES_BY_LEAF, leaf_defaults
+from hyperjax.engine.estimators import ESTIMATORS, Estimator, MeasuredState
+from hyperjax.engine.implementations import IMPLEMENTATIONS, ControllerModel, implementation
+from hyperjax.engine.integrators import integrate_ode
 from hyperjax.engine.metrics import Metrics
 from hyperjax.errors import InvalidParameterError
 
 INTEGRATORS = ("euler", "rk4", "exact")
 # a canonical form whose residual on the config's plant exceeds this belongs to another plant
 _CANONICAL_RTOL = 1e-8
-SAMPLING_MODES = ("lyapunov", "zoh")
+SAMPLING_MODES = tuple(IMPLEMENTATIONS)
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,9 @@ class RolloutConfig:
         dt: integration step [s].
         steps: number of steps (horizon = steps * dt).
         integrator: 'euler', 'rk4' or 'exact'.
-        sampling: 'lyapunov' (only V sampled) or 'zoh' (control computed and held).
+        sampling: the implementation (``hyperjax.engine.implementations``): 'lyapunov' (only
+            V sampled), 'zoh' (explicit: control computed and held), 'semi_implicit' or
+            'implicit' (the implicit discretisations, held).
         max_delay_steps: size of the delay line; 0 disables it.
         noise: whether measurement noise is generated at all (False skips the PRNG).
         eps: thresholds for first-passage times of |x|.
@@ -96,6 +98,8 @@ class RolloutConfig:
             ILF law v = K(V) z with the block weights, and applies u = F z + G v to the plant.
         channels: the optional perturbation channels switched on (names from
             ``hyperjax.engine.channels.OPTIONAL_CHANNELS``; noise and delay have their own fields).
+        estimator: what the controller is fed (``hyperjax.engine.estimators``; default the
+            measured state).
     """
 
     n: int = 3
@@ -115,6 +119,7 @@ class RolloutConfig:
     plant: LinearPlant | None = None
     channels: tuple[str, ...] = ()
     canonical: CanonicalForm | None = None
+    estimator: Estimator = field(default_factory=MeasuredState)
 
     def __post_init__(self):
         check_order(self.n)
@@ -151,9 +156,10 @@ class RolloutConfig:
             )
         object.__setattr__(self, "channels", names)
         object.__setattr__(self, "controller", Family(self.controller))
-        if not isinstance(self.solver, (ExactSolver, PaperSolver)):
+        if not isinstance(self.solver, VSolver):
             raise InvalidParameterError(
-                f"solver must be ExactSolver or PaperSolver, got {self.solver!r}"
+                f"solver must be a V solver ({', '.join(s.__name__ for s in SOLVERS.values())}),"
+                f" got {self.solver!r}"
             )
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise InvalidParameterError(f"dt must be a finite step > 0, got {self.dt!r}")
@@ -166,6 +172,24 @@ class RolloutConfig:
         if self.sampling not in SAMPLING_MODES:
             raise InvalidParameterError(
                 f"sampling must be one of {SAMPLING_MODES}, got {self.sampling!r}"
+            )
+        if implementation(self.sampling).solves_level and self.solver.has_floor:
+            raise InvalidParameterError(
+                f"the {self.sampling} implementation solves its own level equation at the "
+                "predicted state, so it takes the exact V solver only; set the solver to "
+                "ExactSolver()"
+            )
+        if implementation(self.sampling).needs_model and (
+            self.canonical is None and not self.plant.is_chain
+        ):
+            raise InvalidParameterError(
+                f"the {self.sampling} implementation uses the controller's model, the chain or "
+                "the plant's canonical form: pass canonical=canonical_form(plant)"
+            )
+        if not isinstance(self.estimator, Estimator):
+            raise InvalidParameterError(
+                f"estimator must be one of {', '.join(ESTIMATORS)} (a hyperjax Estimator), "
+                f"got {self.estimator!r}"
             )
         if not isinstance(self.max_delay_steps, int) or self.max_delay_steps < 0:
             raise InvalidParameterError(
@@ -206,10 +230,16 @@ class RolloutConfig:
     def holds_input(self) -> bool:
         """Whether the applied input is held constant over each integration step.
 
-        So it is under zoh sampling, with a delay line or any other holding channel, and on a
-        plant other than the chain (the frozen-loop closed form needs the chain's homogeneity).
+        So it is under a held implementation (zoh, semi-implicit, implicit), with a delay line
+        or any other holding channel, and on a plant other than the chain (the frozen-loop
+        closed form needs the chain's homogeneity).
         """
-        return ch.holds_input(self) or not self.plant.is_chain or self.canonical is not None
+        return (
+            implementation(self.sampling).holds_input
+            or ch.holds_input(self)
+            or not self.plant.is_chain
+            or self.canonical is not None
+        )
 
 
 class Scenario(NamedTuple):
@@ -304,6 +334,7 @@ class _Carry(NamedTuple):
     diverged: jnp.ndarray
     metrics: Metrics
     channels: tuple
+    estimator: tuple
 
 
 def _norm(x: jnp.ndarray) -> jnp.ndarray:
@@ -311,121 +342,6 @@ def _norm(x: jnp.ndarray) -> jnp.ndarray:
     # a reciprocal 1 / max|x_i| is subnormal above ~4.5e307 and read |x| there as 0
     x_hat, e = pow2_normalize(x)
     return pow2_scale(jnp.sqrt(fold_sum(x_hat * x_hat)), e)
-
-
-def _rk4(f, x, dt):
-    k1 = f(x)
-    k2 = f(x + 0.5 * dt * k1)
-    k3 = f(x + 0.5 * dt * k2)
-    k4 = f(x + dt * k3)
-    return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-
-def integrate_ode(
-    f, y0: jnp.ndarray, dt: float, steps: int, integrator: str = "rk4"
-) -> jnp.ndarray:
-    """Integrate y' = f(y) by the rollout's fixed-step euler or rk4 stepper; [steps + 1, ...].
-
-    The same steppers as the closed loop, exposed so that they can be checked against exact
-    solutions (e.g. the comparison equation of Theorem 4).
-    """
-    if integrator not in ("euler", "rk4"):
-        raise InvalidParameterError(
-            f"integrate_ode integrator must be 'euler' or 'rk4', got {integrator!r}"
-        )
-
-    def step(y, _):
-        y_next = y + dt * f(y) if integrator == "euler" else _rk4(f, y, dt)
-        return y_next, y_next
-
-    _, ys = jax.lax.scan(step, y0, None, length=steps)
-    return jnp.concatenate([y0[None], ys])
-
-
-# Squarings of the frozen-loop exponential: |A + BK| tau up to 2^63 (9e18) is resolved; past
-# that every mode of a Hurwitz closed loop has decayed below float64 and tau is capped there.
-_MAX_SQUARINGS = 64
-
-
-class _FrozenLoop(NamedTuple):
-    """The closed loop of the frozen step, computed once per trajectory outside the scan.
-
-    M: [n + m, n + m] augmented matrix [[A + B K, B], [0, 0]] (K with gain_scale);
-    norm: [] max row sum of |M|; E: exp(M dt) when the gain level never changes (the linear
-    law), else None (the level's time scale l^delta changes at every update).
-    """
-
-    M: jnp.ndarray
-    norm: jnp.ndarray
-    E: jnp.ndarray | None
-
-
-def _matmul(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-    """Return a b [k, k] for small a, b [k, k] as a fused elementwise sum (3x faster in loops)."""
-    return fold_sum(jnp.swapaxes(a[:, :, None] * b[None, :, :], 1, 2))
-
-
-# 1 / j! for the degree-15 Taylor series of exp: 0.5^16 / 16! = 7e-19 truncation at |X| <= 1/2
-_INV_FACTORIALS = tuple(1.0 / math.factorial(j) for j in range(16))
-
-
-def _expm_tau(M: jnp.ndarray, norm: jnp.ndarray, tau: jnp.ndarray) -> jnp.ndarray:
-    """Return exp(M tau) [k, k] for M [k, k] (norm: [] its max row sum) and a scalar tau >= 0.
-
-    Scaling and squaring, exact for any M (no eigenvectors, so a defective closed loop is as
-    accurate as a normal one): the degree-15 Taylor series of X = M tau 2^-j, |X| <= 1/2, by
-    Paterson-Stockmeyer (6 products), then j squarings, as many as this tau needs (a fixed
-    count of masked squarings, so that the step has a reverse-mode derivative).
-    """
-    cap = 0.5 * 2.0**_MAX_SQUARINGS / jnp.maximum(norm, jnp.finfo(M.dtype).tiny)
-    tau = jnp.minimum(tau, cap)
-    t = jnp.maximum(norm * tau, jnp.finfo(M.dtype).tiny)
-    j = jnp.clip(jnp.ceil(jnp.log2(t / 0.5)), 0, _MAX_SQUARINGS).astype(jnp.int32)
-    X = M * (tau * jnp.ldexp(jnp.ones((), M.dtype), -j))  # exact power-of-two scaling
-    eye = jnp.eye(M.shape[0], dtype=M.dtype)
-    X2 = _matmul(X, X)
-    X3 = _matmul(X2, X)
-    X4 = _matmul(X3, X)
-    c = _INV_FACTORIALS
-
-    def block(i):
-        return c[4 * i] * eye + c[4 * i + 1] * X + c[4 * i + 2] * X2 + c[4 * i + 3] * X3
-
-    E = block(3)
-    for i in (2, 1, 0):
-        E = block(i) + _matmul(X4, E)
-    # a fixed trip count with the squarings past j masked: a while_loop of j steps would be
-    # cheaper but has no reverse-mode derivative (tune and worst-case searches need one)
-    return jax.lax.fori_loop(0, _MAX_SQUARINGS, lambda i, E: jnp.where(i < j, _matmul(E, E), E), E)
-
-
-def _frozen_loop(config: RolloutConfig, gains: Gains, f) -> _FrozenLoop:
-    """Return the _FrozenLoop of the nominal plant closed by gain_scale K."""
-    A = jnp.asarray(config.plant.A, dtype=f)
-    B = jnp.asarray(config.plant.B, dtype=f)
-    n, m = B.shape
-    bk = gains.gain_scale * (gains.K[None, :] if gains.K.ndim == 1 else gains.K)
-    M = jnp.zeros((n + m, n + m), dtype=f).at[:n, :n].set(A + B @ bk).at[:n, n:].set(B)
-    norm = jnp.max(jnp.sum(jnp.abs(M), axis=1))
-    fixed = config.controller == Family.LINEAR
-    return _FrozenLoop(M, norm, _expm_tau(M, norm, jnp.asarray(config.dt, f)) if fixed else None)
-
-
-def _frozen_loop_step(x, noise, level: GainLevel, gains: Gains, loop: _FrozenLoop, dt):
-    """Exact step of x' = Ax + B l^(delta-w_n) K D_w(l)(x + noise) with the level held.
-
-    In z = D_w(l) x the loop is z' = l^delta ((A + BK) z + B c) with c = K D_w(l) noise held
-    (MATH.md point 4), so z advances by the exponential of the augmented matrix over
-    tau = l^delta dt.
-    """
-    z = dilate(x, level.s, level.w)
-    bk = gains.gain_scale * (gains.K[None, :] if gains.K.ndim == 1 else gains.K)
-    c = fold_sum(bk * dilate(noise, level.s, level.w)[None, :])
-    E = loop.E
-    if E is None:
-        E = _expm_tau(loop.M, loop.norm, jnp.exp(level.delta * level.s) * dt)
-    z_new = matvec(E[: z.shape[0]], jnp.concatenate([z, c]))
-    return dilate(z_new, -level.s, level.w)
 
 
 def _controller_coordinates(config: RolloutConfig, f):
@@ -445,51 +361,14 @@ def _controller_coordinates(config: RolloutConfig, f):
     return (lambda y: matvec(t_inv, y)), plant_input
 
 
-class _SimulatedPlant(NamedTuple):
-    """The plant a trajectory integrates: rhs and exact held-input propagator (Phi, Gamma)."""
-
-    A: jnp.ndarray | None  # None: the nominal plant (its own rhs)
-    B: jnp.ndarray | None
-    phi: jnp.ndarray
-    gamma: jnp.ndarray
-    gamma_w: jnp.ndarray | None  # propagator of an additive state forcing (state disturbance)
-
-
-def _simulated_plant(config: RolloutConfig, sc: Scenario, f) -> _SimulatedPlant:
-    """Nominal (numpy, computed once) or perturbed per trajectory (JAX, outside the scan)."""
-    plant, dt = config.plant, config.dt
-    forced = ch.CHANNEL_BY_NAME["state_disturbance"].active(config)
-    uncertainty = ch.CHANNEL_BY_NAME["uncertainty"]
-    if uncertainty.active(config):
-        A, B = uncertainty.matrices(sc, jnp.asarray(plant.A, f), jnp.asarray(plant.B, f))
-        G = jnp.concatenate([B, jnp.eye(config.n, dtype=f)], axis=1) if forced else B
-        phi, gamma = held_propagator_jax(A, G, dt)
-        gamma_w = gamma[:, plant.m :] if forced else None
-        return _SimulatedPlant(A, B, phi, gamma[:, : plant.m], gamma_w)
-    parts = plant.held_input_propagator(dt, np.eye(config.n) if forced else None)
-    phi, gamma = (jnp.asarray(a, dtype=f) for a in parts[:2])
-    gamma_w = jnp.asarray(parts[2], dtype=f) if forced else None
-    return _SimulatedPlant(None, None, phi, gamma, gamma_w)
-
-
-def _plant_step(config: RolloutConfig, sim: _SimulatedPlant, x, u, w):
-    """Advance x over one step with the input u (and state forcing w) held."""
-    dt = config.dt
-
-    def rhs(xx):
-        if sim.A is None:
-            dx = config.plant.rhs(xx, u)
-        else:
-            dx = matvec(sim.A, xx) + input_vector(sim.B, u)
-        return dx if w is None else dx + w
-
-    if config.integrator == "euler":
-        return x + dt * rhs(x)
-    if config.integrator == "rk4":
-        return _rk4(rhs, x, dt)
-    gamma_u = sim.gamma[:, 0] * u if jnp.ndim(u) == 0 else sim.gamma @ u
-    x_next = sim.phi @ x + gamma_u
-    return x_next if w is None else x_next + sim.gamma_w @ w
+def _controller_model(config: RolloutConfig, gains: Gains, sc: Scenario, f) -> ControllerModel:
+    """Return the controller's model (M = A + B K of its (block) chain, ln h) for the implicit
+    schemes; the nominal design model, whatever the simulated plant (uncertainty included)."""
+    blocks = (config.n,) if config.canonical is None else config.canonical.indices
+    A_c, B_c = (jnp.asarray(a, dtype=f) for a in block_chain(blocks))
+    bk = gains.gain_scale * (gains.K[None, :] if gains.K.ndim == 1 else gains.K)
+    log_h = jnp.log(sc.params["sample_steps"].astype(f) * config.dt)
+    return ControllerModel(A_c + B_c @ bk, log_h)
 
 
 def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace | None]:
@@ -508,6 +387,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         >>> metrics, _ = rollout(cfg, make_scenario([1.0, 0, 0], gains))           # doctest: +SKIP
     """
     n, dt, family, solver = config.n, config.dt, config.controller, config.solver
+    law, impl, estimator = controller(family), implementation(config.sampling), config.estimator
     gains = scenario.gains
     f = scenario.x0.dtype
     u_shape = () if gains.K.ndim == 1 else (gains.K.shape[0],)
@@ -518,14 +398,18 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
     eps = jnp.asarray(config.eps, dtype=f)
     tail_start = config.steps - config.tail_steps
     holds = config.holds_input
-    has_floor = solver.has_floor and family != Family.LINEAR
+    has_floor = solver.has_floor and law.uses_v
     log_v_min = jnp.log(jnp.asarray(scenario.v_min, dtype=f))
-    sim = _simulated_plant(config, scenario, f)
     point = {p: ch.active(config, p) for p in ch.POINTS}
+    sim = integ.simulated_plant(
+        config, scenario, ctx, point[ch.PLANT], any(c.forces_state for c in point[ch.PLANT_INPUT])
+    )
+    forced_input = any(c.forces_input for c in point[ch.PLANT_INPUT])
+    model = _controller_model(config, gains, scenario, f) if impl.needs_model else None
     exact_frozen = config.integrator == "exact" and not holds
     if exact_frozen:
-        loop = _frozen_loop(config, gains, f)
-    order = [c for p in ch.POINTS for c in point[p]]
+        loop = integ.frozen_loop(config, gains, f)
+    order = [c for p in ch.POINTS[:-1] for c in point[p]]  # the plant point acts once, above
     index = {c.name: i for i, c in enumerate(order)}
 
     def through(channels, signal, states, new_states, k):
@@ -535,6 +419,9 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
             )
         return signal
 
+    def hold(is_sample, new, old):
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(is_sample, a, b), new, old)
+
     def step(carry: _Carry, k):
         states, new = carry.channels, list(carry.channels)
         meas = through(
@@ -542,20 +429,25 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         )
         y, noise = meas.y, meas.noise
         is_sample = through(point[ch.SAMPLING], jnp.zeros((), bool), states, new, k)
-        z = to_z(y)
+        x_hat, estimator_state = estimator.estimate(
+            carry.estimator, y, carry.u_prev, scenario, ctx, k
+        )
+        z = to_z(x_hat)
         new_solver, log_v, outer, log_l = solver.solve(
             carry.solver, family, z, gains, scenario.v_min
         )
         new_level = gain_level(family, log_v, outer, gains, log_l)
-        level = jax.tree_util.tree_map(
-            lambda a, b: jnp.where(is_sample, a, b), new_level, carry.level
-        )
-        solver_state = jax.tree_util.tree_map(
-            lambda a, b: jnp.where(is_sample, a, b), new_solver, carry.solver
-        )
-        u_now = plant_input(z, apply_level(level, z, gains))
+        level = hold(is_sample, new_level, carry.level)
+        solver_state = hold(is_sample, new_solver, carry.solver)
+        # the law on the current z with the level held (at an update: the new level)
+        impl_level, v, zeta = impl.control(level, z, gains, model, law)
+        u_now = plant_input(zeta, v)
         u_held = jnp.where(is_sample, u_now, carry.u_held)
-        u_computed = u_held if config.sampling == "zoh" else u_now
+        # held: computed at the update, kept until the next one (a digital controller)
+        u_computed = u_held if impl.holds_input else u_now
+        if impl.solves_level:
+            # a scheme that solves for its own level (implicit) holds that one
+            level = hold(is_sample, impl_level, carry.level)
         u_applied = through(point[ch.ACTUATOR], u_computed, states, new, k)
         forcing = through(
             point[ch.PLANT_INPUT],
@@ -567,15 +459,13 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
 
         x = carry.x
         if holds:
-            u_plant = (
-                u_applied + forcing.d if index.get("input_disturbance") is not None else u_applied
-            )
-            w = forcing.w if index.get("state_disturbance") is not None else None
-            x_next = _plant_step(config, sim, x, u_plant, w)
+            u_plant = u_applied + forcing.d if forced_input else u_applied
+            w = forcing.w if sim.gamma_w is not None else None
+            x_next = integ.plant_step(config, sim, x, u_plant, w)
         elif config.integrator == "euler":
             x_next = x + dt * config.plant.rhs(x, u_applied)
         elif config.integrator == "rk4":
-            x_next = _rk4(
+            x_next = integ.rk4(
                 lambda xx: config.plant.rhs(xx, apply_level(level, xx + noise, gains)), x, dt
             )
         else:
@@ -583,7 +473,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
             x_next = jnp.where(
                 jnp.isneginf(level.log_v),
                 sim.phi @ x,
-                _frozen_loop_step(x, noise, level, gains, loop, dt),
+                integ.frozen_loop_step(x, noise, level, gains, loop, dt),
             )
 
         norm_next = _norm(x_next)
@@ -625,6 +515,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
             diverged,
             mt.update(carry.metrics, view),
             tuple(new),
+            estimator_state,
         )
         return new_carry, (t_next, x_next, u_applied, u_computed, level.log_v, noise)
 
@@ -641,6 +532,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         jnp.zeros((), dtype=bool),
         mt.initial(mt.InitView(_norm(x0), eps, zero)),
         tuple(c.init(scenario, ctx) for c in order),
+        estimator.init(scenario, ctx),
     )
 
     ks = jnp.arange(config.steps, dtype=jnp.int32)

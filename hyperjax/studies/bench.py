@@ -739,7 +739,7 @@ def cost_model(case: Case, batch: int, steps: int, quick: bool = False) -> dict:
         {'counts': LoopCounts, 'costs': {class: ns}, 'floor_ns': ns per trajectory-step of
         arithmetic, 'newton_floor_ns': of one Newton iteration, 'batch_per_device': int}.
     """
-    from hyperjax.engine.batch import _simulate_jit
+    from hyperjax.engine.simulator import program
 
     config = case.config(steps)
     sc = scenarios(case, batch)
@@ -752,7 +752,7 @@ def cost_model(case: Case, batch: int, steps: int, quick: bool = False) -> dict:
         part = jax.device_put(
             part, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
         )
-    text = _simulate_jit.lower(config, part).compile().as_text()
+    text = program(config).lower(part).compile().as_text()
     counts = hlo_loop_counts(text, b // len(devices))
     dtype = jnp.float32 if case.dtype == "float32" else jnp.float64
     costs = measure_op_costs(dtype, iterations=20 if quick else 100, repeats=3 if quick else 5)

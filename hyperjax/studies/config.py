@@ -23,7 +23,8 @@ The schema (every section but ``design`` has defaults)::
       - {kind: exact, iterations: 64}
       - {kind: paper, v_min: [1.0e-6, 1.0e-9], steps_per_update: [1, 4]}
       #  paper also takes recursion: combined (Q1 / Q2, default) | printed (D(rho(V)) always)
-    simulation: {dt: 0.001, horizon: 10.0, integrator: [euler], sampling: [lyapunov, zoh],
+    simulation: {dt: 0.001, horizon: 10.0, integrator: [euler], sampling: [lyapunov, zoh],  # or
+                 # semi_implicit, implicit (hyperjax.engine.implementations)
                  precision: float64}
     grid:                          # dynamic axes (one compiled program serves all of them)
       x0: [[0.5, 0, 0]]            # initial states, each of length n (default e_1)
@@ -67,13 +68,16 @@ from pydantic import ValidationError as _ValidationError
 
 from hyperjax import __version__
 from hyperjax.core.canonical import CanonicalForm, canonical_form
+from hyperjax.core.controllers import CONTROLLERS as CONTROLLER_REGISTRY
 from hyperjax.core.plant import LinearPlant, chain
 from hyperjax.core.solvers import DEFAULT_NEWTON_ITERATIONS
 from hyperjax.engine.axes import AXES, AXIS_LIST, AxisSpec, UncertaintyModel
+from hyperjax.engine.implementations import IMPLEMENTATIONS
 from hyperjax.errors import ConfigError, HyperjaxError
 
-CONTROLLERS = ("linear", "finite_time", "hyperexponential", "hyperexponential_fixed_time")
-LMI_KINDS = ("finite_time", "hyperexponential", "hyperexponential_fixed_time")
+CONTROLLERS = tuple(CONTROLLER_REGISTRY)
+# the LMI designs: one per family that has a V (the linear law has no LMI of its own)
+LMI_KINDS = tuple(name for name, law in CONTROLLER_REGISTRY.items() if law.uses_v)
 # Times must be integer multiples of dt up to this relative error (float rounding of decimals).
 MULTIPLE_RTOL = 1e-9
 # PRNGKey takes int32 seeds.
@@ -393,7 +397,7 @@ class DesignConfig(_Section):
         None, description="label in the tables (default: the source and mu)"
     )
     preset: Literal["paper"] | None = Field(None, description="'paper': Example 1's P, K (n = 3)")
-    lmi: Literal["finite_time", "hyperexponential", "hyperexponential_fixed_time"] | None = None
+    lmi: Literal[LMI_KINDS] | None = None
     mu: _levels(Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]) = Field(
         description="homogeneity degree in (0, 1]; a list is a sweep axis (one design per level)"
     )
@@ -499,8 +503,12 @@ class SimulationConfig(_Section):
     dt: Positive = Field(1e-3, description="integration step [s]")
     horizon: Positive = Field(10.0, description="simulated time [s], a multiple of dt")
     integrator: _levels(Literal["euler", "rk4", "exact"]) = ["euler"]
-    sampling: _levels(Literal["lyapunov", "zoh"]) = Field(
-        ["lyapunov"], description="lyapunov: only V is sampled; zoh: the control is held"
+    sampling: _levels(Literal[tuple(IMPLEMENTATIONS)]) = Field(
+        ["lyapunov"],
+        description=(
+            "implementation: lyapunov: only V is sampled; zoh: explicit, the control is held; "
+            "semi_implicit / implicit: the implicit discretisations, held"
+        ),
     )
     precision: Literal["float64", "float32"] = "float64"
 
@@ -841,6 +849,15 @@ def validate_cross_fields(
                 ("grid", "delay", i),
                 f"delay {d!r} s is not shorter than the horizon {sim.horizon!r} s",
             )
+    solves_level = [m for m in sim.sampling if IMPLEMENTATIONS[m].solves_level]
+    paper = [i for i, spec in enumerate(cfg.solvers) if spec.kind != "exact"]
+    if solves_level and paper and set(cfg.controllers) != {"linear"}:
+        problems.add(
+            ("simulation", "sampling"),
+            f"{', '.join(solves_level)} solves its own level equation and takes the exact V "
+            f"solver only, but solvers[{paper[0]}] is {cfg.solvers[paper[0]].kind!r}; run the "
+            "paper solver in a study of its own",
+        )
     seen = []
     for i, spec in enumerate(cfg.solvers):
         key = spec.model_dump(exclude_none=True)

@@ -20,7 +20,7 @@ import pandas as pd  # noqa: E402
 from pydantic import BaseModel, ConfigDict, Field, model_validator  # noqa: E402
 
 from hyperjax.analysis.rates import confusion_matrix, fit_rate, rho  # noqa: E402
-from hyperjax.core.controllers import feedback  # noqa: E402
+from hyperjax.core.controllers import CONTROLLERS, feedback  # noqa: E402
 from hyperjax.core.ilf import Family, make_gains, outer_region  # noqa: E402
 from hyperjax.core.plant import closed_loop_matrix, weights  # noqa: E402
 from hyperjax.core.solvers import RECURSIONS, exact_log_v, make_solver  # noqa: E402
@@ -432,12 +432,12 @@ def example_figures(
     for i in range(x.shape[1]):
         ax1.plot(t, x[:, i], label=f"x{i + 1}")
     _legend_axes(ax1, f"{title}: states", "x")
-    short = {"hyperexponential": "HE", "finite_time": "FT"}
+    short = {name: law.short for name, law in CONTROLLERS.items()}
     pos = norm > 0
     ax2.semilogy(
         t[pos],
         norm[pos],
-        color="tab:red" if controller != "finite_time" else "tab:blue",
+        color=CONTROLLERS[controller].color,
         label=f"{short[controller]}, exact V" + (" sampled" if run.sampling_period else ""),
     )
     if companion is not None:
@@ -685,7 +685,7 @@ def compare_figure(
                     color=color,
                     alpha=0.8 if s == 0 else 0.3,
                     lw=1.0,
-                    label=("HE" if controller == "hyperexponential" else "FT") if s == 0 else None,
+                    label=CONTROLLERS[controller].short if s == 0 else None,
                 )
                 fit = fit_rate(t, norms[s], floor=max(1e-300, 10 * float(metrics.tail_max_norm[s])))
                 row = {

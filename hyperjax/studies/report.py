@@ -24,6 +24,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from hyperjax.core.controllers import CONTROLLERS
 from hyperjax.engine.axes import AXES, axis_title, perturbation_axes, worst_level
 from hyperjax.engine.metrics import DEGRADATION_METRICS, METRIC_TITLES
 from hyperjax.studies.io import to_csv, write_atomic
@@ -32,18 +33,8 @@ from hyperjax.studies.stats import curve_context
 from hyperjax.studies.sweep import SweepResult
 
 PERTURBATION_AXES = perturbation_axes()
-CONTROLLER_COLORS = {
-    "linear": "0.45",
-    "finite_time": "tab:blue",
-    "hyperexponential": "tab:red",
-    "hyperexponential_fixed_time": "tab:orange",
-}
-CONTROLLER_SHORT = {
-    "linear": "linear",
-    "finite_time": "FT",
-    "hyperexponential": "HE",
-    "hyperexponential_fixed_time": "HE fixed-time",
-}
+CONTROLLER_COLORS = {name: law.color for name, law in CONTROLLERS.items()}
+CONTROLLER_SHORT = {name: law.short for name, law in CONTROLLERS.items()}
 _LINESTYLES = ("-", "--", ":", "-.", (0, (5, 1)), (0, (1, 3)))
 _MARKERS = ("o", "s", "^", "v", "D", "x")
 

@@ -44,10 +44,10 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from hyperjax.core.solvers import PaperSolver
 from hyperjax.engine import channels as ch
 from hyperjax.engine.metrics import Metrics
-from hyperjax.engine.rollout import RolloutConfig, Scenario, rollout
+from hyperjax.engine.rollout import RolloutConfig, Scenario
+from hyperjax.engine.simulator import program
 from hyperjax.errors import InvalidParameterError, NotDifferentiableError
 
 OBJECTIVES = ("soft_tail_max_norm", "time_above_eps", "integral_norm2")
@@ -266,7 +266,7 @@ class Problem:
 
     @property
     def differentiable(self) -> bool:
-        return not isinstance(self.config.solver, PaperSolver)
+        return self.config.solver.differentiable
 
     def initial(self, key: jax.Array) -> dict[str, jnp.ndarray]:
         """Return one random extreme point u per space (the same sampler as random search)."""
@@ -303,11 +303,6 @@ def base_scenario(
     return base._replace(params=params)
 
 
-def _metrics(problem: Problem, base: Scenario, u: dict) -> Metrics:
-    metrics, _ = rollout(problem.config, problem.scenario(base, u))
-    return metrics
-
-
 def objective_value(problem: Problem, metrics: Metrics) -> jnp.ndarray:
     """The search value of one rollout: its objective metric, +inf when it diverged."""
     value = getattr(metrics, problem.objective)
@@ -316,8 +311,33 @@ def objective_value(problem: Problem, metrics: Metrics) -> jnp.ndarray:
     return jnp.where(metrics.diverged, jnp.inf, value)
 
 
-def _value(problem: Problem, base: Scenario, u: dict) -> jnp.ndarray:
-    return objective_value(problem, _metrics(problem, base, u))
+def _batch_metrics(problem: Problem, rollouts, base: Scenario, u: dict) -> Metrics:
+    """Metrics [b] of the points u (leaves [b, ...]) through the batched rollout."""
+    metrics, _ = rollouts(jax.vmap(lambda uu: problem.scenario(base, uu))(u))
+    return metrics
+
+
+def _batch_values(problem: Problem, rollouts, base: Scenario, u: dict) -> jnp.ndarray:
+    metrics = _batch_metrics(problem, rollouts, base, u)
+    return jax.vmap(lambda m: objective_value(problem, m))(metrics)
+
+
+def _summed_values(problem: Problem, rollouts, u: dict, base: Scenario):
+    """(sum of the values, values [b]): its gradient in u is each point's own gradient (the
+    points are independent), the values come back as the auxiliary output."""
+    values = _batch_values(problem, rollouts, base, u)
+    return jnp.sum(values), values
+
+
+@dataclass(frozen=True)
+class _Bound:
+    """One of the batched objectives above bound to a problem (hashable: one compile each)."""
+
+    fn: object
+    problem: Problem
+
+    def __call__(self, rollouts, *args):
+        return self.fn(self.problem, rollouts, *args)
 
 
 class Evaluators(NamedTuple):
@@ -332,14 +352,19 @@ _EVALUATORS: dict[Problem, Evaluators] = {}
 
 
 def evaluators(problem: Problem) -> Evaluators:
-    """Return the jit(vmap) evaluators of a problem (compiled once per problem and batch)."""
+    """Return the compiled batched evaluators of a problem (one program each, per batch)."""
     if problem not in _EVALUATORS:
-        forward = jax.jit(jax.vmap(lambda b, u: _value(problem, b, u), in_axes=(None, 0)))
-        metrics = jax.jit(jax.vmap(lambda b, u: _metrics(problem, b, u), in_axes=(None, 0)))
+        config = problem.config
+        forward = program(config, _Bound(_batch_values, problem))
+        metrics = program(config, _Bound(_batch_metrics, problem))
         gradient = None
         if problem.differentiable:
-            vg = jax.vmap(jax.value_and_grad(lambda u, b: _value(problem, b, u)), in_axes=(0, None))
-            gradient = jax.jit(lambda b, u: vg(u, b))
+            summed = program(config, _Bound(_summed_values, problem), gradient=True, has_aux=True)
+
+            def gradient(base, u, summed=summed):
+                (_, values), grads = summed(u, base)
+                return values, grads
+
         _EVALUATORS[problem] = Evaluators(forward, gradient, metrics)
     return _EVALUATORS[problem]
 

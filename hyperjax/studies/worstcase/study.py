@@ -44,6 +44,7 @@ from hyperjax.analysis import margins as mg
 from hyperjax.core.ilf import make_gains
 from hyperjax.core.solvers import make_solver
 from hyperjax.engine.rollout import RolloutConfig, make_scenario
+from hyperjax.engine.simulator import program
 from hyperjax.errors import ConfigError, OutputFolderError
 from hyperjax.studies.config import (
     KINDS,
@@ -497,7 +498,7 @@ def _trajectories(loop: _Loop, st: Study, points: dict):
     labels = list(points)
     u = {k: jnp.stack([jnp.asarray(points[lab][k]) for lab in labels]) for k in points[labels[0]]}
     sc = jax.vmap(lambda uu: problem.scenario(base, uu))(u)
-    metrics, trace = jax.jit(jax.vmap(lambda s: srch.rollout(problem.config, s)))(sc)
+    metrics, trace = program(problem.config)(sc)
     t = np.asarray(trace.t[0])
     norm = np.linalg.norm(np.asarray(trace.x), axis=-1)
     curves = {"t": t.tolist(), **{lab: norm[i].tolist() for i, lab in enumerate(labels)}}
@@ -590,13 +591,8 @@ def _batch(loop: _Loop, rows: list[dict]):
     return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *scs)
 
 
-_SIM = {}
-
-
 def _simulate(config: RolloutConfig, scenarios):
-    if config not in _SIM:
-        _SIM[config] = jax.jit(jax.vmap(lambda s: srch.rollout(config, s)))
-    return _SIM[config](scenarios)
+    return program(config)(scenarios)
 
 
 def _max_delay_steps(cfg: WorstcaseConfig) -> int:
@@ -748,7 +744,7 @@ def _worst_noise_tail_max(loop: _Loop):
             base._replace(params={**base.params, srch.SIGNAL_SCALE: s}), uu
         )
     )(u, scale)
-    metrics, trace = jax.jit(jax.vmap(lambda s: srch.rollout(traced.config, s)))(sc)
+    metrics, trace = program(traced.config)(sc)
     axis = "worst_noise" + ("" if problem.differentiable else " (random search)")
     return axis, np.asarray(wn.levels), _tail_max(cfg, trace), ~np.asarray(metrics.diverged)
 

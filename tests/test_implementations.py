@@ -1,0 +1,246 @@
+"""The implementation parts (hyperjax.engine.implementations): closed forms, the implicit
+level equation, convergence to the continuous law as h -> 0, gradients, and the numpy
+reference metric by metric."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from test_reference import assert_agree, run_both
+
+from hyperjax.analysis.reference import digital_control
+from hyperjax.core.canonical import block_chain
+from hyperjax.core.controllers import CONTROLLERS, gain_level
+from hyperjax.core.ilf import make_gains
+from hyperjax.core.solvers import ExactSolver
+from hyperjax.design.presets import PAPER_K, PAPER_P
+from hyperjax.engine import implementations as im
+from hyperjax.engine.batch import grid, simulate
+from hyperjax.engine.rollout import RolloutConfig, rollout
+
+A, B = block_chain((3,))
+K = np.asarray(PAPER_K, dtype=float).reshape(1, -1)
+M = A + B @ K
+DIGITAL = ("semi_implicit", "implicit")
+FAMILIES = tuple(CONTROLLERS)
+
+
+@pytest.fixture(scope="module")
+def gains():
+    return make_gains(PAPER_P, PAPER_K, 0.5)
+
+
+def model(h):
+    return im.ControllerModel(jnp.asarray(M), jnp.log(jnp.asarray(h)))
+
+
+def level_at(family, x, g):
+    """The exact solver's gain level at x (what a rollout's V update gives)."""
+    sol = ExactSolver(method="bisection")
+    res = sol.solve(sol.init(), CONTROLLERS[family].family, x, g, 0.0)
+    return gain_level(family, res.log_v, res.outer, g, res.log_l)
+
+
+def test_solve_small_matches_numpy_with_pivoting(rng):
+    for _ in range(20):
+        a = rng.standard_normal((4, 4))
+        a[0, 0] = 0.0  # needs a row exchange
+        b = rng.standard_normal(4)
+        np.testing.assert_allclose(
+            im.solve_small(jnp.asarray(a), jnp.asarray(b)),
+            np.linalg.solve(a, b),
+            rtol=1e-10,
+            atol=1e-12,
+        )
+
+
+@pytest.mark.parametrize("kind", DIGITAL)
+@pytest.mark.parametrize("h", [1e-3, 0.05])
+def test_linear_law_equals_the_closed_form(kind, h, gains, rng):
+    """K (I - h (A + BK))^-1 x for both schemes: with l = 1 they coincide."""
+    law = CONTROLLERS["linear"]
+    for _ in range(5):
+        x = rng.standard_normal(3)
+        lvl = level_at("linear", jnp.asarray(x), gains)
+        _, v, zeta = im.IMPLEMENTATIONS[kind].control(lvl, jnp.asarray(x), gains, model(h), law)
+        want = np.linalg.solve(np.eye(3) - h * M, x)
+        np.testing.assert_allclose(zeta, want, rtol=1e-13)
+        np.testing.assert_allclose(v, (K @ want)[0], rtol=1e-13)
+
+
+@pytest.mark.parametrize("family", ["finite_time", "hyperexponential"])
+def test_semi_implicit_equals_the_plain_coordinate_formula(family, gains, rng):
+    """The dilated evaluation equals K_h (I - h (A + B K_h))^-1 x written in x (moderate x)."""
+    h = 0.02
+    for _ in range(5):
+        x = rng.standard_normal(3) * 0.3
+        lvl = level_at(family, jnp.asarray(x), gains)
+        l, w = math.exp(float(lvl.s)), np.asarray(lvl.w)
+        kh = l ** (float(lvl.delta) - w[-1]) * K * l ** w[None, :]
+        want = np.linalg.solve(np.eye(3) - h * (A + B @ kh), x)
+        _, v, zeta = im.IMPLEMENTATIONS["semi_implicit"].control(
+            lvl, jnp.asarray(x), gains, model(h), CONTROLLERS[family]
+        )
+        np.testing.assert_allclose(zeta, want, rtol=1e-11)
+        np.testing.assert_allclose(v, (kh @ want)[0], rtol=1e-11)
+
+
+@pytest.mark.parametrize(
+    "family", ["finite_time", "hyperexponential", "hyperexponential_fixed_time"]
+)
+def test_implicit_level_equation_holds_over_30_decades(family, gains, rng):
+    """y' P y = 1 at the root to 1e-12, for |x| from 1e-15 to 1e15 and h from 1 ms to 0.1 s."""
+    impl, law = im.IMPLEMENTATIONS["implicit"], CONTROLLERS[family]
+    worst = 0.0
+    for exponent in np.linspace(-15, 15, 13):
+        for h in (1e-3, 0.1):
+            x = rng.standard_normal(3)
+            x = jnp.asarray(x / np.linalg.norm(x) * 10.0**exponent)
+            new, _, zeta = impl.control(level_at(family, x, gains), x, gains, model(h), law)
+            # the level equation in the dilated coordinates: y = D_w(l) z+, y' P y = 1
+            if not np.isclose(float(new.s), 0.0) or family != "hyperexponential":
+                y = np.exp(np.asarray(new.w) * float(new.s)) * np.asarray(zeta)
+                worst = max(worst, abs(float(y @ np.asarray(PAPER_P) @ y) - 1.0))
+            # and z+ solves (I - tau M) D z+ = D x in the same coordinates
+            tau = h * math.exp(float(new.delta) * float(new.s))
+            d = np.exp(np.asarray(new.w) * float(new.s))
+            res = (np.eye(3) - tau * M) @ (d * np.asarray(zeta)) - d * np.asarray(x)
+            assert np.max(np.abs(res)) <= 1e-12 * max(1.0, tau) * np.max(np.abs(d * np.asarray(x)))
+    assert worst <= 1e-12
+
+
+@pytest.mark.parametrize("h", [1e-3, 0.02, 0.1])
+def test_implicit_level_equation_has_one_root_on_the_tested_states(h, gains, rng):
+    """g(s) = ln y(s)'Py(s) changes sign once on a fine grid around the root (uniqueness)."""
+    P = np.asarray(PAPER_P)
+    w = 1.0 + np.array([2, 1, 0]) * 0.5
+    for _ in range(10):
+        x = rng.standard_normal(3) * 10.0 ** rng.uniform(-8, 0)
+        s_grid = np.linspace(-20, 40, 3001)
+        g = []
+        for s in s_grid:
+            v = np.exp(w * s) * x
+            r = np.linalg.solve(np.eye(3) - h * math.exp(0.5 * s) * M, v)
+            g.append(math.log(r @ P @ r))
+        assert np.count_nonzero(np.diff(np.sign(g)) != 0) == 1
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_reference_digital_control_matches(family, gains, rng):
+    """The numpy reference (LAPACK solve, Brent's method) gives the same input."""
+    from hyperjax.analysis.reference import as_reference_gains
+
+    g_ref = as_reference_gains({"P": PAPER_P, "K": PAPER_K, "mu": 0.5})
+    h = 0.01
+    for kind in DIGITAL:
+        for scale in (1e-4, 0.3, 3.0):
+            x = rng.standard_normal(3) * scale
+            lvl = level_at(family, jnp.asarray(x), gains)
+            outer = bool(np.asarray(x) @ np.asarray(PAPER_P) @ np.asarray(x) >= 1.0)
+            want, _, _ = digital_control(
+                kind,
+                CONTROLLERS[family].family,
+                float(lvl.log_v),
+                outer and family.startswith("hyper"),
+                x,
+                g_ref,
+                h,
+                None,
+            )
+            _, v, _ = im.IMPLEMENTATIONS[kind].control(
+                lvl, jnp.asarray(x), gains, model(h), CONTROLLERS[family]
+            )
+            np.testing.assert_allclose(float(v), want, rtol=1e-9)
+
+
+def _final_states(sampling, family, h, gains, steps_total=0.5):
+    """x at t = 0.5 s of the exact-integrator loop with the input held over h = dt."""
+    cfg = RolloutConfig(
+        n=3,
+        controller=family,
+        sampling=sampling,
+        integrator="exact",
+        dt=h,
+        steps=round(steps_total / h),
+        trace_every=round(steps_total / h),
+    )
+    sc, _ = grid(x0=[[0.4, -0.3, 0.2]], gains=gains)
+    _, trace = simulate(cfg, sc)
+    return np.asarray(trace.x[0, -1])
+
+
+@pytest.mark.parametrize("sampling", ("zoh", *DIGITAL))
+def test_every_implementation_converges_to_the_continuous_law_first_order(sampling, gains):
+    """|x_h(T) - x_0(T)| ~ h: the measured slope over h = 4, 2, 1 ms lies within 0.1 of 1."""
+    family = "hyperexponential"
+    fine = _final_states("lyapunov", family, 1e-4, gains)  # the continuous law, exact frozen loop
+    hs = np.array([4e-3, 2e-3, 1e-3])
+    errs = np.array([np.linalg.norm(_final_states(sampling, family, h, gains) - fine) for h in hs])
+    slope = np.polyfit(np.log(hs), np.log(errs), 1)[0]
+    assert abs(slope - 1.0) < 0.1, (errs, slope)
+
+
+@pytest.mark.parametrize("sampling", DIGITAL)
+def test_implicit_schemes_cut_the_chattering_of_the_explicit_one(sampling, gains):
+    """FT without noise, h = 0.1 s on the exact plant: the explicit scheme's limit cycle
+    (tail max |x| 0.0435, measured) is larger by a factor 100+ than the implicit schemes'
+    (semi-implicit 9.0e-5, implicit 3.5e-4); both tails fall with h like h^2 (h = 0.01 s: 4.4e-4,
+    9.0e-7, 3.5e-6), the dilation prediction for the x3 component, h^(r_3 / mu) = h^2."""
+    tails = {}
+    for s in ("zoh", sampling):
+        for h in (0.1, 0.01):
+            cfg = RolloutConfig(
+                n=3,
+                controller="finite_time",
+                sampling=s,
+                integrator="exact",
+                dt=h,
+                steps=round(20 / h),
+                tail_steps=round(2 / h),
+            )
+            sc, _ = grid(x0=[[1.0, 0.0, 0.0]], gains=gains)
+            tails[s, h] = float(simulate(cfg, sc)[0].tail_max_norm[0])
+    assert tails["zoh", 0.1] > 100 * tails[sampling, 0.1]
+    assert tails["zoh", 0.1] == pytest.approx(0.0435, rel=0.01)
+    for s in ("zoh", sampling):
+        assert math.log10(tails[s, 0.1] / tails[s, 0.01]) == pytest.approx(2.0, abs=0.1)
+
+
+def test_gradient_through_the_implicit_scheme_matches_central_differences(gains):
+    """d(integral |x|^2)/d gain_scale through the implicit root (implicit derivative)."""
+    cfg = RolloutConfig(
+        n=3, controller="finite_time", sampling="implicit", integrator="exact", dt=0.01, steps=100
+    )
+    sc, _ = grid(x0=[[0.5, 0.0, 0.0]], gains=gains)
+    one = jax.tree_util.tree_map(lambda a: a[0], sc)
+
+    def objective(scale):
+        g = one.gains._replace(gain_scale=scale)
+        return rollout(cfg, one._replace(gains=g))[0].integral_norm2
+
+    scale = jnp.asarray(1.0)
+    grad = float(jax.grad(objective)(scale))
+    eps = 1e-5
+    fd = (float(objective(scale + eps)) - float(objective(scale - eps))) / (2 * eps)
+    assert grad == pytest.approx(fd, rel=1e-5)
+
+
+@pytest.mark.parametrize("sampling", DIGITAL)
+@pytest.mark.parametrize("family", ["linear", "finite_time", "hyperexponential"])
+def test_numpy_reference_agrees_metric_by_metric(sampling, family, gains):
+    results = run_both(
+        dict(n=3, controller=family, sampling=sampling, integrator="exact", dt=1e-3, steps=300),
+        gains,
+        sample_steps=10,
+    )
+    assert_agree(results, paper=False)
+
+
+def test_implicit_refuses_the_paper_solver():
+    from hyperjax.core.solvers import PaperSolver
+    from hyperjax.errors import InvalidParameterError
+
+    with pytest.raises(InvalidParameterError, match="exact V solver"):
+        RolloutConfig(n=3, controller="finite_time", sampling="implicit", solver=PaperSolver())
