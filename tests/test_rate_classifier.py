@@ -1,18 +1,21 @@
 """Calibration of hyperjax.analysis.rates.fit_rate: confusion matrix on labelled closed forms,
 regressions.
 
-The labelled set is :func:`hyperjax.analysis.rates.calibration_set` (41 curves, multiplicative
-log-normal
-noise 1e-3, fixed seeds); a third of it is rerun at noise 1e-2. Acceptance:
+The labelled set is :func:`hyperjax.analysis.rates.calibration_set` (52 curves, multiplicative
+log-normal noise 1e-3, fixed seeds); a third of it is rerun at noise 1e-2. Acceptance:
 
 * no wrong definite label: every case is classified correctly or 'indeterminate';
 * 'indeterminate' only on the cases flagged ``truncated`` (windows that stop before the class
-  shows), and on at most ``MAX_INDETERMINATE = 20%`` of all cases. The set has 14 truncated
-  windows of 41; five of them are built to be undecidable or nearly so (an FT curve cut at
-  0.2 T, a quarter time constant of a hyperexponential, one period of a slow oscillation, a
-  linear system caught in its cancellation, one time unit of (1 + t)^-2), so an honest
-  classifier refuses about 10% (4 of 41 measured); 20% leaves room for a few more refusals
-  without letting it give up on a whole class (the smallest class has 7 cases, 17%);
+  shows, or curves no class fits exactly), and on at most ``MAX_INDETERMINATE = 20%`` of all
+  cases. The set has 25 truncated windows of 52. Five are built to be undecidable or nearly
+  so (an FT curve cut at 0.2 T, a quarter time constant of a hyperexponential, one period of
+  a slow oscillation, a linear system caught in its cancellation, one time unit of
+  (1 + t)^-2); eleven have an accelerating rate that must never be called exponential
+  (finite-time and nested-exponential decays cut early, some after a transient growth that
+  only the exponential models can follow, and e^{-t^2}), and where the transient growth or
+  e^{-t^2} leaves no class identifiable the honest answer is a refusal. An honest classifier
+  refuses about 17% (9 of 52 measured); since refusals are confined to truncated windows, no
+  class can be given up on, and 20% leaves room for one or two more;
 * the degree r of every untruncated nested exponential is recovered;
 * the settling time T of FT curves is estimated to 1e-3 (relative) with the set's noise, to
   2% for truncated windows, and to round-off for clean curves.
@@ -188,6 +191,103 @@ def test_oscillating_rate_complex_poles_is_exponential():
     assert fit.n_eff < fit.n_used / 5  # the oscillation counts as few independent residuals
 
 
+# ----------------------------------------------------------------------------- accelerating
+
+
+def test_calibration_set_has_accelerating_cases_never_labelled_exponential(table):
+    names = [
+        "gauss_0_5",
+        "gauss_0_2",
+        "ft_p5_T10_cut0.45",
+        "ft_p5_T10_cut0.65",
+        "ft_p5_T10_growth_cut0.45",
+        "ft_p5_T10_growth_cut0.65",
+        "hyper1_0.3_5_cut0.25",
+        "hyper2_0.5_2_0.3_cut0.4",
+        "hyper1_growth_cut",
+    ]
+    sub = table.set_index("name").loc[names]
+    assert sub.truncated.all()
+    assert (sub.predicted != "exponential").all(), sub[["predicted", "summary"]].to_string()
+    assert (sub.predicted.eq(sub.label) | sub.predicted.eq("indeterminate")).all()
+
+
+@pytest.mark.parametrize("t_end", [2.0, 3.0, 5.0])
+@pytest.mark.parametrize("noise", [1e-3, 1e-2])
+def test_gaussian_decay_is_not_exponential(t_end, noise):
+    # e^{-t^2}: the rate 2t rises without levelling off; an exponential transient with a
+    # slow time constant (or a polynomial prefactor on a long time scale) used to fit it
+    t = np.linspace(0.0, t_end, 400)
+    x = np.exp(-(t**2)) * np.exp(noise * np.random.default_rng(11).standard_normal(t.size))
+    fit = fit_rate(t, x)
+    assert fit.kind in ("hyperexponential", "indeterminate"), fit.summary()
+    lam_min = math.log(rates.SATURATION) / t_end  # the exponential models' shapes level off
+    assert fit.models["exp_growth"].params["lam"] >= lam_min * (1 - 1e-9)
+    assert fit.models["exp_growth"].params["b"] <= 0.0 <= fit.models["exp_transient"].params["b"]
+    assert fit.models["exp_poly"].params["s"] <= t_end / (rates.SATURATION - 1) * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("cut", [0.3, 0.45, 0.65])
+@pytest.mark.parametrize("growth", [False, True])
+def test_finite_time_truncated_early_is_not_exponential(cut, growth):
+    # (1 - t/10)^5 cut well before T = 10, alone or after the transient growth of a
+    # non-normal linear system (the shape of the exact-V runs of the paper's Figs. 6-8,
+    # which were called exponential on [0, 4.76] s and [0, 6.55] s)
+    t = np.linspace(0.0, cut * 10.0, 400)
+    x = rates._ft_curve(t, 10.0, 5.0) * (rates._growth(t) if growth else 1.0)
+    x = x * np.exp(1e-3 * np.random.default_rng(12).standard_normal(t.size))
+    fit = fit_rate(t, x)
+    assert fit.kind in ("finite_time", "indeterminate"), fit.summary()
+    if fit.kind == "finite_time":
+        assert fit.ft_T == pytest.approx(10.0, rel=2e-2)
+    if growth and fit.rule == "rate_unresolved":
+        # only the exponential models follow the growth; their rate does not level off
+        assert fit.kind == "indeterminate" and "exponential" in fit.candidates
+        assert fit.late_rate_change > rates.RATE_TOL and fit.margin >= rates.DECISION_MARGIN
+        assert "not shown to level off" in fit.summary()
+
+
+@pytest.mark.parametrize(
+    "alpha, r, t_end", [((0.3, 5.0), 1, 2.0), ((1.0, 1.0), 1, 0.5), ((0.5, 2.0, 0.3), 2, 1.2)]
+)
+def test_nested_exponential_cut_early_is_not_exponential(alpha, r, t_end):
+    t = np.linspace(0.0, t_end, 300)
+    x = comparison_solution(t, 1.0, r, alpha)
+    for growth in (1.0, rates._growth(t)):
+        noisy = x * growth * np.exp(1e-3 * np.random.default_rng(13).standard_normal(t.size))
+        fit = fit_rate(t, noisy)
+        assert fit.kind in ("hyperexponential", "indeterminate"), fit.summary()
+
+
+def _expm_norm(a, x0, t):
+    from scipy.linalg import expm
+
+    a, x0 = np.asarray(a, dtype=float), np.asarray(x0, dtype=float)
+    return np.array([np.linalg.norm(expm(a * s) @ x0) for s in t])
+
+
+@pytest.mark.parametrize(
+    "a, x0, t_end, slow",
+    [
+        (((-0.5, 3.0), (0.0, -2.0)), (1.0, 1.0), 20.0, 0.5),  # real poles, transient growth
+        (((-0.2, 1.0, 0.0), (0.0, -0.5, 1.0), (0.0, 0.0, -1.0)), (0.0, 0.0, 1.0), 30.0, 0.2),
+        (((-0.5, 1.0, 0.0), (0.0, -0.5, 1.0), (0.0, 0.0, -0.5)), (0.0, 0.0, 1.0), 40.0, 0.5),
+        (((-0.3, 1.5), (-0.6, -0.3)), (0.0, 1.0), 40.0, 0.3),  # complex poles, non-normal
+        (((-1.0, 2.0), (-2.0, -1.0)), (1.0, 0.0), 10.0, 1.0),  # complex poles, normal
+    ],
+)
+@pytest.mark.parametrize("noise", [1e-3, 1e-2])
+def test_linear_systems_stay_exponential(a, x0, t_end, slow, noise):
+    # real, repeated (a 3-chain Jordan block: e^{-t/2} times a quadratic) and complex poles
+    t = np.linspace(0.0, t_end, 400)
+    x = _expm_norm(a, x0, t) * np.exp(noise * np.random.default_rng(14).standard_normal(t.size))
+    fit = fit_rate(t, x)
+    assert fit.kind == "exponential", fit.summary()
+    assert fit.rate == pytest.approx(slow, rel=0.15)  # the Jordan block's t^2 costs ~13%
+    if fit.rule == "class_margin":  # won by a transient shape: its rate levels off
+        assert fit.late_rate_change <= rates.RATE_TOL
+
+
 # ----------------------------------------------------------------------------- degrees, T
 
 
@@ -329,6 +429,7 @@ def test_resolution_and_decision_fields():
     assert set(fit.models) == {
         "exp",
         "exp_transient",
+        "exp_growth",
         "exp_poly",
         "sub",
         "stretched",
@@ -340,6 +441,7 @@ def test_resolution_and_decision_fields():
     assert fit.models[fit.model].score == 0.0
     assert {m.label for m in fit.models.values()} == set(CLASS_LABELS)
     assert fit.hit_time is None and not fit.zero_event and fit.dispersion >= 1.0
+    assert 0.0 < fit.late_rate_change < rates.RATE_TOL
     given = fit_rate(t, x, noise=0.05)
     assert given.noise == 0.05
     with pytest.raises(ValueError, match="noise"):

@@ -69,6 +69,12 @@ RATE_TOL = 0.1
 #: ... and the straight line to describe the window: its rms misfit at most this fraction of
 #: the range of -ln|x| (an oscillating rate passes, a curve that merely wobbles does not).
 LINE_TOL = 0.05
+#: The exponential models with a rising rate ('exp_growth', 'exp_poly') describe a rate that
+#: levels off inside the window: its distance from the asymptotic rate shrinks by at least this
+#: factor across the window (``lam >= ln 10`` per window, ``s <= window / 9``). A rate that
+#: keeps rising to the end of the window (hyperexponential, finite-time, ``e^{-t^2}``) is then
+#: no exponential model's shape.
+SATURATION = 10.0
 #: An exponential fit whose asymptotic rate times the window is below this fraction of the decay
 #: over the window levels off (a plateau, e.g. an undeclared noise floor): 'not_decaying'.
 LEVEL_OFF = 0.05
@@ -264,9 +270,11 @@ class ModelFit:
     """One model family fitted by :func:`fit_rate` to the log curve ``y = -ln(|x| / |x|_ref)``.
 
     Attributes:
-        name: ``'exp'`` (``c + a t``), ``'exp_transient'`` (``c + a t + b (1 - e^{-lam t})``),
-            ``'exp_poly'`` (``c + a t - m ln(1 + t/s)``, repeated poles), ``'sub'``
-            (``c + p ln(1 + t/s)``), ``'stretched'`` (``c + b t^beta``, ``beta <= 1``),
+        name: ``'exp'`` (``c + a t``), ``'exp_transient'`` (``c + a t + b (1 - e^{-lam t})``,
+            ``b > 0``), ``'exp_growth'`` (the same with ``b < 0``, ``lam >= ln 10`` per
+            window), ``'exp_poly'`` (``c + a t - m ln(1 + t/s)``, repeated poles,
+            ``s <= window / 9``), ``'sub'`` (``c + p ln(1 + t/s)``), ``'stretched'``
+            (``c + b t^beta``, ``beta <= 1``),
             ``'hyper1'``/``'hyper2'`` (``rho_{r,alpha}(t) + c``) or ``'finite_time'``
             (``c - p ln((T - t)/T)``), ``t`` counted from ``t[0]``.
         label: the class it stands for, one of :data:`CLASS_LABELS`.
@@ -315,8 +323,9 @@ class RateFit:
         ft_offset: offset ``c`` of the finite-time fit (``nan`` if not fitted).
         n_used: number of samples the fits used.
         model: name of the best-scoring :class:`ModelFit` (``''`` if nothing was fitted).
-        margin: the margin that decided: for ``rule == 'class_margin'`` the runner-up class's
-            score minus the best class's (BIC units; a definite label needs ``margin``, by
+        margin: the margin that decided: for ``rule == 'class_margin'`` (and
+            ``'rate_unresolved'``, where it did not suffice) the runner-up class's score minus
+            the best class's (BIC units; a definite label needs ``margin``, by
             default :data:`DECISION_MARGIN`); for ``rule == 'straight_line'``
             :data:`NULL_GAIN` minus the largest chi^2 gain of another class over the line.
         runner_up: the runner-up class (for ``'straight_line'``: the class of the family with
@@ -328,10 +337,16 @@ class RateFit:
             ``'exponential'`` and ``'not_decaying'``/``'levels_off'``, else ``nan``.
         degree_margin: score of degree 1 minus that of degree 2 (``nan`` unless both fitted).
         rule: ``'straight_line'`` (the line was not beaten and the rate is resolved),
-            ``'class_margin'`` (penalised scores of the classes), ``'levels_off'``, or ``''``.
+            ``'class_margin'`` (penalised scores of the classes), ``'rate_unresolved'``
+            (``'indeterminate'``: an exponential model won the class margin but its rate does
+            not level off, see ``late_rate_change``), ``'levels_off'``, or ``''``.
         rate_change: resolution of the rate: 2-sigma bound on the relative change of the
             local rate across the window (quadratic trend of ``-ln |x|``, measurement noise);
             ``'straight_line'`` needs it below :data:`RATE_TOL`.
+        late_rate_change: 2-sigma bound on the relative change of the rate over the window's
+            second half left unexplained by the best exponential model (quadratic trend of its
+            residuals there); an exponential label by ``'class_margin'`` needs it below
+            :data:`RATE_TOL` (else ``rule == 'rate_unresolved'``).
         log_range: range of ``-ln |x|`` covered by the usable samples (nats; /ln 10 = decades).
         noise: noise level of ``ln |x|``: the ``noise`` argument, else the smaller of a robust
             estimate from third differences and the best model's residual standard deviation.
@@ -369,6 +384,7 @@ class RateFit:
     degree_margin: float = float("nan")
     rule: str = ""
     rate_change: float = float("nan")
+    late_rate_change: float = float("nan")
     log_range: float = float("nan")
     noise: float = float("nan")
     dispersion: float = float("nan")
@@ -426,6 +442,19 @@ class RateFit:
                 else f"exp(-b (t - t0)^beta) with b = {pars['b']:.3g}, beta = {pars['beta']:.3g}"
             )
             text = f"sub_exponential {shape}, rmse {self.models[sub].rmse:.3g}"
+        elif self.kind == "indeterminate" and self.rule == "rate_unresolved":
+            exp_best = min(
+                (m for m in self.models.values() if m.label == "exponential"),
+                key=lambda m: m.score,
+            )
+            over = f" over {self.runner_up}" if self.runner_up is not None else ""
+            text = (
+                f"indeterminate between {', '.join(self.candidates)}: exponential fits best "
+                f"(model {exp_best.name}, margin {self.margin:.3g}{over}) but its rate is not "
+                f"shown to level off: over the window's second half the rate departs from the "
+                f"model's by up to {self.late_rate_change:.2g} of it (2-sigma; exponential needs "
+                f"<= {RATE_TOL:g}); best nested-exponential fit: {nested}"
+            )
         elif self.kind == "indeterminate":
             text = (
                 f"indeterminate between {', '.join(self.candidates)} (margin {self.margin:.3g}; "
@@ -593,52 +622,67 @@ def _nested_spec(r: int) -> _Spec:
     )
 
 
-# Exponential with a decaying transient in the rate (two distinct modes): y = c + a tau +
-# b (1 - e^{-lam tau}), rate a + b lam e^{-lam tau} -> a; theta = (log a, b, log lam, c).
+# Exponential with a transient in the rate (two distinct modes): y = c + a tau +
+# b (1 - e^{-lam tau}), rate a + b lam e^{-lam tau} -> a; theta = (log a, log|b|, log lam, c),
+# the sign of b fixed per family. 'exp_transient' (b > 0): a rate falling to its asymptote.
+# 'exp_growth' (b < 0): a rate rising to it, e.g. the transient growth of a non-normal system;
+# its lam >= ln(SATURATION) per window, so that the transient dies out inside the window: with
+# a small lam it would be any convex quadratic, i.e. a rate rising steadily to the end.
 
 _LAM_RANGE = (0.05, 1e3)  # transient rates, in 1/window: from barely curved to a kink
+_GROWTH_LAM_RANGE = (math.log(SATURATION), 1e3)  # a rising rate levels off inside the window
 
 
-def _transient_model(theta, tau):
-    a, b, lam = math.exp(theta[0]), theta[1], math.exp(theta[2])
+def _transient_model(theta, tau, sign: float):
+    a, b, lam = math.exp(theta[0]), sign * math.exp(theta[1]), math.exp(theta[2])
     with np.errstate(over="ignore", under="ignore"):
         decay = np.exp(-lam * tau)
     jac = np.empty((tau.size, 4))
+    rise = -np.expm1(-lam * tau)
     jac[:, 0] = a * tau
-    jac[:, 1] = -np.expm1(-lam * tau)
+    jac[:, 1] = b * rise
     jac[:, 2] = b * lam * tau * decay
     jac[:, 3] = 1.0
-    return theta[3] + a * tau + b * jac[:, 1], jac
+    return theta[3] + a * tau + b * rise, jac
 
 
-def _transient_starts(tau, y, window):
-    lams = np.geomspace(*_LAM_RANGE, 25)
+def _transient_starts(tau, y, window, sign: float, lam_range):
+    lams = np.geomspace(*lam_range, 25)
     phi = np.stack(
         [np.broadcast_to(tau, (lams.size, tau.size)), -np.expm1(-np.outer(lams, tau))], 1
     )
     b, c, sse = _grid_lstsq(phi, y)
+    sse = np.where(sign * b[:, 1] > 0.0, sse, np.inf)  # starts with b of the family's sign
     return [
-        np.array([_log_pos(b[k, 0]), b[k, 1], math.log(lams[k]), c[k]]) for k in _best_rows(sse)
+        np.array([_log_pos(b[k, 0]), _log_pos(sign * b[k, 1]), math.log(lams[k]), c[k]])
+        for k in _best_rows(sse)
     ]
 
 
-_TRANSIENT = _Spec(
-    name="exp_transient",
-    label="exponential",
-    n_params=4,
-    evaluate=_transient_model,
-    starts=_transient_starts,
-    bounds=lambda window: (
-        np.array([-40.0, -np.inf, math.log(_LAM_RANGE[0]), -np.inf]),
-        np.array([40.0, np.inf, math.log(_LAM_RANGE[1]), np.inf]),
-    ),
-)
+def _transient_spec(name: str, sign: float, lam_range) -> _Spec:
+    return _Spec(
+        name=name,
+        label="exponential",
+        n_params=4,
+        evaluate=lambda theta, tau: _transient_model(theta, tau, sign),
+        starts=lambda tau, y, window: _transient_starts(tau, y, window, sign, lam_range),
+        bounds=lambda window: (
+            np.array([-40.0, -40.0, math.log(lam_range[0]), -np.inf]),
+            np.array([40.0, 40.0, math.log(lam_range[1]), np.inf]),
+        ),
+    )
+
+
+_TRANSIENT = _transient_spec("exp_transient", 1.0, _LAM_RANGE)
+_GROWTH = _transient_spec("exp_growth", -1.0, _GROWTH_LAM_RANGE)
 
 
 # Exponential with a growing polynomial prefactor (repeated poles): |x| ~ e^{-a t} (1 + t/s)^m,
-# y = c + a tau - m ln(1 + tau/s), m >= 0; theta = (log a, log m, log s, c).
+# y = c + a tau - m ln(1 + tau/s), m >= 0; theta = (log a, log m, log s, c). Its rate
+# a - m / (s + tau) rises to a; s <= window / (SATURATION - 1) makes the deficit m / (s + tau)
+# shrink by SATURATION across the window (a large s would let it rise linearly to the end).
 
-_S_RANGE = (1e-3, 1e3)  # polynomial time scales, in windows
+_S_RANGE = (1e-3, 1.0 / (SATURATION - 1.0))  # polynomial time scales, in windows
 
 
 def _poly_model(theta, tau):
@@ -870,8 +914,9 @@ def _physical(name: str, theta, t0: float, span: float) -> dict[str, float]:
         out["alpha_0"] /= span
         if r == 0:
             out["rate"] = out["alpha_0"]
-    elif name == "exp_transient":
-        out = {"rate": e[0] / span, "b": float(theta[1]), "lam": e[2] / span}
+    elif name in ("exp_transient", "exp_growth"):
+        sign = 1.0 if name == "exp_transient" else -1.0
+        out = {"rate": e[0] / span, "b": sign * float(e[1]), "lam": e[2] / span}
     elif name == "exp_poly":
         out = {"rate": e[0] / span, "m": float(e[1]), "s": e[2] * span}
     elif name == "sub":
@@ -1013,6 +1058,40 @@ def _rate_change_bound(tau, y, s2: float) -> float:
     return 2.0 * (abs(float(coef[2])) + 2.0 * se_q) * w / mean_rate
 
 
+def _late_rate_change(tau, y, fitted, noise: float) -> float:
+    """Upper (2-sigma) bound on the relative change of the rate over the window's second half
+    that the exponential model ``fitted`` leaves unexplained.
+
+    The residuals ``y - fitted`` on ``tau >= 1/2`` get a quadratic trend ``c + a tau + q tau^2``:
+    the data's rate then changes by ``2 q w`` more than the model's over that half of width
+    ``w``, relative to the model's mean rate there. The variance behind the standard error of
+    ``q`` is the trend's residual variance (at least ``noise^2``) times ``m / m_eff``
+    (``m`` samples, ``m_eff`` from the sign changes, as for the scores): an oscillation that
+    the half window does not average out leaves the rate unresolved. ``inf`` when the half has
+    fewer than 6 samples or the model does not decay over it.
+    """
+    late = tau >= 0.5
+    m = int(np.count_nonzero(late))
+    if m < 6:
+        return math.inf
+    tl, rl, fl = tau[late], (y - fitted)[late], fitted[late]
+    w = float(tl[-1] - tl[0])
+    mean_rate = float(fl[-1] - fl[0]) / w if w > 0.0 else 0.0
+    if not (mean_rate > 0.0 and math.isfinite(mean_rate)):
+        return math.inf
+    x = np.stack([np.ones_like(tl), tl, tl * tl], axis=1)
+    coef, *_ = np.linalg.lstsq(x, rl, rcond=None)
+    rest = rl - x @ coef
+    var = max(noise**2, float(rest @ rest) / (m - 3))
+    m_eff = min(m, 1 + 2 * _sign_changes(rest))
+    try:
+        se_q = math.sqrt(var * m / m_eff * float(np.linalg.inv(x.T @ x)[2, 2]))
+    except np.linalg.LinAlgError:
+        return math.inf
+    bound = 2.0 * (abs(float(coef[2])) + 2.0 * se_q) * w / mean_rate
+    return bound if math.isfinite(bound) else math.inf
+
+
 def fit_rate(
     t: ArrayLike,
     norm_x: ArrayLike,
@@ -1031,8 +1110,13 @@ def fit_rate(
 
     * exponential: ``c + a (t - t0)`` (``'exp'``, the nested exponential of degree 0, the null
       model), with a decaying transient in the rate ``+ b (1 - e^{-lam (t - t0)})``
-      (``'exp_transient'``, distinct poles), or with a growing polynomial prefactor
-      ``- m ln(1 + (t - t0)/s)``, ``m >= 0`` (``'exp_poly'``, repeated poles);
+      (distinct poles: ``'exp_transient'``, ``b > 0``, a rate falling to ``a``;
+      ``'exp_growth'``, ``b < 0``, a rate rising to ``a``, e.g. transient growth), or with a
+      growing polynomial prefactor ``- m ln(1 + (t - t0)/s)``, ``m >= 0`` (``'exp_poly'``,
+      repeated poles, a rising rate). The rising rates level off inside the window: their
+      distance from ``a`` shrinks by ``SATURATION = 10`` across it (``lam >= ln 10``,
+      ``s <= window / 9``), so a rate that keeps rising (hyperexponential, finite-time,
+      ``e^{-t^2}``) is not an exponential shape;
     * hyperexponential of degree ``r`` in ``degrees`` (1, 2): ``rho_{r,alpha}(t - t0) + c``
       (rhodef, Definition 5), i.e. ``-ln|x| ~ c e^{a t}`` or ``c exp(b e^{a t})``;
     * finite_time: ``c - p ln((T - t)/(T - t0))`` with ``T`` after the last usable sample (and
@@ -1069,6 +1153,14 @@ def fit_rate(
        ``DECISION_MARGIN = 10``; ``rule = 'class_margin'``), else ``'indeterminate'``, with
        ``candidates`` the classes within ``margin`` of the best. Degree 2 is chosen over 1
        only if it scores ``DEGREE_MARGIN = 10`` better (degree 2 contains degree 1).
+       'exponential' won this way (by a transient shape, e.g. transient growth, that the other
+       classes lack) also needs its rate to level off: over the window's second half the rate
+       change the best exponential model leaves unexplained (2-sigma bound
+       ``late_rate_change``, quadratic trend of its residuals there) must be below
+       ``RATE_TOL``; else ``'indeterminate'`` (``rule = 'rate_unresolved'``, candidates
+       exponential and the runner-up): a rate still accelerating at the end of the window (a
+       finite-time or hyperexponential decay caught early) or an oscillation the window does
+       not average out leaves the class open.
 
     An 'exponential' whose asymptotic rate accounts for less than ``LEVEL_OFF = 5%`` of the
     decay over the window levels off (``'not_decaying'``, ``rule = 'levels_off'``); a curve
@@ -1208,7 +1300,7 @@ def fit_rate(
             **common,
         )
 
-    specs = [_nested_spec(0), _TRANSIENT, _POLY, _SUB, _STRETCHED, _FT]
+    specs = [_nested_spec(0), _TRANSIENT, _GROWTH, _POLY, _SUB, _STRETCHED, _FT]
     specs += [_nested_spec(d) for d in degs if d >= 1]
     thetas: dict[str, NDArray[np.float64]] = {}
     resid: dict[str, NDArray[np.float64]] = {}
@@ -1237,6 +1329,20 @@ def fit_rate(
     line_misfit = math.sqrt(max(0.0, float(resid["exp"][:n] @ resid["exp"][:n]) / n))
     resolved = rate_change <= RATE_TOL and line_misfit <= LINE_TOL * max(float(np.ptp(y)), 1e-300)
     kind, rule, margin_won, runner, candidates = _decide(scores, labels, gains, resolved, margin_v)
+
+    # An exponential won on the class margin (a transient shape the other classes lack, e.g.
+    # transient growth) must also show its rate levelling off: over the window's second half
+    # the rate it leaves unexplained has to be resolved to RATE_TOL. A rate still accelerating
+    # at the end (a finite-time or hyperexponential decay caught early) or an oscillation the
+    # window does not average out leaves the class open. (A decay that levels off has no rate
+    # to resolve: it is 'not_decaying', below.)
+    exp_best = min((m for m in scores if labels[m] == "exponential"), key=scores.get)
+    late_change = _late_rate_change(tau, y, y + resid[exp_best][:n], sigma_n)
+    levels_off = math.exp(thetas[exp_best][0]) < LEVEL_OFF * net  # rate * span, scaled time
+    unresolved = not late_change <= RATE_TOL and not levels_off
+    if kind == "exponential" and rule == "class_margin" and unresolved:
+        kind, rule = "indeterminate", "rate_unresolved"
+        candidates = ("exponential", runner) if runner is not None else ("exponential",)
 
     best_model = min(scores, key=scores.get)
     s_min = scores[best_model]
@@ -1276,7 +1382,7 @@ def fit_rate(
     # (a transient into a plateau, e.g. an undeclared noise floor), not a decay to zero.
     if kind == "exponential" and fit.params["rate"] * span < LEVEL_OFF * net:
         kind, rule = "not_decaying", "levels_off"
-    if chosen in ("exp", "exp_transient", "exp_poly") and kind in ("exponential", "not_decaying"):
+    if labels[chosen] == "exponential" and kind in ("exponential", "not_decaying"):
         degree, alpha = 0, (fit.params["rate"],)
     else:
         degree = 0 if chosen == "exp" else int(chosen[-1])
@@ -1301,10 +1407,11 @@ def fit_rate(
         runner_up=runner,
         candidates=candidates,
         models=models,
-        rate=fit.params["rate"] if chosen in ("exp", "exp_transient", "exp_poly") else nan,
+        rate=fit.params["rate"] if labels[chosen] == "exponential" else nan,
         degree_margin=float(degree_margin),
         rule=rule,
         rate_change=float(rate_change),
+        late_rate_change=float(late_change),
         noise=sigma_n,
         dispersion=float(dispersion),
         n_eff=n_eff,
@@ -1328,8 +1435,10 @@ class CalibrationCase(NamedTuple):
         degree: true degree ``r`` for a nested exponential, else ``None``.
         settling_time: true settling time ``T`` for a finite-time curve, else ``None``.
         truncated: ``True`` if the window stops before the class shows (an FT curve cut
-            before ``T``, a transient that has not died out); ``'indeterminate'`` is then an
-            honest answer and the degree or ``T`` is not checked.
+            before ``T``, a transient that has not died out) or the curve is of no class
+            exactly (``e^{-t^2}``, an accelerating rate labelled hyperexponential, the nearest
+            class); ``'indeterminate'`` is then an honest answer and the degree or ``T`` is
+            not checked.
     """
 
     name: str
@@ -1355,18 +1464,33 @@ def _ft_curve(t, big_t: float, p: float, t0: float = 0.0):
     return np.where(gap > 0.0, gap**p, 0.0)
 
 
+def _growth(t) -> NDArray[np.float64]:
+    """Transient growth without a rate of its own: |e^{A t} (0, 1)| e^{0.3 t}, A = (-0.3, 2;
+    0, -0.9): from 1 it dips to 0.96 (t = 0.14), grows to 3.3 and levels off (the rate of
+    -ln of it is 0.6 at t = 0, -0.74 at t = 0.57, then goes to 0)."""
+    return _linear_norm(((-0.3, 2.0), (0.0, -0.9)), (0.0, 1.0), t) * np.exp(0.3 * np.asarray(t))
+
+
 def calibration_set(noise: float = 1e-3, seed: int = 0) -> list[CalibrationCase]:
     """Return the labelled closed forms :func:`fit_rate` is calibrated on (deterministic).
 
     Exponential: pure ``e^{-a t}``; norms of 2-D linear systems with poles -0.3 and -0.9
     (non-normal with transient growth, fast mode first, mixed); repeated poles
     ``e^{-t}(1 + t + t^2 + t^3)`` and ``e^{-t/2}(1 + 2t)``; complex poles
-    ``e^{-t} sqrt(1 + 0.5 sin 2t)`` and ``e^{-0.4 t} sqrt(1 + 0.3 cos 1.5t)`` (positive).
+    ``e^{-t} sqrt(1 + 0.5 sin 2t)`` and ``e^{-0.4 t} sqrt(1 + 0.3 cos 1.5t)`` (positive), a
+    non-normal 2-D system with poles ``-0.3 +- 0.95i``; a 3-D chain with poles -0.2, -0.5, -1.
     Hyperexponential: ``exp(-rho_{r,alpha}(t))`` for r = 1, 2, one underflowing to exact zeros.
     Finite time: ``(1 - t/T)^p`` for p in 0.5..3 with T inside the window (exact zeros after T),
     one with a time offset. Sub-exponential: ``(1 + t/s)^-p`` and ``e^{-sqrt t}``. Truncated
     windows (``truncated=True``): FT curves cut at 0.2-0.9 T, short windows of the transients,
     of the nested exponentials and of a polynomial decay, one period of a slow oscillation.
+    Accelerating rates, none of which may be called exponential (all ``truncated``):
+    ``(1 - t/10)^5`` cut at 0.45 T and 0.65 T, alone and times the transient growth of a
+    non-normal linear system (:func:`_growth`, the shape of the exact-V runs of the paper's
+    Figs. 6-8); nested exponentials cut early (``rho_{1,(0.3, 5)}`` on [0, 2],
+    ``rho_{2,(0.5, 2, 0.3)}`` on [0, 1.2], ``rho_{1,(0.3, 2)}`` times that transient growth
+    on [0, 5]); ``e^{-t^2}`` on [0, 5] and [0, 2], labelled hyperexponential (its rate grows
+    without bound, slower than any nested exponential's: no class fits it exactly).
     Each curve gets multiplicative log-normal noise ``exp(noise N(0, 1))`` (``10 noise`` for
     the cases named ``*_noisy``) from a generator seeded by ``seed`` and the case name.
 
@@ -1402,6 +1526,8 @@ def calibration_set(noise: float = 1e-3, seed: int = 0) -> list[CalibrationCase]
         ("complex_poles", lin(0, 15, 400), "exponential", None, None, False),
         ("complex_poles_slow", lin(0, 25, 400), "exponential", None, None, False),
         ("complex_poles_one_period", lin(0, 15, 400), "exponential", None, None, True),
+        ("complex_poles_nonnormal", lin(0, 40, 400), "exponential", None, None, False),
+        ("lin_poles_three_modes", lin(0, 30, 400), "exponential", None, None, False),
         ("hyper1_1_1", lin(0, 4, 400), "hyperexponential", 1, None, False),
         ("hyper1_0.3_5", lin(0, 8, 400), "hyperexponential", 1, None, False),
         ("hyper1_3_0.2", lin(0, 2, 400), "hyperexponential", 1, None, False),
@@ -1412,6 +1538,11 @@ def calibration_set(noise: float = 1e-3, seed: int = 0) -> list[CalibrationCase]
         ("hyper2_0.5_2_0.3", lin(0, 3, 400), "hyperexponential", 2, None, False),
         ("hyper2_underflow", lin(0, 3, 300), "hyperexponential", 2, None, False),
         ("hyper2_1_1_1_trunc", lin(0, 1.2, 300), "hyperexponential", 2, None, True),
+        ("hyper1_0.3_5_cut0.25", lin(0, 2, 300), "hyperexponential", 1, None, True),
+        ("hyper2_0.5_2_0.3_cut0.4", lin(0, 1.2, 300), "hyperexponential", 2, None, True),
+        ("hyper1_growth_cut", lin(0, 5, 400), "hyperexponential", 1, None, True),
+        ("gauss_0_5", lin(0, 5, 400), "hyperexponential", None, None, True),
+        ("gauss_0_2", lin(0, 2, 300), "hyperexponential", None, None, True),
         ("ft_p1.25_T1.25", lin(0, 2, 401), "finite_time", None, 1.25, False),
         ("ft_p0.5_T3", lin(0, 5, 400), "finite_time", None, 3.0, False),
         ("ft_p1_T2", lin(0, 4, 400), "finite_time", None, 2.0, False),
@@ -1423,6 +1554,10 @@ def calibration_set(noise: float = 1e-3, seed: int = 0) -> list[CalibrationCase]
         ("ft_p2_cut0.5", lin(0, 0.5 * 2.0, 300), "finite_time", None, 2.0, True),
         ("ft_p0.5_cut0.8", lin(0, 0.8 * 3.0, 300), "finite_time", None, 3.0, True),
         ("ft_p1.25_cut0.2", lin(0, 0.2 * 2.0, 300), "finite_time", None, 2.0, True),
+        ("ft_p5_T10_cut0.45", lin(0, 4.5, 400), "finite_time", None, 10.0, True),
+        ("ft_p5_T10_cut0.65", lin(0, 6.5, 400), "finite_time", None, 10.0, True),
+        ("ft_p5_T10_growth_cut0.45", lin(0, 4.5, 400), "finite_time", None, 10.0, True),
+        ("ft_p5_T10_growth_cut0.65", lin(0, 6.5, 400), "finite_time", None, 10.0, True),
         ("poly_p3", lin(0, 50, 400), "sub_exponential", None, None, False),
         ("poly_p1", lin(0, 100, 400), "sub_exponential", None, None, False),
         ("poly_p0.5_s5", lin(0, 200, 400), "sub_exponential", None, None, False),
@@ -1449,6 +1584,10 @@ def calibration_set(noise: float = 1e-3, seed: int = 0) -> list[CalibrationCase]
         "complex_poles": lambda t: np.exp(-t) * np.sqrt(1 + 0.5 * np.sin(2 * t)),
         "complex_poles_slow": lambda t: np.exp(-0.4 * t) * np.sqrt(1 + 0.3 * np.cos(1.5 * t)),
         "complex_poles_one_period": lambda t: np.exp(-t) * np.sqrt(1 + 0.5 * np.sin(0.5 * t)),
+        "complex_poles_nonnormal": lambda t: _linear_norm(((-0.3, 1.5), (-0.6, -0.3)), (0, 1), t),
+        "lin_poles_three_modes": lambda t: _linear_norm(
+            ((-0.2, 1.0, 0.0), (0.0, -0.5, 1.0), (0.0, 0.0, -1.0)), (0.0, 0.0, 1.0), t
+        ),
         "hyper1_1_1": lambda t: comparison_solution(t, 1.0, 1, (1.0, 1.0)),
         "hyper1_0.3_5": lambda t: comparison_solution(t, 1.0, 1, (0.3, 5.0)),
         "hyper1_3_0.2": lambda t: comparison_solution(t, 1.0, 1, (3.0, 0.2)),
@@ -1459,6 +1598,11 @@ def calibration_set(noise: float = 1e-3, seed: int = 0) -> list[CalibrationCase]
         "hyper2_0.5_2_0.3": lambda t: comparison_solution(t, 1.0, 2, (0.5, 2.0, 0.3)),
         "hyper2_underflow": lambda t: comparison_solution(t, 1.0, 2, (1.0, 1.0, 1.0)),
         "hyper2_1_1_1_trunc": lambda t: comparison_solution(t, 1.0, 2, (1.0, 1.0, 1.0)),
+        "hyper1_0.3_5_cut0.25": lambda t: comparison_solution(t, 1.0, 1, (0.3, 5.0)),
+        "hyper2_0.5_2_0.3_cut0.4": lambda t: comparison_solution(t, 1.0, 2, (0.5, 2.0, 0.3)),
+        "hyper1_growth_cut": lambda t: _growth(t) * comparison_solution(t, 1.0, 1, (0.3, 2.0)),
+        "gauss_0_5": lambda t: np.exp(-(t**2)),
+        "gauss_0_2": lambda t: np.exp(-(t**2)),
         "ft_p1.25_T1.25": lambda t: _ft_curve(t, 1.25, 1.25),
         "ft_p0.5_T3": lambda t: _ft_curve(t, 3.0, 0.5),
         "ft_p1_T2": lambda t: _ft_curve(t, 2.0, 1.0),
@@ -1470,6 +1614,10 @@ def calibration_set(noise: float = 1e-3, seed: int = 0) -> list[CalibrationCase]
         "ft_p2_cut0.5": lambda t: _ft_curve(t, 2.0, 2.0),
         "ft_p0.5_cut0.8": lambda t: _ft_curve(t, 3.0, 0.5),
         "ft_p1.25_cut0.2": lambda t: _ft_curve(t, 2.0, 1.25),
+        "ft_p5_T10_cut0.45": lambda t: _ft_curve(t, 10.0, 5.0),
+        "ft_p5_T10_cut0.65": lambda t: _ft_curve(t, 10.0, 5.0),
+        "ft_p5_T10_growth_cut0.45": lambda t: _growth(t) * _ft_curve(t, 10.0, 5.0),
+        "ft_p5_T10_growth_cut0.65": lambda t: _growth(t) * _ft_curve(t, 10.0, 5.0),
         "poly_p3": lambda t: (1 + t) ** -3.0,
         "poly_p1": lambda t: (1 + t) ** -1.0,
         "poly_p0.5_s5": lambda t: (1 + t / 5.0) ** -0.5,

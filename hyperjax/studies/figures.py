@@ -1039,7 +1039,10 @@ def _classifier_lines() -> list[str]:
         "(hyperjax.analysis.rates.calibration_set: exponentials of linear systems with "
         "real, repeated "
         "and complex poles, nested exponentials of degrees 1 and 2, (T - t)^p, (1 + t)^-p, "
-        f"truncated windows). On its {cases} curves it gives {wrong} wrong definite labels and "
+        "truncated windows, and accelerating rates that must not be called exponential: "
+        "e^(-t^2), (T - t)^p and nested exponentials cut early, alone and after the transient "
+        "growth of a non-normal linear system, the shape of the exact-V runs below). On its "
+        f"{cases} curves it gives {wrong} wrong definite labels and "
         f"answers 'indeterminate' {undecided} times (rows: true class, columns: answer):",
         "",
         markdown_table(["true \\ answer", *cm.columns], rows),
