@@ -98,6 +98,9 @@ CHANNEL_FILE = (CH,)
 
 C = "hyperjax/engine/channels.py"
 R = "hyperjax/engine/rollout.py"
+IG = "hyperjax/engine/integrators.py"
+IM = "hyperjax/engine/implementations.py"
+TI = "tests/test_implementations.py"
 ME = "hyperjax/engine/metrics.py"
 S = "hyperjax/core/solvers.py"
 I = "hyperjax/core/ilf.py"  # noqa: E741
@@ -134,17 +137,17 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "noise_components_identical",
         C,
-        "return jax.random.normal(jax.random.fold_in(key, k // hold), shape, dtype=dtype)",
-        "return jnp.broadcast_to(jax.random.normal(jax.random.fold_in(key, k // hold), (), "
-        "dtype=dtype), shape)",
+        "draw = jax.random.normal(block_key, shape, dtype=jnp.result_type(float))",
+        "draw = jnp.broadcast_to(jax.random.normal(block_key, (), dtype=jnp.result_type(float)),"
+        " shape)",
         (NS,),
         "one draw broadcast to all n noise components",
     ),
     Mutant(
         "exact_noise_ignores_gain_scale",
-        R,
-        "bk = gains.gain_scale * gains.K",
-        "bk = gains.K",
+        IG,
+        "c = fold_sum(bk * dilate(noise, level.s, level.w)[None, :])",
+        "c = fold_sum(bk / gains.gain_scale * dilate(noise, level.s, level.w)[None, :])",
         (GS,),
         "exact frozen-loop step: the noise forcing uses K, not gain_scale K",
     ),
@@ -306,25 +309,91 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "uncertainty_input_gain_ignored",
         C,
-        'return A + sc.params["delta_A"], B * sc.params["input_gain"]',
-        'return A + sc.params["delta_A"], B',
+        'return (A + sc.params["delta_A"], B * sc.params["input_gain"]), state',
+        'return (A + sc.params["delta_A"], B), state',
         (f"{CH}::test_model_uncertainty_neutral_input_gain_and_exact_perturbed_plant",),
         "input-gain uncertainty not applied",
+    ),
+    # ---- implementations.py (written before looking at the tests' coverage)
+    Mutant(
+        "resolvent_sign",
+        IM,
+        "mat = jnp.where(big, scale * eye - M, eye - scale * M)",
+        "mat = jnp.where(big, scale * eye - M, eye + scale * M)",
+        (f"{TI}::test_linear_law_equals_the_closed_form",),
+        "(I + tau M)^-1 instead of (I - tau M)^-1 for tau <= 1",
+    ),
+    Mutant(
+        "resolvent_large_tau_scale",
+        IM,
+        "return solve_small(mat, v), jnp.where(big, sigma, 0.0)",
+        "return solve_small(mat, v), jnp.where(big, 0.0, 0.0)",
+        (f"{TI}::test_implicit_level_equation_holds_over_30_decades",),
+        "the 1 / tau factor of a large tau dropped",
+    ),
+    Mutant(
+        "solve_without_pivoting",
+        IM,
+        "p = jnp.argmax(jnp.where(idx >= j, jnp.abs(a[:, j]), -1.0))",
+        "p = jnp.asarray(j)",
+        (f"{TI}::test_solve_small_matches_numpy_with_pivoting",),
+        "Gaussian elimination without row exchanges",
+    ),
+    Mutant(
+        "semi_implicit_time_scale",
+        IM,
+        "r, c = _resolvent(model.M, model.log_h + level.delta * level.s, y)",
+        "r, c = _resolvent(model.M, model.log_h + level.s, y)",
+        (f"{TI}::test_semi_implicit_equals_the_plain_coordinate_formula",),
+        "tau = h l instead of h l^delta",
+    ),
+    Mutant(
+        "implicit_no_implicit_derivative",
+        IM,
+        "    s = s - _log_form(s, log_abs, sign, P, model.M, w, delta, model.log_h)[0]"
+        " / stop(slope)\n",
+        "",
+        (f"{TI}::test_gradient_through_the_implicit_scheme_matches_central_differences",),
+        "the root's derivative lost (s only through stop_gradient)",
+    ),
+    Mutant(
+        "implicit_branch_at_current_state",
+        IM,
+        "outer = outer_region(law.family, linear, gains)",
+        "outer = outer_region(law.family, z_safe, gains)",
+        (f"{TI}::test_numpy_reference_agrees_metric_by_metric",),
+        "HE branch decided at x_k instead of the prediction x+",
+    ),
+    Mutant(
+        "implicit_model_period_is_dt",
+        R,
+        'log_h = jnp.log(sc.params["sample_steps"].astype(f) * config.dt)',
+        "log_h = jnp.log(jnp.asarray(config.dt, f))",
+        (f"{TI}::test_numpy_reference_agrees_metric_by_metric",),
+        "the implicit schemes' h taken as dt, not the sampling period",
+    ),
+    Mutant(
+        "implicit_level_not_held",
+        R,
+        "            level = hold(is_sample, impl_level, carry.level)\n",
+        "",
+        (f"{TI}::test_numpy_reference_agrees_metric_by_metric",),
+        "the implicit scheme's level at x+ not held (the explicit one is)",
     ),
     # ---- rollout.py
     Mutant(
         "frozen_loop_time_scale",
-        R,
-        "tau = jnp.exp(level.delta * level.s) * dt",
-        "tau = jnp.exp(level.s) * dt",
+        IG,
+        "E = _expm_tau(loop.M, loop.norm, jnp.exp(level.delta * level.s) * dt)",
+        "E = _expm_tau(loop.M, loop.norm, jnp.exp(level.s) * dt)",
         (f"{RO}::test_exact_frozen_loop_matches_scipy_expm_with_noise", GS),
         "frozen loop's time scale l instead of l^delta",
     ),
     Mutant(
         "exact_closed_loop_ignores_gain_scale",
-        R,
-        "@ (gains.gain_scale * gains.K)[None, :]",
-        "@ gains.K[None, :]",
+        IG,
+        ".at[:n, :n].set(A + B @ bk)",
+        ".at[:n, :n].set(A + B @ (bk / gains.gain_scale))",
         (GS,),
         "A + B K of the frozen loop without gain_scale",
     ),
@@ -339,7 +408,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "zoh_not_held",
         R,
-        'u_computed = u_held if config.sampling == "zoh" else u_now',
+        "u_computed = u_held if impl.holds_input else u_now",
         "u_computed = u_now",
         (GS,),
         "zoh sampling computes the control every step (lyapunov in disguise)",
@@ -486,7 +555,7 @@ MUTANTS: tuple[Mutant, ...] = (
         "a = state.a",
         (
             f"{SO}::test_paper_solver_caps_gain_by_vmin",
-            f"{SO}::test_paper_solver_follows_remark_1_as_printed",
+            f"{SO}::test_paper_solver_combined_recursion_hand_traced",
         ),
         "Remark 1's floor Vmin not applied to a",
     ),
@@ -495,7 +564,7 @@ MUTANTS: tuple[Mutant, ...] = (
         S,
         "c = 0.5 * (a + b)",
         "c = jnp.sqrt(a * b)",
-        (f"{SO}::test_paper_solver_follows_remark_1_as_printed",),
+        (f"{SO}::test_paper_solver_combined_recursion_hand_traced",),
         "Remark 1's midpoint taken geometric",
     ),
     Mutant(
@@ -541,8 +610,8 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "ft_level_sign",
         CO,
-        "return GainLevel(-finite_log_v, q, gains.mu, log_v)",
-        "return GainLevel(finite_log_v, q, gains.mu, log_v)",
+        "s = -_finite(log_v) if log_l is None else log_l",
+        "s = _finite(log_v) if log_l is None else log_l",
         (
             f"{CT}::test_ft_and_he_feedbacks_coincide_inside_ellipsoid",
             f"{CT}::test_finite_time_decrease",
@@ -560,8 +629,8 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "fixed_time_outer_delta_sign",
         CO,
-        "jnp.where(outer, -gains.nu, gains.mu)",
-        "jnp.where(outer, gains.nu, gains.mu)",
+        "jnp.where(outer, -gains.nu, gains.mu),\n            log_v,",
+        "jnp.where(outer, gains.nu, gains.mu),\n            log_v,",
         (f"{CT}::test_corollary1_outer_branch_commutes_and_decreases",),
         "Corollary 1's outer time-scale exponent +nu instead of -nu",
     ),
@@ -699,16 +768,16 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "config_plant_order_bound",
         CG,
-        'n: int = Field(3, ge=2, description="chain length (plant order) >= 2")',
-        'n: int = Field(3, ge=1, description="chain length (plant order) >= 2")',
+        'n: int = Field(3, ge=2, description="chain length (plant order) >= 2; with A: len(A)")',
+        'n: int = Field(3, ge=1, description="chain length (plant order) >= 2; with A: len(A)")',
         (f"{CF}::test_rejections_name_key_path_and_line",),
         "plant.n = 1 accepted",
     ),
     Mutant(
         "config_mu_bound",
         CG,
-        "mu: float = Field(gt=0, le=1,",
-        "mu: float = Field(gt=0, le=2,",
+        "mu: _levels(Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)])",
+        "mu: _levels(Annotated[float, Field(gt=0, le=2, allow_inf_nan=False)])",
         (f"{CF}::test_mu_out_of_range",),
         "mu = 1.5 accepted",
     ),
