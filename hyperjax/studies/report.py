@@ -590,6 +590,116 @@ def _floor_section(results: pd.DataFrame) -> list[str]:
     ]
 
 
+# a tail below this is "converged" in the implementation table (|x| units)
+CONVERGED_TAIL = 1e-4
+# local slopes of one curve that differ by less than this are one asymptotic regime
+SLOPE_SPREAD = 0.5
+
+
+def _slope_fit(h: np.ndarray, groups: list[np.ndarray], rng) -> tuple[float, float, float]:
+    """Least-squares slope of ln(median) on ln h and a 95% bootstrap interval (trajectories
+    resampled within each level, 200 resamples)."""
+    x = np.log(h)
+    y = np.log([np.median(g) for g in groups])
+    slope = float(np.polyfit(x, y, 1)[0])
+    boot = []
+    for _ in range(200):
+        yy = np.log([np.median(rng.choice(g, size=len(g))) for g in groups])
+        boot.append(np.polyfit(x, yy, 1)[0])
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    return slope, float(lo), float(hi)
+
+
+def _implementation_section(results: pd.DataFrame) -> list[str]:
+    """Markdown lines: tail |x| against the sampling period per implementation (held inputs)."""
+    held = results[results["sampling"].isin(["zoh", "semi_implicit", "implicit"])]
+    if held.empty or held["sampling_period"].nunique() < 3:
+        return []
+    ok = held[~held["diverged"].astype(bool)]
+    keys = ["controller", "sampling", "mu", "noise_power", "delay"]
+    rng = np.random.default_rng(0)
+    rows = []
+    for key, g in ok.groupby(keys, sort=False):
+        k = dict(zip(keys, key, strict=True))
+        by_h = sorted(g.groupby("sampling_period"), key=lambda kv: kv[0])
+        h = np.array([v for v, _ in by_h])
+        tails = [np.asarray(d["tail_max_norm"], dtype=float) for _, d in by_h]
+        if len(h) < 3 or any(np.any(t <= 0) for t in tails):
+            continue
+        med = np.array([np.median(t) for t in tails])
+        slope, lo, hi = _slope_fit(h, tails, rng)
+        local = np.diff(np.log(med)) / np.diff(np.log(h))
+        homogeneous = CONTROLLERS[k["controller"]].uses_v
+        if not homogeneous and k["sampling"] != "zoh":
+            continue  # the linear law: one row (zoh) shows its tail against h
+        one_regime = np.ptp(local) <= SLOPE_SPREAD
+        if k["sampling"] == "zoh" and homogeneous:
+            pred = 1.0 / k["mu"]
+            if not one_regime:
+                prediction = f"{pred:.3g}: indeterminate (mixed regimes)"
+            elif lo - 0.05 <= pred <= hi + 0.05:
+                prediction = f"{pred:.3g}: matches"
+            else:
+                prediction = f"{pred:.3g}: differs (not the residual set)"
+        elif homogeneous:
+            prediction = "none derived" + ("" if one_regime else " (mixed regimes)")
+        else:
+            prediction = "n/a (linear law)"
+        below = h[med < CONVERGED_TAIL]
+        rows.append(
+            [
+                CONTROLLER_SHORT.get(k["controller"], k["controller"]),
+                k["sampling"],
+                f"{k['mu']:g}",
+                f"{k['noise_power']:g}",
+                f"{k['delay']:g}",
+                _fmt(med[0]),
+                _fmt(med[-1]),
+                f"{slope:.3g} [{lo:.3g}, {hi:.3g}]",
+                ", ".join(f"{v:.2g}" for v in local),
+                prediction,
+                f"{below.max():g}" if below.size else "none",
+            ]
+        )
+    if not rows:
+        return []
+    header = [
+        "controller",
+        "implementation",
+        "mu",
+        "noise power",
+        "delay [s]",
+        f"tail max |x| at h = {h[0]:g} s",
+        f"at h = {h[-1]:g} s",
+        "slope in h [95% CI]",
+        "local slopes",
+        "explicit prediction 1/mu: verdict",
+        f"largest h with tail < {CONVERGED_TAIL:g} [s]",
+    ]
+    return [
+        "## Implementations against the sampling period",
+        "",
+        "Median tail max |x| over the tail window for each held implementation (zoh: explicit, "
+        "u_k = u(x_k); semi_implicit and implicit: hyperjax.engine.implementations) against the "
+        "sampling period h, with the least-squares slope of ln(median) on ln h, its bootstrap "
+        "interval, and the local slopes between neighbouring levels. For the explicit scheme the "
+        "homogeneity of degree -mu predicts a residual set that scales with the dilation, "
+        "|x_i| ~ h^(r_i / mu) with r_i = 1 + (n - i) mu, so |x| (dominated by x_n, r_n = 1) "
+        "~ h^(1/mu); it applies only where the tail is that residual set, i.e. the loop has "
+        "settled within the horizon and no noise or delay dominates it. The verdict is 'matches' "
+        "when the local slopes differ by at most 0.5 (one regime) and the prediction lies within "
+        "0.05 of the interval; 'indeterminate' when the levels straddle a change of regime; "
+        "'differs' when one regime holds another slope (a noise floor, about 0.5 here, or a "
+        "transient that has not settled within the horizon, about 0). No prediction is derived "
+        "here for the implicit schemes; the linear law is shown once (zoh). The last column is "
+        "the largest tested h whose median tail stays below the threshold (levels tested, not a "
+        "bisected margin).",
+        "",
+        markdown_table(header, rows),
+        "",
+    ]
+
+
 def _divergence_section(summary: pd.DataFrame) -> list[str]:
     """Markdown lines listing where trajectories diverged (empty when none did)."""
     bad = summary[summary["n_diverged"] > 0]
@@ -712,6 +822,7 @@ def write_report(result: SweepResult) -> list[Path]:
             "",
         ]
 
+    sections += _implementation_section(result.results)
     sections += _floor_section(result.results)
     sections += _divergence_section(result.summary)
     if not result.traces.empty:
