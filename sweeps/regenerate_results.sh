@@ -3,6 +3,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python sweeps/run_all.py                                             # the thirteen sweep studies and their combined report
+hyperjax sweep configs/digital.yaml --out results/digital --overwrite   # the digital implementations
 hyperjax figures configs/paper.yaml --out results/paper               # the paper's Figs. 1-8 and REPORT.md
 hyperjax tune configs/tune_delay_noise.yaml --out results/tune_delay_noise
 hyperjax worstcase configs/worstcase.yaml --out results/worstcase --overwrite   # worst cases, margins, exponents
