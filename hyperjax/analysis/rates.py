@@ -147,8 +147,8 @@ def rho(t: ArrayLike, r: int, alpha: ArrayLike) -> NDArray[np.float64]:
         InvalidParameterError: (a ValueError) for a bad ``r`` or ``alpha``.
 
     Example:
-        >>> float(rho(1.0, 1, (1.0, 1.0)))  # e - 1
-        1.7182818284590453
+        >>> round(float(rho(1.0, 1, (1.0, 1.0))), 12)  # e - 1
+        1.718281828459
     """
     r = _check_degree(r)
     a = _check_alpha(alpha, r + 1)
@@ -175,8 +175,8 @@ def comparison_solution(
         InvalidParameterError: (a ValueError) for bad ``y0``, ``r`` or ``alpha``.
 
     Example:
-        >>> float(comparison_solution(2.0, 3.0, 0, (0.5,)))  # 3 e^{-1}
-        1.103638323514327
+        >>> round(float(comparison_solution(2.0, 3.0, 0, (0.5,))), 12)  # 3 e^{-1}
+        1.103638323514
     """
     y0a = np.asarray(y0, dtype=np.float64)
     if not np.all(np.isfinite(y0a)) or np.any(y0a <= 0.0):

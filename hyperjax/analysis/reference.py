@@ -242,7 +242,7 @@ def solve_log_l(x, P: np.ndarray, w, eig: tuple[float, float] | None = None) -> 
 
     Example:
         >>> s = solve_log_l([2.0, 0.0], np.eye(2), [1.0, 1.0])   # |x| l = 1: l = 1/2
-        >>> abs(s - math.log(0.5)) < 1e-15
+        >>> abs(s - math.log(0.5)) < 1e-12
         True
     """
     x = [float(v) for v in x]

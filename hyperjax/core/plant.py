@@ -70,7 +70,7 @@ def chain_matrices(n: int) -> tuple[np.ndarray, np.ndarray]:
 
     Example:
         >>> A, B = chain_matrices(3)
-        >>> A[0, 1], B[2, 0]
+        >>> float(A[0, 1]), float(B[2, 0])
         (1.0, 1.0)
     """
     n = check_order(n)
