@@ -267,7 +267,10 @@ def test_mu_out_of_range(tmp_path, mu):
 @pytest.mark.parametrize(
     ("design", "message"),
     [
-        ("{mu: 0.2}", "design (line 1): give exactly one of 'preset: paper' or 'lmi: <kind>'"),
+        (
+            "{mu: 0.2}",
+            "design (line 1): give exactly one of 'preset: paper', 'lmi: <kind>' or 'upgrade: ",
+        ),
         ("{preset: paper, lmi: finite_time, mu: 0.2}", "give exactly one of"),
         ("{preset: paper, mu: 0.2, rate: 1.0}", "rate applies only to an LMI design"),
         ("{lmi: hyperexponential, mu: 0.2}", "needs 'rate', or 'gain_bound'"),

@@ -8,7 +8,13 @@ import numpy as np
 
 from hyperjax.design.certify import Certificate, certify
 
-RATE_KINDS = ("finite_time", "hyperexponential", "hyperexponential_fixed_time", "preset")
+RATE_KINDS = (
+    "finite_time",
+    "hyperexponential",
+    "hyperexponential_fixed_time",
+    "preset",
+    "upgrade",
+)
 
 
 def _frozen(a: list) -> np.ndarray:
@@ -33,9 +39,9 @@ class Design:
         K: [n] feedback gain, K = Y X^-1.
         mu: homogeneity degree in (0, 1].
         rate: design rate (a for finite time, gamma for the hyperexponential kinds; for a
-            preset, the certified finite-time rate).
+            preset or an upgrade, the certified finite-time rate).
         rate_kind: one of "finite_time", "hyperexponential", "hyperexponential_fixed_time",
-            "preset".
+            "preset", "upgrade" (``hyperjax.design.upgrade``).
         nu: Corollary 1's parameter, or None.
         solver_status: "<SOLVER>:<cvxpy status>" of the accepted solve, or "preset".
         certificate: the independent certificate of (P, K), see hyperjax.design.certify.

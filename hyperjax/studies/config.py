@@ -16,6 +16,8 @@ The schema (every section but ``design`` has defaults)::
     design: {preset: paper, mu: 0.2}            # the paper's P, K (n = 3), or an LMI design:
     #       {lmi: hyperexponential | finite_time | hyperexponential_fixed_time,
     #        mu: 0.2, rate: 0.3 | gain_bound: 10 | cond_bound: 100, max_rate:, nu: 0.5}
+    #       or the upgrade of a linear gain u = K x the user has (hyperjax.design.upgrade):
+    #       {upgrade: {K: [[...]], radius: 1.0}, mu: 0.5}, mu within its admissible range
     #       a list of such sections, or mu: [0.2, 0.5], is the design axis (columns design, mu;
     #       every design runs in the same compiled program)
     controllers: [linear, finite_time, hyperexponential, hyperexponential_fixed_time]
@@ -390,14 +392,39 @@ def _check_plant(cfg: SweepConfig, problems: _Problems) -> None:
         problems.add(("plant", "B"), str(exc))
 
 
+def _as_rows(value: Any) -> Any:
+    """Accept one row of numbers (a single input) where a matrix [m, n] is expected."""
+    if isinstance(value, list) and value and all(not isinstance(v, list) for v in value):
+        return [value]
+    return value
+
+
+class UpgradeSection(_Section):
+    """design.upgrade: a linear gain u = K x the user has, upgraded to the FT / HE ILF laws
+    (``hyperjax.design.upgrade``; the HCS Toolbox's lpc2hpc)."""
+
+    K: Annotated[Matrix, BeforeValidator(_as_rows)] = Field(
+        description="stabilising gain [m, n] of u = K x in the plant's coordinates"
+    )
+    radius: Positive = Field(
+        1.0,
+        description="P is scaled so that the ball |x| <= radius touches the level set x'Px = 1 "
+        "(where the upgraded law equals K x; HE is linear outside it)",
+    )
+
+
 class DesignConfig(_Section):
-    """design: the gains, from a preset or an LMI design (exactly one of ``preset``, ``lmi``)."""
+    """design: the gains, from a preset, an LMI design or the upgrade of a linear gain (exactly
+    one of ``preset``, ``lmi``, ``upgrade``)."""
 
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.=+ -]{1,60}$")] | None = Field(
         None, description="label in the tables (default: the source and mu)"
     )
     preset: Literal["paper"] | None = Field(None, description="'paper': Example 1's P, K (n = 3)")
     lmi: Literal[LMI_KINDS] | None = None
+    upgrade: UpgradeSection | None = Field(
+        None, description="upgrade of a linear gain u = K x (its admissible mu range applies)"
+    )
     mu: _levels(Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]) = Field(
         description="homogeneity degree in (0, 1]; a list is a sweep axis (one design per level)"
     )
@@ -411,16 +438,19 @@ class DesignConfig(_Section):
 
     @model_validator(mode="after")
     def _one_source(self):
-        if (self.preset is None) == (self.lmi is None):
-            raise ValueError("give exactly one of 'preset: paper' or 'lmi: <kind>'")
+        if sum(v is not None for v in (self.preset, self.lmi, self.upgrade)) != 1:
+            raise ValueError(
+                "give exactly one of 'preset: paper', 'lmi: <kind>' or 'upgrade: {K: [[...]]}'"
+            )
         lmi_only = [
             k
             for k in ("rate", "max_rate", "gain_bound", "cond_bound")
             if getattr(self, k) is not None
         ]
-        if self.preset is not None and lmi_only:
+        if self.lmi is None and lmi_only:
             verb = "apply" if len(lmi_only) > 1 else "applies"
-            raise ValueError(f"{', '.join(lmi_only)} {verb} only to an LMI design, not to a preset")
+            what = "a preset" if self.preset is not None else "an upgrade"
+            raise ValueError(f"{', '.join(lmi_only)} {verb} only to an LMI design, not to {what}")
         if (
             self.lmi is not None
             and self.rate is None
@@ -434,10 +464,14 @@ class DesignConfig(_Section):
             raise ValueError("lmi: hyperexponential_fixed_time needs 'nu' (Corollary 1)")
         return self
 
+    @property
+    def source(self) -> str:
+        """'paper', the LMI kind, or 'upgrade'."""
+        return self.preset or self.lmi or "upgrade"
+
     def choices(self) -> list[DesignChoice]:
         """One DesignChoice per level of mu, labelled ``name`` or by its source and mu."""
-        source = self.preset or self.lmi
-        base = self.name if self.name is not None else source
+        base = self.name if self.name is not None else self.source
         several = len(self.mu) > 1 or self.name is None
         return [DesignChoice(f"{base} mu={mu:g}" if several else base, self, mu) for mu in self.mu]
 
@@ -763,6 +797,35 @@ def planned_size(cfg: SweepConfig) -> tuple[int, int]:
     return total, cfg.steps
 
 
+def _check_upgrade(cfg: SweepConfig, d: DesignConfig, where: Path_, problems: _Problems) -> None:
+    """Check design.upgrade.K against the plant, and every mu against K's admissible range."""
+    plant = cfg.plant.linear_plant()
+    K, n, m = d.upgrade.K, plant.n, plant.m
+    if len(K) != m or any(len(row) != n for row in K):
+        problems.add(
+            (*where, "upgrade", "K"),
+            f"K must be a matrix [m, n] = [{m}, {n}] (u = K x, one row per input), got "
+            f"{len(K)} rows of lengths {sorted({len(r) for r in K})}",
+        )
+        return
+    from hyperjax.design.upgrade import admissible_mu
+
+    try:
+        _, mu_hi = admissible_mu(plant.A, plant.B, K)
+    except HyperjaxError as exc:
+        problems.add((*where, "upgrade", "K"), str(exc))
+        return
+    for j, mu in enumerate(d.mu):
+        if mu > mu_hi:
+            path = (*where, "mu", j) if len(d.mu) > 1 else (*where, "mu")
+            problems.add(
+                path,
+                f"mu = {mu:g} is outside the admissible range (0, {mu_hi:g}] of the upgrade of "
+                f"design.upgrade.K (above {mu_hi:g} no Lyapunov matrix P of A + B K was "
+                "certified with HP + PH > 0)",
+            )
+
+
 def validate_cross_fields(
     cfg: SweepConfig, problems: _Problems, limits: Limits | None = None
 ) -> None:
@@ -785,6 +848,8 @@ def validate_cross_fields(
                     " give each entry a distinct 'name'",
                 )
             labels[choice.label] = i
+        if d.upgrade is not None:
+            _check_upgrade(cfg, d, where, problems)
     if grid.x0 is None:
         grid.x0 = [[1.0] + [0.0] * (n - 1)]
     for i, x0 in enumerate(grid.x0):

@@ -26,6 +26,7 @@ import numpy as np
 import pandas as pd
 
 from hyperjax.core.ilf import Gains, make_gains
+from hyperjax.core.plant import LinearPlant, chain
 from hyperjax.core.solvers import ExactSolver, VSolver, make_solver
 from hyperjax.engine.axes import AXES, axis_column_names
 from hyperjax.engine.batch import grid, simulate
@@ -117,19 +118,30 @@ class Plan:
 
 def build_designs(cfg: SweepConfig) -> list[tuple[str, object]]:
     """Return (label, Design) per level of the design axis; errors become ConfigError."""
-    blocks = cfg.plant.blocks
-    return [(c.label, design_of(c.section, cfg.plant.n, c.mu, blocks)) for c in cfg.designs()]
+    blocks, plant = cfg.plant.blocks, cfg.plant.linear_plant()
+    return [
+        (c.label, design_of(c.section, cfg.plant.n, c.mu, blocks, plant=plant))
+        for c in cfg.designs()
+    ]
 
 
-def design_of(d, n: int, mu: float | None = None, blocks: tuple[int, ...] | None = None):
+def design_of(
+    d,
+    n: int,
+    mu: float | None = None,
+    blocks: tuple[int, ...] | None = None,
+    *,
+    plant: LinearPlant | None = None,
+):
     """Return the Design of a ``design:`` section (DesignConfig) for plant order n.
 
-    The paper's preset or a certified LMI design; every ``hyperjax`` front door that needs
-    gains (sweep, tune) builds them here. ``mu`` picks one level of the section's mu (default:
-    its only one). ``blocks``: the controllability indices of a plant of several inputs (the
-    LMIs of its canonical form, K [m, n]); None: one chain of n (the chain, or any
-    controllable single-input plant in canonical coordinates). Errors become ConfigError
-    naming the section.
+    The paper's preset, a certified LMI design or the certified upgrade of a linear gain
+    (``hyperjax.design.upgrade``); every ``hyperjax`` front door that needs gains (sweep, tune)
+    builds them here. ``mu`` picks one level of the section's mu (default: its only one).
+    ``blocks``: the controllability indices of a plant of several inputs (the LMIs of its
+    canonical form, K [m, n]); None: one chain of n (the chain, or any controllable
+    single-input plant in canonical coordinates). ``plant``: the plant an upgrade's K acts on
+    (u = K x; default the chain of n). Errors become ConfigError naming the section.
     """
     if mu is None:
         if len(d.mu) != 1:
@@ -147,6 +159,11 @@ def design_of(d, n: int, mu: float | None = None, blocks: tuple[int, ...] | None
             from hyperjax.design.presets import paper_design
 
             return paper_design(mu)
+        if d.upgrade is not None:
+            from hyperjax.design.upgrade import upgrade_linear
+
+            plant = chain(n) if plant is None else plant
+            return upgrade_linear(plant.A, plant.B, d.upgrade.K, mu, radius=d.upgrade.radius)
         from hyperjax.design import lmi
 
         bounds = {

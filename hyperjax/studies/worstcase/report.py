@@ -150,7 +150,7 @@ def write_outputs(cfg, out: Path, tables: dict, trajectories: dict, raw: list[di
         "",
         cfg.description.strip(),
         "",
-        f"Loop: design {cfg.loop.design.preset or cfg.loop.design.lmi} mu = "
+        f"Loop: design {cfg.loop.design.source} mu = "
         f"{cfg.loop.design.mu[0]:g}; controllers {', '.join(cfg.loop.controllers)}; dt "
         f"{cfg.loop.dt:g} s, horizon {cfg.loop.horizon:g} s, tail window "
         f"{cfg.loop.tail_window:g} s, integrator {cfg.loop.integrator}, x0 {cfg.loop.x0}, "
