@@ -25,6 +25,7 @@ from hyperjax.core.solvers import ExactSolver
 from hyperjax.design.upgrade import UpgradeDesign, admissible_mu, upgrade_linear
 from hyperjax.errors import ConfigError, InvalidParameterError
 from hyperjax.studies.config import load_config
+from hyperjax.studies.plan import build_designs, plan
 
 ROOT = Path(__file__).resolve().parents[1]
 CARTPOLE = yaml.safe_load((ROOT / "configs" / "cartpole.yaml").read_text())["plant"]
@@ -310,3 +311,25 @@ def test_yaml_upgrade_schema(tmp_path, design, message):
     with pytest.raises(ConfigError) as err:
         load_config(path)
     assert message in str(err.value), str(err.value)
+
+
+def test_shipped_upgrade_config_plans_the_upgrades(tmp_path):
+    """configs/upgrade.yaml: the design axis holds the upgrades at mu = 0.2 and 0.5 of its K
+    (a flat K row is read as [[...]]), and the linear controller runs the user's K itself."""
+    cfg = load_config(ROOT / "configs" / "upgrade.yaml")
+    section = cfg.design[0]
+    K = np.array(section.upgrade.K)
+    designs = build_designs(cfg)
+    assert [label for label, _ in designs] == ["upgrade mu=0.2", "upgrade mu=0.5"]
+    for (_, d), mu in zip(designs, (0.2, 0.5), strict=True):
+        want = upgrade_linear(A_CP, B_CP, K, mu, radius=section.upgrade.radius)
+        np.testing.assert_array_equal(d.P, want.P)
+        np.testing.assert_array_equal(d.K, want.K)
+        np.testing.assert_allclose(cfg.plant.canonical().plant_gain(d.K), K, atol=1e-12)
+        assert d.certificate.valid
+    np.testing.assert_allclose(K, K_LQR, rtol=1e-12)  # the file's K is the LQR gain
+    p = plan(cfg)
+    assert {c.controller for c in p.combos} == {"linear", "finite_time", "hyperexponential"}
+    flat = tmp_path / "flat.yaml"
+    flat.write_text(_upgrade_yaml(K_LQR, "0.5").replace("K: [[", "K: [").replace("]]}", "]}"))
+    assert np.array(load_config(flat).design[0].upgrade.K).shape == (1, 4)
