@@ -481,7 +481,14 @@ def _setup(result: SweepResult) -> str:
         "The linear controller does not use V (solver 'none').",
         f"- **Simulation**: dt = {sim.dt:g} s, horizon {sim.horizon:g} s ({cfg.steps} steps), "
         f"integrator {', '.join(sim.integrator)}, sampling {', '.join(sim.sampling)} "
-        f"(lyapunov: only V is sampled, u(V_i, x(t)); zoh: u is computed at the sample and held), "
+        f"(lyapunov: only V is sampled, u(V_i, x(t)); zoh: u is computed at the sample and held"
+        + (
+            "; semi_implicit / implicit: the implicit discretisations, computed at the sample "
+            "and held"
+            if {"semi_implicit", "implicit"} & set(sim.sampling)
+            else ""
+        )
+        + "), "
         f"{sim.precision}.",
         f"- **Grid**: x0 in {g.x0}; seeds {g.seeds}; noise power {levels(g.noise_power)} "
         f"(band-limited white noise, sample time {levels(g.noise_sample_time, 's')}); "
