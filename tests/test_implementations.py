@@ -3,6 +3,7 @@ level equation, convergence to the continuous law as h -> 0, gradients, and the 
 reference metric by metric."""
 
 import math
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -36,11 +37,18 @@ def model(h):
     return im.ControllerModel(jnp.asarray(M), jnp.log(jnp.asarray(h)))
 
 
+@partial(jax.jit, static_argnums=0)
 def level_at(family, x, g):
     """The exact solver's gain level at x (what a rollout's V update gives)."""
     sol = ExactSolver(method="bisection")
     res = sol.solve(sol.init(), CONTROLLERS[family].family, x, g, 0.0)
     return gain_level(family, res.log_v, res.outer, g, res.log_l)
+
+
+@partial(jax.jit, static_argnums=(0, 5))
+def control(kind, level, x, g, model, family):
+    """One implementation's (level, v, zeta) at x, compiled once per kind and family."""
+    return im.IMPLEMENTATIONS[kind].control(level, x, g, model, CONTROLLERS[family])
 
 
 def test_solve_small_matches_numpy_with_pivoting(rng):
@@ -60,11 +68,10 @@ def test_solve_small_matches_numpy_with_pivoting(rng):
 @pytest.mark.parametrize("h", [1e-3, 0.05])
 def test_linear_law_equals_the_closed_form(kind, h, gains, rng):
     """K (I - h (A + BK))^-1 x for both schemes: with l = 1 they coincide."""
-    law = CONTROLLERS["linear"]
     for _ in range(5):
         x = rng.standard_normal(3)
         lvl = level_at("linear", jnp.asarray(x), gains)
-        _, v, zeta = im.IMPLEMENTATIONS[kind].control(lvl, jnp.asarray(x), gains, model(h), law)
+        _, v, zeta = control(kind, lvl, jnp.asarray(x), gains, model(h), "linear")
         want = np.linalg.solve(np.eye(3) - h * M, x)
         np.testing.assert_allclose(zeta, want, rtol=1e-13)
         np.testing.assert_allclose(v, (K @ want)[0], rtol=1e-13)
@@ -80,9 +87,7 @@ def test_semi_implicit_equals_the_plain_coordinate_formula(family, gains, rng):
         l, w = math.exp(float(lvl.s)), np.asarray(lvl.w)
         kh = l ** (float(lvl.delta) - w[-1]) * K * l ** w[None, :]
         want = np.linalg.solve(np.eye(3) - h * (A + B @ kh), x)
-        _, v, zeta = im.IMPLEMENTATIONS["semi_implicit"].control(
-            lvl, jnp.asarray(x), gains, model(h), CONTROLLERS[family]
-        )
+        _, v, zeta = control("semi_implicit", lvl, jnp.asarray(x), gains, model(h), family)
         np.testing.assert_allclose(zeta, want, rtol=1e-11)
         np.testing.assert_allclose(v, (kh @ want)[0], rtol=1e-11)
 
@@ -92,13 +97,14 @@ def test_semi_implicit_equals_the_plain_coordinate_formula(family, gains, rng):
 )
 def test_implicit_level_equation_holds_over_30_decades(family, gains, rng):
     """y' P y = 1 at the root to 1e-12, for |x| from 1e-15 to 1e15 and h from 1 ms to 0.1 s."""
-    impl, law = im.IMPLEMENTATIONS["implicit"], CONTROLLERS[family]
     worst = 0.0
     for exponent in np.linspace(-15, 15, 13):
         for h in (1e-3, 0.1):
             x = rng.standard_normal(3)
             x = jnp.asarray(x / np.linalg.norm(x) * 10.0**exponent)
-            new, _, zeta = impl.control(level_at(family, x, gains), x, gains, model(h), law)
+            new, _, zeta = control(
+                "implicit", level_at(family, x, gains), x, gains, model(h), family
+            )
             # the level equation in the dilated coordinates: y = D_w(l) z+, y' P y = 1
             if not np.isclose(float(new.s), 0.0) or family != "hyperexponential":
                 y = np.exp(np.asarray(new.w) * float(new.s)) * np.asarray(zeta)
@@ -149,9 +155,7 @@ def test_reference_digital_control_matches(family, gains, rng):
                 h,
                 None,
             )
-            _, v, _ = im.IMPLEMENTATIONS[kind].control(
-                lvl, jnp.asarray(x), gains, model(h), CONTROLLERS[family]
-            )
+            _, v, _ = control(kind, lvl, jnp.asarray(x), gains, model(h), family)
             np.testing.assert_allclose(float(v), want, rtol=1e-9)
 
 
