@@ -32,6 +32,7 @@ from pathlib import Path
 
 from hyperjax import __version__
 from hyperjax.errors import ConfigError, IncompleteResultsError
+from hyperjax.studies import interrupts
 from hyperjax.studies.arguments import positive_int
 
 EXIT_OK = 0
@@ -105,19 +106,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         >>> main(["validate", "configs/default.yaml"])                       # doctest: +SKIP
         0
     """
-    from hyperjax.studies import interrupts
-
-    interrupts.install()  # before JAX starts: a Ctrl-C is never swallowed by its callbacks
-    interrupts.reset()  # a command starts with no interrupt pending (in-process callers)
+    held = None
     try:
-        from hyperjax.runtime import configure_process
-
-        configure_process()  # before JAX's first computation: float64, one device per core
-        parser = build_parser()
+        # SIGINT waits until start-up is done: raised inside numpy's or JAX's import it would
+        # break that import (a traceback, an ImportError, or a crash), not stop the command
+        held = interrupts.hold()
         try:
-            args = parser.parse_args(argv)
-        except SystemExit as exc:  # --help, --version and argparse's own usage errors
-            return int(exc.code) if isinstance(exc.code, int) else EXIT_USAGE
+            interrupts.install()  # before JAX starts: never swallowed by its callbacks
+            interrupts.reset()  # no interrupt pending at the start (in-process callers)
+            from hyperjax.runtime import configure_process
+
+            configure_process()  # before JAX's first computation: float64, one device per core
+            parser = build_parser()  # imports every subcommand's module
+            try:
+                args = parser.parse_args(argv)
+            except SystemExit as exc:  # --help, --version and argparse's own usage errors
+                return int(exc.code) if isinstance(exc.code, int) else EXIT_USAGE
+        finally:
+            interrupts.release(held)  # a Ctrl-C held meanwhile is raised here
         return int(args._run(args))
     except ConfigError as exc:
         _error(str(exc))
@@ -128,8 +134,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         return _interrupted()
     except Exception:
-        # a Ctrl-C while numpy or JAX is being imported surfaces as that import's error
-        # (numpy re-raises it as an ImportError): what the user asked for was an interrupt
+        # a Ctrl-C that still reached an import (numpy re-raises it as an ImportError) is
+        # reported as what the user asked for: an interrupt
         if interrupts.requested():
             return _interrupted()
         raise

@@ -562,6 +562,20 @@ def _wait_for_chunks(out: Path, count: int, proc, timeout=120.0):
         time.sleep(0.05)
 
 
+def _wait_for_numpy_import(proc, timeout=120.0):
+    """Return once the process has mapped numpy's core extension, i.e. main has started and is
+    importing numpy (through JAX): the start-up moment, found by an event, not a sleep."""
+    maps = Path(f"/proc/{proc.pid}/maps")
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout and proc.poll() is None:
+        try:
+            if "_multiarray_umath" in maps.read_text():
+                return
+        except OSError:  # the process is gone
+            return
+        time.sleep(0.005)
+
+
 # SIGKILL mid-run, and SIGINT during start-up (where JAX's gc callback used to swallow it);
 # a KeyboardInterrupt between chunks is tested in-process in tests/test_sweep.py
 def test_interrupt_while_an_import_runs_exits_130_not_with_the_import_error(monkeypatch, capsys):
@@ -593,21 +607,80 @@ def test_interrupt_while_an_import_runs_exits_130_not_with_the_import_error(monk
         cli.main(["validate", str(ROOT / "configs" / "default.yaml")])
 
 
+def test_a_sigint_inside_an_import_is_recorded_not_raised(tmp_path, monkeypatch):
+    """Raised in the middle of an import, a KeyboardInterrupt breaks the module being imported
+    (JAX still imports modules at its first compilation): the handler records it there, and
+    the next safe point raises it."""
+    from hyperjax.studies import interrupts
+
+    (tmp_path / "hj_sigint_mid_import.py").write_text(
+        "import signal, sys\n"
+        "from hyperjax.studies import interrupts\n"
+        "interrupts._handler(signal.SIGINT, sys._getframe())\n"
+        "IMPORTED = True\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    interrupts.reset()
+    try:
+        import hj_sigint_mid_import  # noqa: F401  (would fail with KeyboardInterrupt)
+
+        assert hj_sigint_mid_import.IMPORTED and interrupts.requested()
+        with pytest.raises(KeyboardInterrupt):
+            interrupts.raise_if_interrupted()
+        with pytest.raises(KeyboardInterrupt):  # outside an import it is raised at once
+            interrupts._handler(signal.SIGINT, sys._getframe())
+    finally:
+        interrupts.reset()
+        sys.modules.pop("hj_sigint_mid_import", None)
+
+
+@pytest.mark.skipif(not hasattr(signal, "pthread_sigmask"), reason="no pthread_sigmask")
+def test_hold_keeps_a_sigint_pending_until_release_raises_it():
+    import threading
+
+    from hyperjax.studies import interrupts
+
+    previous = signal.getsignal(signal.SIGINT)
+    interrupts.install()
+    interrupts.reset()
+    try:
+        held = interrupts.hold()
+        assert signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, set())
+        signal.pthread_kill(threading.get_ident(), signal.SIGINT)  # to this thread: stays pending
+        assert not interrupts.requested()
+        with pytest.raises(KeyboardInterrupt):
+            interrupts.release(held)
+        assert interrupts.requested()
+        assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, set())
+        interrupts.reset()
+        interrupts.release(interrupts.hold())  # nothing pending: nothing raised
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a SIGINT left pending is dropped
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        signal.signal(signal.SIGINT, previous)
+        interrupts.reset()
+
+
 @pytest.mark.parametrize("sig,after_chunks", [(signal.SIGKILL, 2), (signal.SIGINT, 0)])
 def test_kill_and_interrupt_then_resume_is_byte_identical(
     sig, after_chunks, tmp_path, tiny_reference
 ):
+    """SIGKILL after two chunks; SIGINT during start-up, while numpy and JAX are imported
+    (where a Ctrl-C used to print numpy's traceback, exit 1 or crash). Either way the resumed
+    run's results.csv is byte-identical to an uninterrupted one."""
+    if not after_chunks and not Path("/proc/self/maps").exists():
+        pytest.skip("needs /proc/PID/maps to find the start-up moment")
     config, reference = tiny_reference
     out = tmp_path / "run"
     proc = _sweep_process(config, out)
     if after_chunks:
         _wait_for_chunks(out, after_chunks, proc)
     else:
-        time.sleep(1.0)  # during start-up, before JAX has compiled anything
+        _wait_for_numpy_import(proc)  # during start-up, before JAX has compiled anything
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
-    if sig == signal.SIGINT and proc.returncode != 0:
-        assert proc.returncode == 130, err
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130, err  # held until start-up is done, never finished
         assert "rerun the same command with --resume" in err and "Traceback" not in err, err
     assert not (out / "results.csv").exists() or proc.returncode == 0
     assert cli.main(["sweep", str(config), "--out", str(out), "--resume", "--no-report"]) == 0
