@@ -15,7 +15,7 @@ from hyperjax.design.presets import PAPER_K, PAPER_P
 from hyperjax.engine import rollout as rollout_module
 from hyperjax.engine.channels import CHANNELS, OPTIONAL_CHANNELS
 from hyperjax.engine.implementations import IMPLEMENTATIONS
-from hyperjax.engine.rollout import RolloutConfig
+from hyperjax.engine.rollout import INTEGRATORS, RolloutConfig
 from hyperjax.studies.config import CONTROLLERS as SCHEMA_CONTROLLERS
 from hyperjax.studies.config import SimulationConfig, SweepConfig
 
@@ -26,22 +26,27 @@ def test_every_controller_is_in_the_schema_and_the_reference():
 
     g = as_reference_gains({"P": PAPER_P, "K": PAPER_K, "mu": 0.5})
     for name, law in CONTROLLERS.items():
-        SweepConfig.model_validate({"controllers": [name]})
+        SweepConfig.model_validate(
+            {"design": {"preset": "paper", "mu": 0.5}, "controllers": [name]}
+        )
         u = control(law.family, -1.0, False, np.array([0.1, 0.0, 0.0]), g)
         assert np.isfinite(u)
 
 
-def test_every_implementation_is_in_the_schema_and_the_reference(paper_gains):
+def test_every_implementation_is_in_the_schema_and_the_reference():
     for name in IMPLEMENTATIONS:
         SimulationConfig.model_validate({"sampling": [name]})
-        cfg = RolloutConfig(n=3, controller="finite_time", sampling=name, steps=20)
-        ref = reference_rollout(cfg, np.array([0.5, 0.0, 0.0]), paper_gains._asdict())
+        cfg = RolloutConfig(n=3, controller="finite_time", sampling=name, steps=20, tail_steps=5)
+        gains = {"P": PAPER_P, "K": PAPER_K, "mu": 0.5}
+        ref = reference_rollout(cfg, np.array([0.5, 0.0, 0.0]), gains)
         assert np.isfinite(ref["final_norm"])
 
 
 def test_every_solver_is_in_the_schema():
     for kind in SOLVERS:
-        SweepConfig.model_validate({"solvers": [{"kind": kind}]})
+        SweepConfig.model_validate(
+            {"design": {"preset": "paper", "mu": 0.5}, "solvers": [{"kind": kind}]}
+        )
         assert make_solver(kind).name == kind
 
 
@@ -51,17 +56,17 @@ def test_the_reference_reads_holds_input_from_the_channels():
     }
 
 
-def _names_in(source: str) -> set[str]:
-    """String constants and attribute / variable names of a source text."""
-    names = set()
+def _names_in(source: str) -> tuple[set[str], set[str]]:
+    """(string constants, variable and attribute names) of a source text."""
+    strings, names = set(), set()
     for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.Constant) and isinstance(node.value, str):
-            names.add(node.value)
+            strings.add(node.value)
         elif isinstance(node, ast.Attribute):
             names.add(node.attr)
         elif isinstance(node, ast.Name):
             names.add(node.id)
-    return names
+    return strings, names
 
 
 @pytest.mark.parametrize(
@@ -73,17 +78,22 @@ def _names_in(source: str) -> set[str]:
     ],
 )
 def test_the_step_names_no_channel_family_or_solver(function):
-    names = _names_in(inspect.getsource(function))
-    parts = (
-        {c.name for c in CHANNELS}
-        | set(CONTROLLERS)
-        | {law.family.name for law in CONTROLLERS.values()}
-        | set(SOLVERS)
+    """No part is looked up by its name (string constants; the integrators' names, which are
+    config values and not parts, excepted) and no part class or enum member is named."""
+    strings, names = _names_in(inspect.getsource(function))
+    part_names = (
+        {c.name for c in CHANNELS} | set(CONTROLLERS) | set(SOLVERS) | set(IMPLEMENTATIONS)
+    ) - set(INTEGRATORS)
+    part_symbols = (
+        {law.family.name for law in CONTROLLERS.values()}
+        | {type(law).__name__ for law in CONTROLLERS.values()}
         | {cls.__name__ for cls in SOLVERS.values()}
-        | set(IMPLEMENTATIONS)
+        | {type(impl).__name__ for impl in IMPLEMENTATIONS.values()}
+        | {type(c).__name__ for c in CHANNELS}
         | {"CHANNEL_BY_NAME", "Family"}
     )
-    assert not names & parts, sorted(names & parts)
+    assert not strings & part_names, sorted(strings & part_names)
+    assert not names & part_symbols, sorted(names & part_symbols)
 
 
 def test_the_public_api_exports_what_a_user_calls():

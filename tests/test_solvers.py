@@ -215,7 +215,7 @@ def test_paper_solver_caps_gain_by_vmin(paper_gains):
 
 
 def test_make_solver_rejects_unknown():
-    with pytest.raises(ValueError, match="'exact' or 'paper'"):
+    with pytest.raises(ValueError, match="one of 'exact', 'paper'"):
         make_solver("newton")
     with pytest.raises(ValueError, match="iterations"):
         ExactSolver(iterations=0)
