@@ -65,3 +65,46 @@ def test_degradation_reference_excludes_diverged():
     assert row["median"] == 4.0 and row["relative"] == pytest.approx(2.0)
     base = out[(out["metric"] == "tail_rms_norm") & (out["level"] == 0.0)].iloc[0]
     assert base["n_diverged"] == 1
+
+
+def _held_results(slope, mu=0.5, jitters=(0.0,)):
+    """A hand-made results table: FT under zoh, tail max |x| = 0.01 (h / 0.1)^slope."""
+    import pandas as pd
+
+    rows = []
+    for j in jitters:
+        for h in (0.001, 0.01, 0.1):
+            for seed in range(3):
+                rows.append(
+                    {
+                        "controller": "finite_time",
+                        "solver": "exact",
+                        "steps_per_update": float("nan"),
+                        "sampling": "zoh",
+                        "mu": mu,
+                        "noise_power": 0.0,
+                        "delay": 0.0,
+                        "sampling_period": h,
+                        "sampling_jitter": j,
+                        "diverged": False,
+                        "tail_max_norm": 0.01 * (h / 0.1) ** slope * (1 + 1e-3 * seed),
+                    }
+                )
+    return pd.DataFrame(rows)
+
+
+def test_implementation_section_fits_the_slope_and_says_when_it_matches():
+    from hyperjax.studies.report import _implementation_section
+
+    text = "\n".join(_implementation_section(_held_results(2.0)))
+    assert "| 2 [" in text and "2: matches" in text
+    text = "\n".join(_implementation_section(_held_results(0.5)))
+    assert "2: differs" in text
+
+
+def test_implementation_section_keeps_other_axes_apart():
+    from hyperjax.studies.report import _implementation_section
+
+    text = "\n".join(_implementation_section(_held_results(2.0, jitters=(0.0, 0.5))))
+    rows = [line for line in text.splitlines() if line.startswith("| FT")]
+    assert len(rows) == 2  # one curve per jitter level, never pooled

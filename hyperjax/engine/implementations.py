@@ -54,9 +54,9 @@ from hyperjax.core.ilf import Gains, dilate, fold_max, fold_sum, outer_region
 from hyperjax.core.ilf import log_v_of_log_l as _log_v_of_log_l
 from hyperjax.core.plant import matvec
 
-# Safeguarded Newton steps of the implicit scheme's level equation: from the explicit root,
-# 12 steps reached |g| < 1e-13 on every state of the tests (30 decades of |x|, h up to 0.1 s);
-# the margin covers the bracket expansions a far root needs.
+# Safeguarded Newton steps of the implicit scheme's level equation, from the explicit root:
+# with 24, |y'Py - 1| < 1e-13 on every state of the tests (|x| over 30 decades, h up to 0.1 s,
+# FT and HE+FxT), bracket expansions included.
 IMPLICIT_ITERATIONS = 24
 
 

@@ -623,10 +623,17 @@ def _implementation_section(results: pd.DataFrame) -> list[str]:
     if held.empty or held["sampling_period"].nunique() < 3:
         return []
     ok = held[~held["diverged"].astype(bool)]
-    keys = ["controller", "sampling", "mu", "noise_power", "delay"]
+    # every other swept axis is a key of its own: a curve in h never pools its levels
+    fixed = ["noise_power", "delay"]
+    extra = [
+        a
+        for a in AXES
+        if a in ok.columns and a not in (*fixed, "sampling_period") and ok[a].nunique() > 1
+    ]
+    keys = ["controller", "solver", "steps_per_update", "sampling", "mu", *fixed, *extra]
     rng = np.random.default_rng(0)
     rows = []
-    for key, g in ok.groupby(keys, sort=False):
+    for key, g in ok.groupby(keys, sort=False, dropna=False):
         k = dict(zip(keys, key, strict=True))
         by_h = sorted(g.groupby("sampling_period"), key=lambda kv: kv[0])
         h = np.array([v for v, _ in by_h])
@@ -656,10 +663,12 @@ def _implementation_section(results: pd.DataFrame) -> list[str]:
         rows.append(
             [
                 CONTROLLER_SHORT.get(k["controller"], k["controller"]),
+                solver_label(k["solver"], k["steps_per_update"]),
                 k["sampling"],
                 f"{k['mu']:g}",
                 f"{k['noise_power']:g}",
                 f"{k['delay']:g}",
+                *(f"{k[a]:g}" for a in extra),
                 _fmt(med[0]),
                 _fmt(med[-1]),
                 f"{slope:.3g} [{lo:.3g}, {hi:.3g}]",
@@ -672,10 +681,12 @@ def _implementation_section(results: pd.DataFrame) -> list[str]:
         return []
     header = [
         "controller",
+        "V solver",
         "implementation",
         "mu",
         "noise power",
         "delay [s]",
+        *(AXES[a].title for a in extra),
         f"tail max |x| at h = {h[0]:g} s",
         f"at h = {h[-1]:g} s",
         "slope in h [95% CI]",
