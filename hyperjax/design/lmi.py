@@ -118,6 +118,31 @@ class _Outcome:
         )
 
 
+def solve_with_fallback(problem, solver: str, *, options: dict, usable, what: str) -> str:
+    """Solve a cvxpy problem with ``solver``, then SCS; return the solver whose result is usable.
+
+    ``usable()`` judges the solved problem (its status, and whatever else the caller needs);
+    an inaccurate status is the caller's to certify or reject, so its warning is silenced.
+    Raises LMISolverError naming ``what`` and every solver's outcome when none is usable.
+    """
+    notes = []
+    for name in dict.fromkeys((solver, FALLBACK_SOLVER)):
+        if name not in cp.installed_solvers():
+            notes.append(f"{name}: not installed")
+            continue
+        try:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+                problem.solve(solver=name, **options.get(name, {}))
+        except cp.error.SolverError as exc:
+            notes.append(f"{name}: {exc}")
+            continue
+        if usable():
+            return name
+        notes.append(f"{name}: status {problem.status}")
+    raise LMISolverError(f"no solver returned a usable status for {what}: " + "; ".join(notes))
+
+
 class _Problem:
     """A DPP-parametrised cvxpy problem in (X, Y) whose only parameter is the rate."""
 
@@ -152,26 +177,14 @@ class _Problem:
     def solve(self, rate: float, solver: str) -> tuple[str, str]:
         """Solve at this rate; return (solver used, cvxpy status), falling back to SCS."""
         self.rate.value = rate
-        notes = []
-        for name in dict.fromkeys((solver, FALLBACK_SOLVER)):
-            if name not in cp.installed_solvers():
-                notes.append(f"{name}: not installed")
-                continue
-            try:
-                with warnings.catch_warnings():
-                    # inaccurate statuses are handled below: certified, or rejected by name
-                    warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-                    self.problem.solve(solver=name, **_SOLVER_OPTIONS.get(name, {}))
-            except cp.error.SolverError as exc:
-                notes.append(f"{name}: {exc}")
-                continue
-            if self.problem.status in _USABLE:
-                return name, self.problem.status
-            notes.append(f"{name}: status {self.problem.status}")
-        raise LMISolverError(
-            f"no solver returned a usable status for the {self.spec.kind} LMI at rate={rate:g}: "
-            + "; ".join(notes)
+        used = solve_with_fallback(
+            self.problem,
+            solver,
+            options=_SOLVER_OPTIONS,
+            usable=lambda: self.problem.status in _USABLE,
+            what=f"the {self.spec.kind} LMI at rate={rate:g}",
         )
+        return used, self.problem.status
 
     def attempt(self, rate: float, solver: str) -> _Outcome:
         """Solve at this rate and certify the solution; a rejected solution is not feasible."""

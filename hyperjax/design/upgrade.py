@@ -54,7 +54,6 @@ from __future__ import annotations
 
 import functools
 import math
-import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -64,7 +63,7 @@ import scipy.linalg
 from hyperjax.core.canonical import CanonicalForm, block_chain, canonical_form
 from hyperjax.core.plant import LinearPlant, check_finite, weight_matrix
 from hyperjax.design.certify import Certificate, certify
-from hyperjax.design.lmi import FALLBACK_SOLVER, SDP_SOLVERS
+from hyperjax.design.lmi import SDP_SOLVERS, solve_with_fallback
 from hyperjax.design.presets import Design
 from hyperjax.errors import InvalidParameterError, LMIInfeasibleError, LMISolverError
 
@@ -184,28 +183,17 @@ class _Margin:
     def solve(self, mu: float) -> tuple[float, np.ndarray, str]:
         """Return (t, P in canonical coordinates, 'SOLVER:status') at this mu."""
         self.mu.value = mu
-        notes = []
-        for name in dict.fromkeys((self.solver, FALLBACK_SOLVER)):
-            if name not in cp.installed_solvers():
-                notes.append(f"{name}: not installed")
-                continue
-            try:
-                with warnings.catch_warnings():
-                    warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-                    self.problem.solve(solver=name, **_SOLVER_OPTIONS.get(name, {}))
-            except cp.error.SolverError as exc:
-                notes.append(f"{name}: {exc}")
-                continue
-            if self.problem.status in _USABLE and self.P.value is not None:
-                P_n = _sym(np.asarray(self.P.value, dtype=np.float64))
-                inv = 1.0 / self.scale
-                P = _sym(inv[:, None] * P_n * inv[None, :])  # Dg^-1 P_n Dg^-1
-                return float(self.t.value), P, f"{name}:{self.problem.status}"
-            notes.append(f"{name}: status {self.problem.status}")
-        raise LMISolverError(
-            f"no solver returned a usable status for the upgrade margin problem at mu={mu:g}: "
-            + "; ".join(notes)
+        name = solve_with_fallback(
+            self.problem,
+            self.solver,
+            options=_SOLVER_OPTIONS,
+            usable=lambda: self.problem.status in _USABLE and self.P.value is not None,
+            what=f"the upgrade margin problem at mu={mu:g}",
         )
+        P_n = _sym(np.asarray(self.P.value, dtype=np.float64))
+        inv = 1.0 / self.scale
+        P = _sym(inv[:, None] * P_n * inv[None, :])  # Dg^-1 P_n Dg^-1
+        return float(self.t.value), P, f"{name}:{self.problem.status}"
 
     def certified(self, mu: float) -> tuple[np.ndarray, Certificate, str] | None:
         """Return (P, its certificate at mu, status) if mu is admissible, else None."""
