@@ -201,11 +201,10 @@ class VSampled(Implementation):
 
 
 @dataclass(frozen=True)
-class Explicit(Implementation):
-    name, title = "zoh", "explicit: u_k = u(x_k) held"
+class Explicit(VSampled):
+    """The same law at the update, held until the next one."""
 
-    def control(self, level, z, gains, model, law):
-        return level, apply_level(level, z, gains), z
+    name, title, holds_input = "zoh", "explicit: u_k = u(x_k) held", True
 
 
 @dataclass(frozen=True)
