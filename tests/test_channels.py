@@ -313,6 +313,7 @@ def test_new_values_of_every_axis_leaf_do_not_recompile():
         "quantization_y": 1e-3,
         "quantization_u": 1e-2,
         "actuator_lag": 0.01,
+        "estimate_fraction": 0.5,  # an observer's leaf: unread under state feedback
     }
     assert set(new) == set(leaf_defaults(3)), set(leaf_defaults(3)) ^ set(new)
     perturbed = run(

@@ -13,10 +13,13 @@ from the JAX code: it shares only the *configuration* (``RolloutConfig``, ``Line
 
 Step k (t_k = k dt):
 
-1. measurement: ``y_k = x_k + n_k`` with the noise row n_k given by the caller (JAX's PRNG
-   cannot be reproduced in numpy: pass ``Trace.noise`` of a ``trace_every=1`` JAX run, or draw
-   one with ``band_limited_noise``), then the quantiser ``y -> q_y round(y / q_y)`` (q_y > 0;
-   numpy's round is round-half-even);
+1. measurement: ``y_k = C x_k + n_k`` (C the plant's output matrix, I by default) with the
+   noise row n_k given by the caller (JAX's PRNG cannot be reproduced in numpy: pass
+   ``Trace.noise`` of a ``trace_every=1`` JAX run, or draw one with ``band_limited_noise``),
+   then the quantiser ``y -> q_y round(y / q_y)`` (q_y > 0; numpy's round is round-half-even);
+   with an observer (``config.estimator``) the controller is fed its estimate z_k, and z is
+   advanced over the step with the computed input u_k and y_k held (explicit, implicit or
+   exact, as ``hyperjax.engine.estimators``);
 2. sampling: an update instant is ``k % sample_steps == 0``, or the caller's ``sample_mask``
    (jittered sampling: the JAX instants come from a PRNG stream, so pass them, e.g. recovered
    from a JAX run, or draw statistically equivalent ones with ``jittered_sample_mask``). At an
@@ -82,6 +85,7 @@ from hyperjax.core.ilf import Family
 from hyperjax.core.solvers import PaperSolver
 from hyperjax.engine.axes import AXES_BY_LEAF, leaf_defaults
 from hyperjax.engine.channels import CHANNELS, OPTIONAL_CHANNELS
+from hyperjax.engine.estimators import ERROR_FLOOR
 from hyperjax.engine.metrics import METRIC_NAMES, SMOOTH_PASSAGE_WIDTH, SOFT_MAX_POWER
 from hyperjax.engine.rollout import RolloutConfig
 
@@ -793,7 +797,13 @@ def reference_rollout(
         raise ValueError(f"K must have one row per plant input (m = {m}), got {g.K.shape}")
     p = _scenario_params(config, params)
     on = set(config.channels).__contains__
-    noise = _sequence("noise", noise, steps, (n,), p["noise_power"], bool(config.noise))
+    C_out = None if config.plant.measures_state else np.asarray(config.plant.C, dtype=np.float64)
+    n_out = n if C_out is None else C_out.shape[0]
+    noise = _sequence("noise", noise, steps, (n_out,), p["noise_power"], bool(config.noise))
+    observer = _ReferenceObserver(config, A_nom, B_nom, dt) if config.estimator.observes else None
+    z_obs = p["estimate_fraction"] * x if observer is not None else None
+    est_max = np.zeros(n)
+    est_sum2 = np.zeros(n)
     noise_d = _sequence(
         "input_disturbance_noise",
         input_disturbance_noise,
@@ -829,6 +839,7 @@ def reference_rollout(
         or any(on(c) for c in HOLDING_CHANNELS)
         or not chain
         or cf is not None
+        or observer is not None
     )
     # the simulated plant: nominal A, B perturbed by the uncertainty leaves (neutral: 0 and 1)
     A_sim = A_nom + p["delta_A"]
@@ -882,8 +893,9 @@ def reference_rollout(
     for k in range(steps):
         # 1. measurement
         nk = noise[k]
-        y = _quantize(x + nk, q_y)
-        z = y if cf is None else t_inv @ y
+        y = _quantize((x if C_out is None else C_out @ x) + nk, q_y)
+        x_hat = y if observer is None else z_obs
+        z = x_hat if cf is None else t_inv @ x_hat
         # 2. sampling and the V solver
         is_sample = bool(samples[k])
         if is_sample:
@@ -910,6 +922,9 @@ def reference_rollout(
         if is_sample:
             u_held = u_now
         u_computed = u_now if config.sampling == "lyapunov" else u_held
+        if observer is not None:
+            estimate_error = x_hat - x
+            z_obs = observer.advance(z_obs, y, u_computed)
         # 4. actuator: delay, quantiser, saturation, lag
         if config.max_delay_steps > 0:
             ring[k % depth] = u_computed
@@ -973,6 +988,9 @@ def reference_rollout(
                 tail_max = max(tail_max, norm_next)
                 tail_sum2 += norm_next**2
                 tail_pow.append(SOFT_MAX_POWER * _log(norm_next))
+                if observer is not None:
+                    est_max = np.maximum(est_max, np.abs(estimate_error))
+                    est_sum2 = est_sum2 + estimate_error**2
             for j, e in enumerate(eps):
                 if norm_next <= e and first_hit[j] == math.inf:
                     first_hit[j] = t_next
@@ -1021,11 +1039,46 @@ def reference_rollout(
         "floor_gain": floor_gain,
         "floor_fraction": floor_steps / steps,
     }
+    if observer is not None:
+        out["estimation_tail_max"] = est_max
+        out["estimation_tail_rms"] = np.sqrt(est_sum2 / config.tail_steps)
     if trace:
         out["trace"] = {
             k: np.asarray(v, dtype=bool if k == "sample" else np.float64) for k, v in rec.items()
         }
     return out
+
+
+class _ReferenceObserver:
+    """The observer z' = A z + B u + S(e) e of ``config.estimator`` on the nominal model, in
+    numpy: S(e) from ``ObserverDesign.gain`` (|e| floored as the rollout does), the implicit
+    update by LAPACK's solves, the exact one by this module's own matrix exponential."""
+
+    def __init__(self, config: RolloutConfig, A: np.ndarray, B: np.ndarray, dt: float):
+        est = config.estimator
+        self.design, self.update, self.dt = est.design, est.update, dt
+        self.A, self.B, self.C = A, B, np.asarray(config.plant.C, dtype=np.float64)
+        if self.update == "exact":
+            S = self.design.linear_gain()
+            self.phi, gam = _augmented_expm(A + S @ self.C, np.column_stack([B, -S]), dt)
+            self.gamma_u, self.gamma_y = gam[:, : B.shape[1]], gam[:, B.shape[1] :]
+
+    def advance(self, z: np.ndarray, y, u) -> np.ndarray:
+        y = np.reshape(np.asarray(y, dtype=np.float64), (-1,))
+        bu = self.B @ np.reshape(np.asarray(u, dtype=np.float64), (-1,))
+        if self.update == "exact":
+            return self.phi @ z + self.gamma_u @ np.reshape(u, (-1,)) + self.gamma_y @ y
+        e = self.C @ z - y
+        S = self.design.gain(max(float(np.sqrt(np.sum(e * e))), ERROR_FLOOR))
+        h = self.dt
+        if self.update == "explicit":
+            return z + h * (self.A @ z + bu + S @ e)
+        # Woodbury around N = I - h A, as the rollout (S C has rank p; S is unbounded as
+        # |e| -> 0, where a solve with the whole I - h (A + S C) loses digits)
+        N = np.eye(z.shape[0]) - h * self.A
+        w = np.linalg.solve(N, z + h * bu - h * S @ y)
+        ns = np.linalg.solve(N, h * S)
+        return w + ns @ np.linalg.solve(np.eye(self.C.shape[0]) - self.C @ ns, self.C @ w)
 
 
 def _power_mean(log_terms: list[float], count: int) -> float:

@@ -194,10 +194,12 @@ def _frozen(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
 
 @dataclass(frozen=True)
 class LinearPlant:
-    """x' = A x + B u with A [n, n], B [n, m] (hashable: a static part of a rollout config).
+    """x' = A x + B u, y = C x with A [n, n], B [n, m], C [p, n] (hashable: a static part of a
+    rollout config).
 
-    Build it with ``LinearPlant.of(A, B)`` or ``chain(n)``; the matrices are stored as nested
-    tuples so that the plant can key a compiled program.
+    Build it with ``LinearPlant.of(A, B)`` (or ``LinearPlant.of(A, B, C)``) or ``chain(n)``;
+    the matrices are stored as nested tuples so that the plant can key a compiled program.
+    Without C the whole state is the output (C = I, ``C_rows`` None).
 
     Example:
         >>> p = chain(3)
@@ -207,10 +209,12 @@ class LinearPlant:
 
     A_rows: tuple[tuple[float, ...], ...]
     B_rows: tuple[tuple[float, ...], ...]
+    C_rows: tuple[tuple[float, ...], ...] | None = None
 
     @classmethod
-    def of(cls, A, B) -> LinearPlant:
-        """Return the plant of matrices A [n, n] and B [n, m] (B [n] is read as one input)."""
+    def of(cls, A, B, C=None) -> LinearPlant:
+        """Return the plant of matrices A [n, n], B [n, m] (B [n] is read as one input) and the
+        optional output matrix C [p, n] (C [n] is read as one output; None: y = x)."""
         A = check_finite("A", A)
         B = check_finite("B", B)
         if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] < 1:
@@ -221,7 +225,20 @@ class LinearPlant:
             raise InvalidParameterError(
                 f"B must have shape [n={A.shape[0]}, m] with m >= 1, got {B.shape}"
             )
-        return cls(_frozen(A), _frozen(B))
+        if C is None:
+            return cls(_frozen(A), _frozen(B))
+        C = check_finite("C", C)
+        if C.ndim == 1:
+            C = C[None, :]
+        if C.ndim != 2 or C.shape[1] != A.shape[0] or C.shape[0] < 1:
+            raise InvalidParameterError(
+                f"C must have shape [p, n={A.shape[0]}] with p >= 1, got {C.shape}"
+            )
+        return cls(_frozen(A), _frozen(B), _frozen(C))
+
+    def with_output(self, C) -> LinearPlant:
+        """Return this plant with output matrix C [p, n] (None: the whole state)."""
+        return LinearPlant.of(self.A, self.B, C)
 
     @property
     def A(self) -> np.ndarray:
@@ -232,8 +249,25 @@ class LinearPlant:
         return np.array(self.B_rows, dtype=np.float64)
 
     @property
+    def C(self) -> np.ndarray:
+        """The output matrix [p, n] (the identity when the whole state is measured)."""
+        if self.C_rows is None:
+            return np.eye(self.n)
+        return np.array(self.C_rows, dtype=np.float64)
+
+    @property
     def n(self) -> int:
         return len(self.A_rows)
+
+    @property
+    def p(self) -> int:
+        """Number of outputs."""
+        return self.n if self.C_rows is None else len(self.C_rows)
+
+    @property
+    def measures_state(self) -> bool:
+        """Whether the output is the whole state (no C given)."""
+        return self.C_rows is None
 
     @property
     def m(self) -> int:

@@ -319,6 +319,15 @@ AXIS_LIST: tuple[AxisSpec, ...] = (
         channel="actuator_lag",
         description="first-order actuator tau_a u_a' = u - u_a [s] (0: none)",
     ),
+    AxisSpec(
+        "estimate_fraction",
+        "estimate_fraction",
+        "initial estimate z0 / x0",
+        ge=-1e3,
+        le=1e3,
+        perturbation=False,
+        description="an observer's initial estimate z0 = estimate_fraction * x0 (0: zero)",
+    ),
 )
 
 AXES: dict[str, AxisSpec] = {a.name: a for a in AXIS_LIST}

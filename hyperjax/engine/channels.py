@@ -77,7 +77,8 @@ class Context(NamedTuple):
 
 
 class Measurement(NamedTuple):
-    """y: [n] what the controller sees; noise: [n] the additive noise drawn this step."""
+    """y: [n] (or [p] outputs y = C x) what is measured; noise: the additive noise drawn this
+    step (the same shape)."""
 
     y: jnp.ndarray
     noise: jnp.ndarray
@@ -160,7 +161,8 @@ class MeasurementNoise(Channel):
             noise = table_block(sc.params[NOISE_TABLE], k, sc.params["noise_hold_steps"])
             return Measurement(signal.y + noise, noise), state
         key, std = state
-        noise = std * block_normal(key, k, sc.params["noise_hold_steps"], (ctx.n,), ctx.dtype)
+        shape = jnp.shape(signal.y)  # [n], or [p] outputs y = C x
+        noise = std * block_normal(key, k, sc.params["noise_hold_steps"], shape, ctx.dtype)
         return Measurement(signal.y + noise, noise), state
 
 

@@ -33,11 +33,12 @@ _PASSAGE_RATIO_CAP = 1e8
 
 
 class InitView(NamedTuple):
-    """What the initial values may depend on: |x0|, the eps thresholds, the dtype's zero."""
+    """What the initial values may depend on: |x0|, the eps thresholds, the dtype's zero, x0."""
 
     norm0: jnp.ndarray
     eps: jnp.ndarray
     zero: jnp.ndarray
+    x0: jnp.ndarray | None = None
 
 
 class StepView(NamedTuple):
@@ -49,7 +50,8 @@ class StepView(NamedTuple):
     value); u: applied control [] or [m]; u_prev: the previous live applied control;
     is_sample: a V update happened; log_v: ln V computed at this update; eps: thresholds;
     at_floor: the held V is at its solver's floor Vmin after this step (always False for a
-    solver without a floor); log_gain: ln l of the held gain level.
+    solver without a floor); log_gain: ln l of the held gain level; estimate_error: x_hat - x
+    [n] at the start of the step (an observer's error; None under state feedback).
     """
 
     k: jnp.ndarray
@@ -68,6 +70,7 @@ class StepView(NamedTuple):
     eps: jnp.ndarray
     at_floor: jnp.ndarray
     log_gain: jnp.ndarray
+    estimate_error: jnp.ndarray | None = None
 
 
 class FinalView(NamedTuple):
@@ -92,6 +95,7 @@ class MetricSpec:
         degradation: position in the degradation tables and HE/FT ratios (1 first; 0: not
             part of them).
         statistic: summarised (median, p90, max) in summary.csv.
+        per_state: one entry per state component ([n]; columns name_x1 .. name_xn).
     """
 
     name: str
@@ -104,6 +108,7 @@ class MetricSpec:
     gradient: str | None = None
     degradation: int = 0
     statistic: bool = True
+    per_state: bool = False
 
 
 def _u_max_abs(u):
@@ -291,12 +296,55 @@ METRICS: tuple[MetricSpec, ...] = (
 )
 
 
-METRIC_SPECS: dict[str, MetricSpec] = {s.name: s for s in METRICS}
-
-Metrics = NamedTuple("Metrics", [(s.name, jnp.ndarray) for s in METRICS])
-Metrics.__doc__ = "Streaming metrics of one rollout (a leading batch axis for batches).\n\n" + (
-    "\n".join(f"{s.name}: {s.title}{' [len(eps)]' if s.per_eps else ''}" for s in METRICS)
+# An observer's error x_hat - x per component, in the tail window (runs whose estimator
+# observes only: a state-feedback run's CSV has no such columns).
+ESTIMATION_METRICS: tuple[MetricSpec, ...] = (
+    MetricSpec(
+        "estimation_tail_max",
+        "tail max |x_hat_i - x_i|",
+        "",
+        lambda i: jnp.zeros_like(i.x0),
+        lambda m, v: jnp.where(_live_tail(v), jnp.maximum(m, jnp.abs(v.estimate_error)), m),
+        per_state=True,
+    ),
+    MetricSpec(
+        "estimation_tail_rms",
+        "tail RMS of x_hat_i - x_i",
+        "",
+        lambda i: jnp.zeros_like(i.x0),
+        lambda m, v: jnp.where(_live_tail(v), m + v.estimate_error**2, m),
+        finalize=lambda m, f: jnp.sqrt(m / f.tail_steps),
+        per_state=True,
+    ),
 )
+
+METRIC_SPECS: dict[str, MetricSpec] = {s.name: s for s in METRICS + ESTIMATION_METRICS}
+
+
+def _metrics_type(specs: tuple[MetricSpec, ...]):
+    cls = NamedTuple("Metrics", [(s.name, jnp.ndarray) for s in specs])
+    cls.__doc__ = "Streaming metrics of one rollout (a leading batch axis for batches).\n\n" + (
+        "\n".join(
+            f"{s.name}: {s.title}{' [len(eps)]' if s.per_eps else ' [n]' if s.per_state else ''}"
+            for s in specs
+        )
+    )
+    return cls
+
+
+Metrics = _metrics_type(METRICS)
+ObservedMetrics = _metrics_type(METRICS + ESTIMATION_METRICS)
+ObservedMetrics.__name__ = ObservedMetrics.__qualname__ = "ObservedMetrics"
+
+
+def specs_for(observes: bool) -> tuple[MetricSpec, ...]:
+    """Return the metrics of a run: METRICS, plus ESTIMATION_METRICS when an observer runs."""
+    return METRICS + ESTIMATION_METRICS if observes else METRICS
+
+
+def _type_for(specs: tuple[MetricSpec, ...]):
+    return ObservedMetrics if len(specs) > len(METRICS) else Metrics
+
 
 METRIC_NAMES = tuple(s.name for s in METRICS)
 SMOOTH_METRICS = tuple(s.name for s in METRICS if s.gradient == "smooth")
@@ -307,44 +355,58 @@ DEGRADATION_METRICS = tuple(
 METRIC_TITLES = {s.name: s.title for s in METRICS}
 
 
-def initial(view: InitView) -> Metrics:
-    """Return the carry's initial metrics."""
-    return Metrics(*(s.init(view) for s in METRICS))
+def initial(view: InitView, specs: tuple[MetricSpec, ...] = METRICS) -> Metrics:
+    """Return the carry's initial metrics (``specs``: the run's, ``specs_for``)."""
+    return _type_for(specs)(*(s.init(view) for s in specs))
 
 
 def update(metrics: Metrics, view: StepView) -> Metrics:
     """Return the metrics after one step."""
-    return Metrics(*(s.update(m, view) for s, m in zip(METRICS, metrics, strict=True)))
+    specs = [METRIC_SPECS[name] for name in metrics._fields]
+    return type(metrics)(*(s.update(m, view) for s, m in zip(specs, metrics, strict=True)))
 
 
 def finalize(metrics: Metrics, view: FinalView) -> Metrics:
     """Return the reported metrics from the carry's."""
-    return Metrics(
+    specs = [METRIC_SPECS[name] for name in metrics._fields]
+    return type(metrics)(
         *(
             m if s.finalize is None else s.finalize(m, view)
-            for s, m in zip(METRICS, metrics, strict=True)
+            for s, m in zip(specs, metrics, strict=True)
         )
     )
 
 
-def metric_columns(eps: Sequence[float]) -> list[str]:
-    """Return the CSV columns of the metrics, in order (per-eps metrics once per threshold)."""
+def _spec_columns(s: MetricSpec, eps: Sequence[float], n: int) -> list[str]:
+    if s.per_eps:
+        return [f"{s.name}_{e:g}" for e in eps]
+    if s.per_state:
+        return [f"{s.name}_x{i + 1}" for i in range(n)]
+    return [s.name]
+
+
+def metric_columns(eps: Sequence[float], n: int = 0) -> list[str]:
+    """Return the CSV columns of the metrics, in order (per-eps metrics once per threshold);
+    with n > 0 also an observer's per-state estimation metrics."""
     cols = []
-    for s in METRICS:
-        cols.extend([f"{s.name}_{e:g}" for e in eps] if s.per_eps else [s.name])
+    for s in specs_for(n > 0):
+        cols.extend(_spec_columns(s, eps, n))
     return cols
 
 
 def metrics_frame(metrics: Metrics, eps: Sequence[float]):
-    """Return batched Metrics as a DataFrame, one column per metric (per-eps ones per eps)."""
+    """Return batched Metrics as a DataFrame, one column per metric (per-eps ones per eps,
+    per-state ones per component)."""
     import pandas as pd
 
     cols = {}
-    for s, values in zip(METRICS, metrics, strict=True):
+    for name, values in zip(metrics._fields, metrics, strict=True):
+        s = METRIC_SPECS[name]
         values = np.asarray(values)
-        if s.per_eps:
-            for j, e in enumerate(eps):
-                cols[f"{s.name}_{e:g}"] = values[:, j]
+        names = _spec_columns(s, eps, values.shape[-1] if s.per_state else 0)
+        if s.per_eps or s.per_state:
+            for j, c in enumerate(names):
+                cols[c] = values[:, j]
         else:
             cols[s.name] = values
     return pd.DataFrame(cols)
@@ -352,6 +414,7 @@ def metrics_frame(metrics: Metrics, eps: Sequence[float]):
 
 __all__ = [
     "DEGRADATION_METRICS",
+    "ESTIMATION_METRICS",
     "KINKED_METRICS",
     "METRICS",
     "METRIC_NAMES",
@@ -365,10 +428,12 @@ __all__ = [
     "InitView",
     "MetricSpec",
     "Metrics",
+    "ObservedMetrics",
     "StepView",
     "finalize",
     "initial",
     "metric_columns",
     "metrics_frame",
+    "specs_for",
     "update",
 ]

@@ -191,6 +191,7 @@ class RolloutConfig:
                 f"estimator must be one of {', '.join(ESTIMATORS)} (a hyperjax Estimator), "
                 f"got {self.estimator!r}"
             )
+        self.estimator.check(self.plant)
         if not isinstance(self.max_delay_steps, int) or self.max_delay_steps < 0:
             raise InvalidParameterError(
                 f"max_delay_steps must be an integer >= 0, got {self.max_delay_steps!r}"
@@ -231,11 +232,13 @@ class RolloutConfig:
         """Whether the applied input is held constant over each integration step.
 
         So it is under a held implementation (zoh, semi-implicit, implicit), with a delay line
-        or any other holding channel, and on a plant other than the chain (the frozen-loop
-        closed form needs the chain's homogeneity).
+        or any other holding channel, on a plant other than the chain (the frozen-loop
+        closed form needs the chain's homogeneity), and with an observer (its estimate is
+        updated once per step).
         """
         return (
             implementation(self.sampling).holds_input
+            or self.estimator.observes
             or ch.holds_input(self)
             or not self.plant.is_chain
             or self.canonical is not None
@@ -422,10 +425,18 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
     def hold(is_sample, new, old):
         return jax.tree_util.tree_map(lambda a, b: jnp.where(is_sample, a, b), new, old)
 
+    C = None if config.plant.measures_state else jnp.asarray(config.plant.C, dtype=f)
+    specs = mt.specs_for(estimator.observes)
+
     def step(carry: _Carry, k):
         states, new = carry.channels, list(carry.channels)
+        output = carry.x if C is None else matvec(C, carry.x)
         meas = through(
-            point[ch.MEASUREMENT], ch.Measurement(carry.x, jnp.zeros((n,), f)), states, new, k
+            point[ch.MEASUREMENT],
+            ch.Measurement(output, jnp.zeros(output.shape, f)),
+            states,
+            new,
+            k,
         )
         y, noise = meas.y, meas.noise
         is_sample = through(point[ch.SAMPLING], jnp.zeros((), bool), states, new, k)
@@ -448,6 +459,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         if impl.solves_level:
             # a scheme that solves for its own level (implicit) holds that one
             level = hold(is_sample, impl_level, carry.level)
+        estimator_next = estimator.advance(estimator_state, y, u_computed, scenario, ctx, k)
         u_applied = through(point[ch.ACTUATOR], u_computed, states, new, k)
         forcing = through(
             point[ch.PLANT_INPUT],
@@ -504,6 +516,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
             if has_floor
             else jnp.zeros((), bool),
             log_gain=level.s,
+            estimate_error=(x_hat - carry.x) if estimator.observes else None,
         )
         u_ok = jnp.where(live, u_applied, carry.u_prev)
         new_carry = _Carry(
@@ -515,7 +528,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
             diverged,
             mt.update(carry.metrics, view),
             tuple(new),
-            estimator_state,
+            estimator_next,
         )
         return new_carry, (t_next, x_next, u_applied, u_computed, level.log_v, noise)
 
@@ -530,7 +543,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         jnp.zeros(u_shape, dtype=f),
         jnp.zeros(u_shape, dtype=f),
         jnp.zeros((), dtype=bool),
-        mt.initial(mt.InitView(_norm(x0), eps, zero)),
+        mt.initial(mt.InitView(_norm(x0), eps, zero, x0), specs),
         tuple(c.init(scenario, ctx) for c in order),
         estimator.init(scenario, ctx),
     )

@@ -73,7 +73,9 @@ from hyperjax.core.canonical import CanonicalForm, canonical_form
 from hyperjax.core.controllers import CONTROLLERS as CONTROLLER_REGISTRY
 from hyperjax.core.plant import LinearPlant, chain
 from hyperjax.core.solvers import DEFAULT_NEWTON_ITERATIONS
+from hyperjax.design.observers import DEFAULT_OBSERVER_RATE, OBSERVER_KINDS, design_observer
 from hyperjax.engine.axes import AXES, AXIS_LIST, AxisSpec, UncertaintyModel
+from hyperjax.engine.estimators import OBSERVER_UPDATES, MeasuredState, Observer
 from hyperjax.engine.implementations import IMPLEMENTATIONS
 from hyperjax.errors import ConfigError, HyperjaxError
 
@@ -357,8 +359,8 @@ def _check_plant(cfg: SweepConfig, problems: _Problems) -> None:
     """Check plant.A, .B, .C: shapes, that B goes with A, controllability (key paths)."""
     pl = cfg.plant
     if pl.A is None and pl.B is None:
-        if pl.C is not None:
-            problems.add(("plant", "C"), "C needs the plant's A and B (the chain has no C here)")
+        if pl.C is not None and any(len(row) != pl.n for row in pl.C):
+            problems.add(("plant", "C"), f"C must be a matrix [p, n] = [p, {pl.n}]")
         return
     if pl.A is None or pl.B is None:
         missing = "A" if pl.A is None else "B"
@@ -531,6 +533,51 @@ class SolverSpec(_Section):
         return self
 
 
+class ObserverSection(_Section):
+    """observers: one entry per level of the estimator axis (a compiled program each).
+
+    ``state``: the controller is fed the measured state (plant.C is ignored); the others are
+    observers of y = C x (``hyperjax.design.observers``, ``hyperjax.engine.estimators``).
+    """
+
+    kind: Literal[("state", *OBSERVER_KINDS)] = "state"
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.=+ -]{1,60}$")] | None = Field(
+        None, description="label in tables (default: the kind, its degree and update)"
+    )
+    nu: Finite | None = Field(
+        None, description="homogeneity degree (homogeneous, fixed_time: near the origin, < 0)"
+    )
+    nu_far: Finite | None = Field(None, description="fixed_time: the degree for |e| >= 1 (> 0)")
+    rate: Positive = Field(DEFAULT_OBSERVER_RATE, description="the design's decay parameter rho")
+    update: Literal[OBSERVER_UPDATES] = Field(
+        "explicit", description="explicit, implicit, or exact (luenberger only)"
+    )
+
+    @property
+    def label(self) -> str:
+        if self.name is not None:
+            return self.name
+        if self.kind == "state":
+            return "state"
+        degree = "" if self.nu is None else f" nu={self.nu:g}"
+        far = "" if self.nu_far is None else f"/{self.nu_far:g}"
+        return f"{self.kind}{degree}{far} {self.update}"
+
+    def estimator(self, plant: LinearPlant):
+        """Return the estimator part for the simulated plant (its nominal A and C)."""
+        if self.kind == "state":
+            return MeasuredState()
+        design = design_observer(
+            plant.A,
+            plant.C,
+            self.kind,
+            nu=0.0 if self.nu is None else self.nu,
+            nu_far=self.nu_far,
+            rate=self.rate,
+        )
+        return Observer(design, self.update)
+
+
 class SimulationConfig(_Section):
     """simulation: time step, horizon, integration and sampling (static axes), precision."""
 
@@ -633,6 +680,12 @@ class SweepConfig(_Section):
     solvers: Annotated[list[SolverSpec], BeforeValidator(_as_list), Field(min_length=1)] = Field(
         default_factory=lambda: [SolverSpec(kind="exact")]
     )
+    observers: Annotated[list[ObserverSection], BeforeValidator(_as_list), Field(min_length=1)] = (
+        Field(
+            default_factory=lambda: [ObserverSection()],
+            description="what the controller is fed: the state, or observers of y = C x (levels)",
+        )
+    )
     simulation: SimulationConfig = Field(default_factory=SimulationConfig)
     grid: GridConfig = Field(default_factory=GridConfig)
     metrics: MetricsConfig = Field(default_factory=MetricsConfig)
@@ -693,6 +746,16 @@ class SweepConfig(_Section):
 
     def uncertainty(self) -> UncertaintyModel:
         return self.plant.uncertainty.model()
+
+    @property
+    def observes(self) -> bool:
+        """Whether the config sets the observer axis (tables then carry an observer column)."""
+        return "observers" in self.model_fields_set
+
+    def plant_for(self, observer: ObserverSection) -> LinearPlant:
+        """The simulated plant of one observer level: with plant.C for an observer."""
+        plant = self.plant.linear_plant()
+        return plant if observer.kind == "state" else plant.with_output(self.plant.C)
 
 
 # ---------------------------------------------------------------- validation
@@ -793,7 +856,7 @@ def planned_size(cfg: SweepConfig) -> tuple[int, int]:
             for name in cfg.given_axes:
                 applies = AXES[name].solvers is None or kind in AXES[name].solvers
                 size *= len(cfg.levels(name)) if applies else 1
-            total += size * samplings * integrators
+            total += size * samplings * integrators * len(cfg.observers)
     return total, cfg.steps
 
 
@@ -824,6 +887,38 @@ def _check_upgrade(cfg: SweepConfig, d: DesignConfig, where: Path_, problems: _P
                 f"design.upgrade.K (above {mu_hi:g} no Lyapunov matrix P of A + B K was "
                 "certified with HP + PH > 0)",
             )
+
+
+def _check_observers(cfg: SweepConfig, problems: _Problems) -> None:
+    """Check the observer levels: plant.C given, distinct labels, and each design solvable."""
+    labels: dict[str, int] = {}
+    for i, obs in enumerate(cfg.observers):
+        where = ("observers", i) if len(cfg.observers) > 1 else ("observers",)
+        if obs.label in labels:
+            problems.add(
+                (*where, "name"),
+                f"observer label {obs.label!r} is also observers[{labels[obs.label]}]'s; give "
+                "each entry a distinct 'name'",
+            )
+        labels[obs.label] = i
+        if obs.kind == "state":
+            continue
+        if cfg.plant.C is None:
+            problems.add(
+                (*where, "kind"),
+                f"an observer ({obs.kind}) estimates the state from y = C x: give plant.C",
+            )
+            continue
+        if obs.kind in ("homogeneous", "fixed_time") and obs.nu is None:
+            problems.add((*where, "nu"), f"the {obs.kind} observer needs its degree nu (< 0)")
+            continue
+        if obs.kind == "luenberger" and (obs.nu or obs.nu_far):
+            problems.add((*where, "nu"), "the luenberger observer is linear: drop nu / nu_far")
+            continue
+        try:
+            obs.estimator(cfg.plant_for(obs))
+        except HyperjaxError as exc:
+            problems.add(where, str(exc))
 
 
 def validate_cross_fields(
@@ -923,6 +1018,7 @@ def validate_cross_fields(
             f"solver only, but solvers[{paper[0]}] is {cfg.solvers[paper[0]].kind!r}; run the "
             "paper solver in a study of its own",
         )
+    _check_observers(cfg, problems)
     seen = []
     for i, spec in enumerate(cfg.solvers):
         key = spec.model_dump(exclude_none=True)

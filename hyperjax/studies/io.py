@@ -23,7 +23,7 @@ from hyperjax.errors import OutputFolderError
 
 # Columns whose type pandas cannot infer from the text alone.
 NULLABLE_INT_COLUMNS = ("solver_spec", "iterations", "steps_per_update")
-STR_COLUMNS = ("controller", "solver", "sampling", "integrator", "design")
+STR_COLUMNS = ("controller", "solver", "sampling", "integrator", "design", "observer")
 
 
 def _umask() -> int:

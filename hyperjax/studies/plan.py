@@ -52,6 +52,8 @@ class Combo:
         steps_per_update: paper-solver STEPs per update (else None).
         sampling, integrator: static modes.
         rollout: the static RolloutConfig.
+        observer: the observer level's label (None when the config has no observer axis: its
+            tables then have no observer column).
     """
 
     index: int
@@ -63,6 +65,7 @@ class Combo:
     sampling: str
     integrator: str
     rollout: RolloutConfig
+    observer: str | None = None
 
     @property
     def label(self) -> str:
@@ -300,6 +303,7 @@ def _table(combo: Combo, axes: pd.DataFrame) -> pd.DataFrame:
             "steps_per_update": ints(combo.steps_per_update),
             "sampling": [combo.sampling] * m,
             "integrator": [combo.integrator] * m,
+            **({} if combo.observer is None else {"observer": [combo.observer] * m}),
         }
     )
     return pd.concat([static, axes], axis=1)
@@ -340,43 +344,48 @@ def plan(cfg: SweepConfig, design=None) -> Plan:
     combos, tables, scenarios = [], [], []
     grids: dict[str, tuple] = {}  # one grid per solver kind (axes that apply differ)
     statics = list(itertools.product(cfg.simulation.sampling, cfg.simulation.integrator))
-    for controller in cfg.controllers:
-        for var in _variants(cfg, controller):
-            for sampling, integrator in statics:
-                rollout = RolloutConfig(
-                    n=cfg.plant.n,
-                    controller=controller,
-                    solver=var.v_solver,
-                    dt=cfg.simulation.dt,
-                    steps=cfg.steps,
-                    integrator=integrator,
-                    sampling=sampling,
-                    max_delay_steps=cfg.max_delay_steps,
-                    noise=cfg.has_noise,
-                    eps=tuple(cfg.metrics.eps),
-                    tail_steps=cfg.tail_steps,
-                    divergence_bound=cfg.metrics.divergence_bound,
-                    channels=cfg.channels,
-                    plant=cfg.plant.linear_plant(),
-                    canonical=cfg.plant.canonical(),
-                )
-                combo = Combo(
-                    len(combos),
-                    controller,
-                    var.solver,
-                    var.spec,
-                    var.iterations,
-                    var.steps_per_update,
-                    sampling,
-                    integrator,
-                    rollout,
-                )
-                if var.solver not in grids:
-                    grids[var.solver] = _grid(cfg, gains, [lab for lab, _ in designs], var.solver)
-                scen, axes = grids[var.solver]
-                combos.append(combo)
-                tables.append(_table(combo, axes))
-                scenarios.append(scen)
+    # the observer axis: one estimator (and its plant, with C for an observer) per level
+    observers = [(o.label, o.estimator(cfg.plant_for(o)), cfg.plant_for(o)) for o in cfg.observers]
+    levels = itertools.product(
+        ((c, v) for c in cfg.controllers for v in _variants(cfg, c)), statics, observers
+    )
+    for (controller, var), (sampling, integrator), (observer, estimator, plant) in levels:
+        rollout = RolloutConfig(
+            n=cfg.plant.n,
+            controller=controller,
+            solver=var.v_solver,
+            dt=cfg.simulation.dt,
+            steps=cfg.steps,
+            integrator=integrator,
+            sampling=sampling,
+            max_delay_steps=cfg.max_delay_steps,
+            noise=cfg.has_noise,
+            eps=tuple(cfg.metrics.eps),
+            tail_steps=cfg.tail_steps,
+            divergence_bound=cfg.metrics.divergence_bound,
+            channels=cfg.channels,
+            plant=plant,
+            canonical=cfg.plant.canonical(),
+            estimator=estimator,
+        )
+        combo = Combo(
+            len(combos),
+            controller,
+            var.solver,
+            var.spec,
+            var.iterations,
+            var.steps_per_update,
+            sampling,
+            integrator,
+            rollout,
+            observer if cfg.observes else None,
+        )
+        if var.solver not in grids:
+            grids[var.solver] = _grid(cfg, gains, [lab for lab, _ in designs], var.solver)
+        scen, axes = grids[var.solver]
+        combos.append(combo)
+        tables.append(_table(combo, axes))
+        scenarios.append(scen)
     chunks = []
     for c, table in enumerate(tables):
         size = min(cfg.outputs.chunk_size, len(table))

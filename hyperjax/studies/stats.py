@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 
 from hyperjax.engine.axes import AXES, axis_column_names, axis_spec, context_axes, perturbation_axes
-from hyperjax.engine.metrics import DEGRADATION_METRICS, METRICS
+from hyperjax.engine.metrics import DEGRADATION_METRICS, ESTIMATION_METRICS, METRICS
 from hyperjax.studies.io import NULLABLE_INT_COLUMNS
 
 # Static settings of a combination (one compiled program each).
@@ -26,15 +26,16 @@ DESIGN_KEYS = ("design", "mu")
 
 
 def _design_keys(table: pd.DataFrame) -> list[str]:
-    """The design-axis columns a table carries (tables written before the axis have none)."""
-    return [k for k in DESIGN_KEYS if k in table.columns]
+    """The design-axis columns a table carries (tables written before the axis have none),
+    and the observer column of a study with an observer axis."""
+    return [k for k in (*DESIGN_KEYS, "observer") if k in table.columns]
 
 
 def metric_columns(results: pd.DataFrame) -> list[str]:
     """Return the metric columns of a results table, in registry order."""
     out = []
-    for s in METRICS:
-        if s.per_eps:
+    for s in METRICS + ESTIMATION_METRICS:
+        if s.per_eps or s.per_state:
             out.extend(c for c in results.columns if c.startswith(f"{s.name}_"))
         elif s.name in results.columns:
             out.append(s.name)
