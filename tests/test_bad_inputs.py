@@ -81,6 +81,33 @@ def run_cli(argv, capsys):
     return code, captured.err + captured.out
 
 
+# What the YAML reader refuses for every config kind: (id, text or bytes, expected substring)
+READER_CASES = [
+    ("NUL character", b"name: a\x00b\n", "the character '\\x00' (#x0000) is not allowed"),
+    ("control character", b"name: a\x07b\n", ":1:8: the character '\\x07'"),
+    ("deeply nested list", "a: " + "[" * 5000 + "]" * 5000 + "\n", "nested too deeply"),
+    ("deeply nested map", "a: " + "{b: " * 3000 + "1" + "}" * 3000 + "\n", "nested too deeply"),
+    ("oversized file", "# padding\n" * 120_000, "is too large for a config"),
+]
+
+
+def config_path(tmp_path: Path, text, marker: str | None = None) -> Path:
+    """A config file holding ``text``, or the special file a marker names."""
+    if marker == "--missing":
+        return tmp_path / "missing.yaml"
+    if marker == "--dir":
+        return tmp_path
+    if marker == "--fifo":
+        os.mkfifo(tmp_path / "fifo.yaml")
+        return tmp_path / "fifo.yaml"
+    if marker == "--dev-zero":
+        return Path("/dev/zero")
+    return write(tmp_path, text)
+
+
+SPECIAL = ("--missing", "--dir", "--fifo", "--dev-zero")
+
+
 # (id, config text or bytes (None: the finished config), extra CLI args, expected substring)
 SWEEP_CASES = [
     ("not utf-8", b"\xff\xfe\x00binary", [], "not a UTF-8 text file"),
@@ -312,18 +339,18 @@ SWEEP_CASES = [
     ("--max-trajectories 0", MINI, ["--max-trajectories", "0"], "must be >= 1"),
     ("missing config", None, ["--missing"], "cannot read the config"),
     ("config is a directory", None, ["--dir"], "is a directory, not a config file"),
+    *[(name, text, [], expected) for name, text, expected in READER_CASES],
+    ("config is a FIFO", None, ["--fifo"], "is not a regular file"),
+    ("config is /dev/zero", None, ["--dev-zero"], "is not a regular file"),
 ]
 
 
 @pytest.mark.parametrize("name,text,extra,expected", SWEEP_CASES, ids=[c[0] for c in SWEEP_CASES])
 def test_bad_sweep_input(name, text, extra, expected, tmp_path, capsys, finished):
     config, out, before = finished
-    if "--missing" in extra:
-        path, extra = tmp_path / "missing.yaml", []
-    elif "--dir" in extra:
-        path, extra = tmp_path, []
-    else:
-        path = write(tmp_path, text)
+    marker = next((e for e in extra if e in SPECIAL), None)
+    path = config_path(tmp_path, text, marker)
+    extra = [e for e in extra if e not in SPECIAL]
     for command in (["validate", path], ["sweep", path, "--out", out]):
         argv = command + list(extra)
         if command[0] == "validate" and "--chunk-size" in extra:

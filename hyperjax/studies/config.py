@@ -48,7 +48,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
+import stat
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -94,6 +96,8 @@ MAX_TRAJECTORY_STEPS = 10**12
 MAX_STEPS = 10**9
 # YAML: a config is small; an alias-expanded document of more nodes than this is refused
 MAX_YAML_NODES = 200_000
+# a config is a few kilobytes: a larger file is not one (and is refused before it is read)
+MAX_CONFIG_BYTES = 1_000_000
 
 
 # ---------------------------------------------------------------- YAML with line numbers
@@ -153,12 +157,19 @@ def parse_yaml(text: str, source: str = "<config>") -> tuple[Any, dict[Path_, in
         >>> data["grid"]["delay"], lines[("grid", "delay")]
         ([0, 0.01], 2)
     """
-    loader = _Loader(text)
+    try:
+        loader = _Loader(text)  # checks every character: NUL and control characters fail here
+    except yaml.reader.ReaderError as exc:
+        raise ConfigError(_reader_message(exc, text, source)) from None
     try:
         node = loader.get_single_node()
         if node is None:
             return None, {}
         data = loader.construct_document(node)
+    except RecursionError:
+        raise ConfigError(f"{source}: the YAML is nested too deeply to be a config") from None
+    except yaml.reader.ReaderError as exc:
+        raise ConfigError(_reader_message(exc, text, source)) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
@@ -175,6 +186,17 @@ def parse_yaml(text: str, source: str = "<config>") -> tuple[Any, dict[Path_, in
     except RecursionError:
         raise ConfigError(f"{source}: the YAML is nested too deeply to be a config") from None
     return data, lines
+
+
+def _reader_message(exc: yaml.reader.ReaderError, text: str, source: str) -> str:
+    """Where and which character YAML refused (a NUL, a control character)."""
+    before = text[: exc.position]
+    line, column = before.count("\n") + 1, exc.position - (before.rfind("\n") + 1) + 1
+    char = exc.character if isinstance(exc.character, str) else chr(exc.character)
+    return (
+        f"{source}:{line}:{column}: the character {char!r} (#x{ord(char):04x}) is not allowed "
+        "in YAML; a config is plain text: remove it or save the file again as UTF-8 text"
+    )
 
 
 def format_path(path: Iterable[str | int]) -> str:
@@ -208,8 +230,9 @@ def apply_overrides(data: dict, overrides: Sequence[str], lines: dict[Path_, int
         path = _split_path(key.strip())
         try:
             value = yaml.load(raw, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"--set {key}: cannot read {raw!r} as YAML ({exc})") from None
+        except (yaml.YAMLError, RecursionError) as exc:
+            why = "nested too deeply" if isinstance(exc, RecursionError) else exc
+            raise ConfigError(f"--set {key}: cannot read {raw!r} as YAML ({why})") from None
         node: Any = data
         for depth, part in enumerate(path):
             last = depth == len(path) - 1
@@ -1098,6 +1121,43 @@ KINDS = {
 }
 
 
+def _read_config_bytes(path: Path) -> bytes:
+    """Return the bytes of a config file; ConfigError for anything that is not a small file.
+
+    Opened without blocking and checked before reading: a FIFO would wait for a writer
+    forever, /dev/zero or a huge file would fill the memory.
+    """
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a config file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the config ({exc.strerror or exc})") from None
+    try:
+        info = os.fstat(fd)
+        if stat.S_ISDIR(info.st_mode):
+            raise ConfigError(f"{path}: is a directory, not a config file")
+        if not stat.S_ISREG(info.st_mode):
+            raise ConfigError(
+                f"{path}: is not a regular file (a FIFO, device or socket); give the path of a "
+                "YAML config file"
+            )
+        if info.st_size > MAX_CONFIG_BYTES:
+            raise ConfigError(
+                f"{path}: {info.st_size:,} bytes is too large for a config (at most "
+                f"{MAX_CONFIG_BYTES:,}); give the path of a YAML config file"
+            )
+        with os.fdopen(os.dup(fd), "rb") as f:
+            raw = f.read(MAX_CONFIG_BYTES + 1)  # the file may have grown since fstat
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the config ({exc.strerror or exc})") from None
+    finally:
+        os.close(fd)
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{path}: more than {MAX_CONFIG_BYTES:,} bytes is too large for a config")
+    return raw
+
+
 def read_config(path: str | Path, overrides: Sequence[str] = ()) -> tuple[Any, dict]:
     """Read a YAML config file; return (data, {key path: line}) with overrides applied.
 
@@ -1105,12 +1165,7 @@ def read_config(path: str | Path, overrides: Sequence[str] = ()) -> tuple[Any, d
     valid YAML raises ConfigError naming the file (and the line and column for YAML).
     """
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except IsADirectoryError:
-        raise ConfigError(f"{path}: is a directory, not a config file") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the config ({exc.strerror or exc})") from None
+    raw = _read_config_bytes(path)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
