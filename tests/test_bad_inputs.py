@@ -789,3 +789,26 @@ def test_bad_figures_input(target, expected, tmp_path, capsys):
     }[target]
     code, err = run_cli(["figures", path, "--out", tmp_path / "fig"], capsys)
     assert code == 2 and expected in err and "Traceback" not in err, err
+
+
+def test_damaged_caches_are_recomputed_not_raised(tmp_path, capsys, finished):
+    """A traces cache that is garbage or cut short, a worst-case part holding valid JSON that is
+    not a part: recomputed, never a traceback, never reused."""
+    from hyperjax.studies.worstcase.study import _Parts
+
+    config, _, _ = finished
+    out = tmp_path / "traced"
+    argv = ["sweep", config, "--out", out, "--no-report", "--set", "outputs.traces=1"]
+    assert run_cli(argv, capsys)[0] == 0
+    cache = out / "chunks" / "traces.csv"
+    good = cache.read_bytes()
+    for damaged in (b"\x00garbage\n\xff", good[: len(good) // 2]):
+        cache.write_bytes(damaged)
+        code, err = run_cli([*argv, "--resume"], capsys)
+        assert code == 0 and "tracing 1 example points" in err, err
+        assert cache.read_bytes() == good
+
+    parts = _Parts(tmp_path / "wc", resume=True, overwrite=False)
+    for text in (b"[]", b'{"hash": "x"}', b"\xff"):
+        (parts.dir / "search-x.json").write_bytes(text)
+        assert parts.get("search-x", "x") is None

@@ -439,15 +439,19 @@ def _traces(p: Plan, out: Path, resume: bool, log: Callable[[str], None]) -> pd.
         f"{_CHUNK_TAG} hash={p.hash} traces={p.config.outputs.traces} "
         f"points={p.config.outputs.trace_points}\n"
     )
-    if resume and path.exists():
-        first, _, body = path.read_text().partition("\n")
-        if first + "\n" == header:
-            return read_csv(io.StringIO(body))
+    if resume:
+        try:
+            first, _, body = path.read_text().partition("\n")
+            stem, _, digest = first.rpartition(" sha256=")
+            if stem + "\n" == header and digest == checksum(body):
+                return read_csv(io.StringIO(body))
+        except (OSError, UnicodeDecodeError, ValueError, pd.errors.ParserError):
+            pass  # missing, damaged or not a file: traced again
     log(f"tracing {len(example_points(p.config))} example points")
     frame = _trace_frame(p)
     # traces are for plots: 7 significant digits keep the files small
     text = to_csv(frame, float_format="%.7g")
-    write_atomic(path, header + text)
+    write_atomic(path, f"{header[:-1]} sha256={checksum(text)}\n{text}")
     return read_csv(io.StringIO(text))
 
 

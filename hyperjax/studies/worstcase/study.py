@@ -458,8 +458,10 @@ class _Parts:
             return None
         try:
             data = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError):
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
             return None  # a damaged part is recomputed
+        if not isinstance(data, dict) or "payload" not in data:
+            return None  # valid JSON but not a part (e.g. [])
         return data["payload"] if data.get("hash") == digest else None
 
     def put(self, key: str, digest: str, payload) -> None:
