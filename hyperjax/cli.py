@@ -18,8 +18,10 @@ that ``hyperjax --help`` stays fast::
 
     add_subcommand("mine", "one line of help", _configure_mine, _run_mine)
 
-Exit status: 0 success, 2 invalid config or arguments (message on stderr, no traceback),
-130 interrupted (finished chunks are kept; rerun with --resume).
+Exit status: 0 success, 2 invalid config or arguments, an output folder that is in use or
+holds output, or a file system error (message on stderr, no traceback), 130 interrupted (the
+output folder as it was; a sweep's or worst-case search's finished units kept beside it for
+--resume).
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hyperjax import __version__
-from hyperjax.errors import ConfigError, IncompleteResultsError
+from hyperjax.errors import ConfigError, IncompleteResultsError, OutputInterrupted
 from hyperjax.studies import interrupts
 from hyperjax.studies.arguments import positive_int
 
@@ -131,8 +133,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except IncompleteResultsError as exc:
         _error(str(exc))
         return EXIT_FAILED
-    except KeyboardInterrupt:
-        return _interrupted()
+    except OSError as exc:  # outside a guarded write (there it is an OutputFolderError)
+        where = f"{exc.filename}: " if exc.filename else ""
+        _error(f"{where}{exc.strerror or exc}")
+        return EXIT_USAGE
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc)
     except Exception:
         # a Ctrl-C that still reached an import (numpy re-raises it as an ImportError) is
         # reported as what the user asked for: an interrupt
@@ -141,12 +147,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
 
 
-def _interrupted() -> int:
-    _error(
-        "interrupted; finished chunks are kept in the output folder's chunks/, and the "
-        "previous results there are untouched: rerun the same command with --resume to "
-        "continue"
-    )
+def _interrupted(exc: BaseException | None = None) -> int:
+    # a guarded run (hyperjax.studies.outputs) says what became of its output; any other
+    # interrupt came before an output was staged or after it was swapped in
+    said = str(exc) if isinstance(exc, OutputInterrupted) else ""
+    _error(f"interrupted; {said or 'no output was being written: rerun the same command'}")
     return EXIT_INTERRUPTED
 
 
@@ -173,14 +178,15 @@ def _configure_sweep(p: argparse.ArgumentParser) -> None:
     again.add_argument(
         "--resume",
         action="store_true",
-        help="reuse the finished chunk files in DIR/chunks/ that belong to the same "
-        "resolved config (matching hash); compute only the missing ones",
+        help="continue an interrupted run from its finished chunks (kept beside DIR), or "
+        "reuse the chunk files in DIR/chunks/ of the same resolved config (matching hash); "
+        "compute only the missing ones",
     )
     again.add_argument(
         "--overwrite",
         action="store_true",
-        help="discard the chunk files already in DIR/chunks/ (without --resume or "
-        "--overwrite a folder holding chunks is refused and left untouched)",
+        help="replace what DIR holds once the run has finished (without --resume or "
+        "--overwrite a folder holding anything is refused and left untouched)",
     )
     p.add_argument(
         "--chunk-size",
@@ -256,9 +262,9 @@ def _load(args: argparse.Namespace):
 
 def _run_sweep(args: argparse.Namespace) -> int:
     from hyperjax.studies.executors import make_executor
-    from hyperjax.studies.io import FolderLock, prepare_output_folder
+    from hyperjax.studies.outputs import staged_output
     from hyperjax.studies.report import write_report
-    from hyperjax.studies.sweep import run_sweep
+    from hyperjax.studies.sweep import CHUNKS, run_sweep
 
     executor = make_executor(
         args.executor,
@@ -268,11 +274,14 @@ def _run_sweep(args: argparse.Namespace) -> int:
     )
     cfg = _load(args)
     with executor:  # connects (or starts the cluster) before any file is touched
-        out = prepare_output_folder(Path(args.out) if args.out else Path("results") / cfg.name)
-        with FolderLock(out):
+        out = Path(args.out) if args.out else Path("results") / cfg.name
+        # everything is written into a staging folder, swapped in once the report is written
+        with staged_output(
+            out, overwrite=args.overwrite, resume=args.resume, units=CHUNKS
+        ) as stage:
             result = run_sweep(
                 cfg,
-                out,
+                stage,
                 resume=args.resume,
                 overwrite=args.overwrite,
                 locked=True,

@@ -35,3 +35,7 @@ class OutputFolderError(ConfigError):
 
 class IncompleteResultsError(HyperjaxError):
     """A run could not assemble every planned result (a chunk is missing or corrupt)."""
+
+
+class OutputInterrupted(KeyboardInterrupt):
+    """A Ctrl-C during a run that writes output; the message says what became of it."""

@@ -4,9 +4,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 python sweeps/run_all.py                                             # the thirteen sweep studies and their combined report
 hyperjax sweep configs/digital.yaml --out results/digital --overwrite   # the digital implementations
-hyperjax figures configs/paper.yaml --out results/paper               # the paper's Figs. 1-8 and REPORT.md
-hyperjax tune configs/tune_delay_noise.yaml --out results/tune_delay_noise
+hyperjax figures configs/paper.yaml --out results/paper --overwrite   # the paper's Figs. 1-8 and REPORT.md
+hyperjax tune configs/tune_delay_noise.yaml --out results/tune_delay_noise --overwrite
 hyperjax worstcase configs/worstcase.yaml --out results/worstcase --overwrite   # worst cases, margins, exponents
-hyperjax bench --out results/bench.csv                                # throughput vs baselines
-hyperjax bench --scaling --out results/bench.csv                      # cost against n, horizon, batch, Dask
-hyperjax bench --precision-study --out results/bench.csv              # float32 against float64
+hyperjax bench --out results/bench.csv --overwrite                    # throughput vs baselines
+hyperjax bench --scaling --out results/bench.csv --overwrite          # cost against n, horizon, batch, Dask
+hyperjax bench --precision-study --out results/bench.csv --overwrite  # float32 against float64

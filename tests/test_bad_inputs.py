@@ -424,7 +424,7 @@ def test_unwritable_folder_and_full_disk(tmp_path, capsys, finished, monkeypatch
 
 
 def test_disk_full_during_the_run_keeps_previous_results(tmp_path, capsys, finished, monkeypatch):
-    """A chunk write that fails mid-run: finished chunks stay, the old results stay."""
+    """A chunk write that fails mid-run: exit 2, finished chunks kept, the old folder intact."""
     import hyperjax.studies.sweep as sweep
 
     config, out, before = finished
@@ -436,18 +436,19 @@ def test_disk_full_during_the_run_keeps_previous_results(tmp_path, capsys, finis
     real = sweep.write_atomic
 
     def failing(path, data):
-        if Path(path).parent.name == "chunks" and Path(path).name.startswith("c"):
+        if Path(path).parent.name == "chunks" and Path(path).match("c*-*.csv"):
             calls["n"] += 1
             if calls["n"] == 2:
                 raise OSError(28, "No space left on device")
         return real(path, data)
 
     monkeypatch.setattr(sweep, "write_atomic", failing)
-    with pytest.raises(OSError):
-        cli.main(["sweep", str(config), "--out", str(copy), "--overwrite", "--no-report"])
+    argv = ["sweep", config, "--out", copy, "--overwrite", "--no-report"]
+    code, err = run_cli(argv, capsys)
     monkeypatch.undo()
-    for name in ("results.csv", "summary.csv", "degradation.csv", "config.resolved.yaml"):
-        assert (copy / name).read_bytes() == before[name], name
+    assert code == 2 and "No space left on device; free some space" in err, err
+    assert "its 1 finished chunks are kept" in err and "Traceback" not in err, err
+    assert snapshot(copy) == before
     # the next run resumes from the chunk that was written
     assert cli.main(["sweep", str(config), "--out", str(copy), "--resume", "--no-report"]) == 0
     assert (copy / "results.csv").read_bytes() == before["results.csv"]
@@ -538,6 +539,255 @@ def test_kill_9_releases_the_lock(tmp_path, finished):
     assert cli.main(["sweep", str(config), "--out", str(target), "--no-report"]) == 0
 
 
+# ---------------------------------------------------------------- one output guard, per subcommand
+
+# the argv of each subcommand writing into TARGET; each is refused before any work is done
+GUARDED = {
+    "sweep": lambda cfg, target: ["sweep", cfg, "--out", target, "--no-report"],
+    "worstcase": lambda cfg, target: [
+        "worstcase",
+        ROOT / "configs" / "worstcase.yaml",
+        "--out",
+        target,
+    ],
+    "tune": lambda cfg, target: [
+        "tune",
+        ROOT / "configs" / "tune_delay_noise.yaml",
+        "--out",
+        target,
+    ],
+    "figures": lambda cfg, target: ["figures", ROOT / "configs" / "paper.yaml", "--out", target],
+    "bench": lambda cfg, target: ["bench", "--quick", "--cases", "he_paper", "--out", target],
+}
+
+
+def copy_of(before: dict, folder: Path, without: str | None = None) -> Path:
+    """A copy of a snapshot's files in ``folder`` (less those below ``without``)."""
+    for rel, data in before.items():
+        if without and rel.startswith(without):
+            continue
+        (folder / rel).parent.mkdir(parents=True, exist_ok=True)
+        (folder / rel).write_bytes(data)
+    return folder
+
+
+@pytest.mark.parametrize("command", sorted(GUARDED))
+@pytest.mark.parametrize(
+    "case,expected",
+    [
+        ("results without chunks", "already holds output"),
+        ("a stray file", "already holds output"),
+        ("out is a file", "is a file, not a folder"),
+        ("under a file", "a parent of it is a file"),
+        ("locked", "another hyperjax run is writing into this folder"),
+        ("lock is a directory", "cannot open the lock"),
+        ("full disk", "the disk is full"),
+        ("read-only folder", "cannot write there (Read-only file system"),
+    ],
+)
+def test_output_guard(command, case, expected, tmp_path, capsys, finished, monkeypatch):
+    """Every subcommand refuses a used or unusable target with status 2 before any work, and
+    leaves it byte for byte as it was."""
+    import hyperjax.studies.io as hio
+    from hyperjax.studies.io import FolderLock
+
+    config, _, before = finished
+    # a committed study's folder: finished results, no chunks/ (case 2 of issue 28)
+    target = copy_of(before, tmp_path / "study", without="chunks/")
+    kept = snapshot(target)
+    if command == "bench":  # bench writes one file: the sweep's table is the target
+        target = target / "results.csv"
+        expected = {
+            "out is a file": "is a folder",
+            "under a file": "exists and is not a folder",
+        }.get(case, expected)
+    if case == "a stray file":
+        target = tmp_path / "stray"
+        target.mkdir()
+        (target / "notes.txt").write_text("mine")
+        kept = snapshot(target)
+        if command == "bench":
+            target = target / "notes.txt"
+    elif case == "out is a file":
+        target = tmp_path / "f.txt"
+        if command == "bench":
+            target = tmp_path / "folder"
+            target.mkdir()
+        else:
+            target.write_text("keep me")
+    elif case == "under a file":
+        (tmp_path / "f.txt").write_text("keep me")
+        target = tmp_path / "f.txt" / "sub"
+    elif case == "locked" and command == "bench":
+        target = tmp_path / "bench.csv"  # an existing file would be refused before the lock
+    elif case == "lock is a directory":
+        FolderLock(target).path.mkdir()
+    elif case in ("full disk", "read-only folder"):
+        target = tmp_path / "new"
+        errno_, why = (28, "No space left on device") if case == "full disk" else (30, "Read-only")
+        real = hio.tempfile.mkstemp
+
+        def failing(*args, **kwargs):
+            if ".hyperjax-probe." in kwargs.get("prefix", ""):
+                raise OSError(errno_, why + (" file system" if errno_ == 30 else ""))
+            return real(*args, **kwargs)
+
+        monkeypatch.setattr(hio.tempfile, "mkstemp", failing)
+    argv = GUARDED[command](config, target)
+    if case == "locked":
+        with FolderLock(target):
+            code, err = run_cli(argv, capsys)
+    else:
+        code, err = run_cli(argv, capsys)
+    assert code == 2 and expected in err and "Traceback" not in err, (command, case, err)
+    if case in ("results without chunks", "a stray file"):
+        assert "--overwrite" in err, err
+    if case in ("results without chunks", "locked", "lock is a directory"):
+        assert snapshot(tmp_path / "study") == kept
+    if case == "a stray file":
+        assert snapshot(tmp_path / "stray") == kept
+    if case == "under a file" or (case == "out is a file" and command != "bench"):
+        assert (tmp_path / "f.txt").read_text() == "keep me"
+    if case in ("full disk", "read-only folder"):
+        assert not target.exists()
+
+
+def test_results_or_chunks_in_the_way(tmp_path, capsys, finished):
+    """A results.csv that is a folder, a chunks/ that is a file, a chunk that is a folder:
+    refused (exit 2, the path named) or replaced as asked, never a traceback."""
+    config, _, before = finished
+    odd = copy_of(before, tmp_path / "odd")
+    (odd / "results.csv").unlink()
+    (odd / "results.csv").mkdir()
+    code, err = run_cli(["sweep", config, "--out", odd, "--no-report"], capsys)
+    assert code == 2 and "results.csv/" in err and "--overwrite" in err, err
+    assert cli.main(["sweep", str(config), "--out", str(odd), "--overwrite", "--no-report"]) == 0
+    assert (odd / "results.csv").read_bytes() == before["results.csv"]
+
+    flat = copy_of(before, tmp_path / "flat", without="chunks/")
+    (flat / "chunks").write_text("not a folder")
+    code, err = run_cli(["sweep", config, "--out", flat, "--resume", "--no-report"], capsys)
+    assert code == 2 and f"{flat / 'chunks'}: is a file" in err and "--overwrite" in err, err
+    assert (flat / "chunks").read_text() == "not a folder"
+
+    hollow = copy_of(before, tmp_path / "hollow")
+    chunk = sorted((hollow / "chunks").glob("c*.csv"))[0]
+    chunk.unlink()
+    chunk.mkdir()
+    code, err = run_cli(["sweep", config, "--out", hollow, "--resume", "--no-report"], capsys)
+    assert code == 0, err  # the folder is not a chunk: recomputed
+    assert chunk.read_bytes() == before[f"chunks/{chunk.name}"]
+    assert (hollow / "results.csv").read_bytes() == before["results.csv"]
+
+
+def test_a_failure_while_writing_the_report_keeps_the_previous_folder(
+    tmp_path, capsys, finished, monkeypatch
+):
+    """Case 1 of issue 28: a run stopped after its tables are written (Ctrl-C, kill, full
+    disk) used to leave new tables, the old report and no plots. Now the previous folder is
+    byte-identical, the message says so, and --resume finishes the run."""
+    import hyperjax.studies.report as report
+
+    config, _, before = finished
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(config), "--out", str(out)]) == 0  # with plots and report
+    previous = snapshot(out)
+    real = report.write_atomic
+    for failure in (KeyboardInterrupt(), OSError(28, "No space left on device", "report.md")):
+
+        def failing(path, data, failure=failure):
+            if Path(path).name == "report.md":
+                raise failure
+            return real(path, data)
+
+        monkeypatch.setattr(report, "write_atomic", failing)
+        argv = ["sweep", config, "--out", out, "--overwrite", "--set", "grid.seeds=3"]
+        code, err = run_cli(argv, capsys)
+        monkeypatch.undo()
+        assert code == (130 if isinstance(failure, KeyboardInterrupt) else 2), err
+        assert f"{out} is as it was before this run" in err and "Traceback" not in err, err
+        assert "--resume to continue" in err, err
+        assert snapshot(out) == previous
+    code, err = run_cli(["sweep", config, "--out", out, "--set", "grid.seeds=3"], capsys)
+    assert code == 2 and "already holds output" in err, err
+    assert "an interrupted run also left its 4 finished chunks in" in err, err
+    argv = ["sweep", config, "--out", out, "--resume", "--set", "grid.seeds=3"]
+    code, err = run_cli(argv, capsys)
+    assert code == 0 and "reusing 4 of 4 planned chunks" in err, err
+    assert "seed" in (out / "results.csv").read_text() and (out / "report.md").exists()
+    assert not list(tmp_path.glob(".out.hyperjax-*"))  # nothing left beside it
+
+
+def test_a_swap_cut_off_by_kill_9_is_put_right(tmp_path, finished):
+    """Between the swap's two renames the folder is missing: the next run restores it."""
+    from hyperjax.studies.outputs import sibling
+
+    config, _, before = finished
+    old = copy_of(before, sibling(tmp_path / "out", ".hyperjax-old"))
+    assert cli.main(["sweep", str(config), "--out", str(tmp_path / "out"), "--no-report"]) == 2
+    assert not old.exists() and snapshot(tmp_path / "out") == before
+
+
+def test_interrupted_figures_tune_and_bench_leave_the_previous_output(
+    tmp_path, capsys, monkeypatch
+):
+    """Case 5 of issue 28: figures interrupted after fig1 used to replace some PNGs and keep
+    the old REPORT.md, then suggest --resume, which figures does not have."""
+    import hyperjax.studies.bench as bench
+    import hyperjax.studies.figures as figures
+    import hyperjax.studies.tune as tune
+
+    def fig1_then_stop(out, horizon):
+        (out / "fig1_rates.png").write_bytes(b"new")
+        raise KeyboardInterrupt
+
+    def stop(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(figures, "figure1", fig1_then_stop)
+    monkeypatch.setattr(tune, "tune", stop)
+    monkeypatch.setattr(bench, "_standard_rows", stop)
+    runs = {
+        "figures": (["figures", ROOT / "configs" / "paper.yaml"], ["fig1_rates.png", "REPORT.md"]),
+        "tune": (["tune", ROOT / "configs" / "tune_delay_noise.yaml"], ["report.md"]),
+    }
+    for name, (argv, files) in runs.items():
+        out = tmp_path / name
+        out.mkdir()
+        for f in files:
+            (out / f).write_text(f"old {f}")
+        previous = snapshot(out)
+        code, err = run_cli([*argv, "--out", out, "--overwrite"], capsys)
+        assert code == 130 and f"{out} is as it was before this run" in err, err
+        assert "nothing of this run was kept" in err and "--resume" not in err, err
+        assert snapshot(out) == previous and not list(tmp_path.glob(".*.hyperjax-*"))
+    table = tmp_path / "bench.csv"
+    table.write_text("case,batch\nold,1\n")
+    argv = ["bench", "--quick", "--cases", "he_paper", "--out", table, "--overwrite"]
+    code, err = run_cli(argv, capsys)
+    assert code == 130 and f"{table} is as it was" in err, err
+    assert table.read_text() == "case,batch\nold,1\n"
+
+
+@pytest.mark.parametrize("command", ["worstcase", "tune", "figures"])
+@pytest.mark.parametrize(
+    "name,text,marker,expected",
+    [(n, t, None, e) for n, t, e in READER_CASES]
+    + [
+        ("config is a FIFO", None, "--fifo", "is not a regular file"),
+        ("config is /dev/zero", None, "--dev-zero", "is not a regular file"),
+    ],
+)
+def test_unreadable_configs_in_every_subcommand(
+    command, name, text, marker, expected, tmp_path, capsys
+):
+    """The one config reader of every subcommand: exit 2 with the path, never a hang."""
+    path = config_path(tmp_path, text, marker)
+    code, err = run_cli([command, path, "--out", tmp_path / "out"], capsys)
+    assert code == 2 and expected in err and str(path) in err and "Traceback" not in err, err
+    assert not (tmp_path / "out").exists()
+
+
 # ---------------------------------------------------------------- interrupts
 
 
@@ -624,7 +874,8 @@ def test_interrupt_while_an_import_runs_exits_130_not_with_the_import_error(monk
     finally:
         interrupts.reset()
     err = capsys.readouterr().err
-    assert "rerun the same command with --resume" in err and "Traceback" not in err
+    assert "no output was being written: rerun the same command" in err, err
+    assert "Traceback" not in err
 
     def import_broken():
         raise ImportError("numpy._core.multiarray failed to import")
@@ -700,15 +951,15 @@ def test_kill_and_interrupt_then_resume_is_byte_identical(
     config, reference = tiny_reference
     out = tmp_path / "run"
     proc = _sweep_process(config, out)
-    if after_chunks:
-        _wait_for_chunks(out, after_chunks, proc)
+    if after_chunks:  # chunks are staged beside the output folder until the run is done
+        _wait_for_chunks(out.parent / f".{out.name}.hyperjax-partial", after_chunks, proc)
     else:
         _wait_for_numpy_import(proc)  # during start-up, before JAX has compiled anything
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     if sig == signal.SIGINT:
         assert proc.returncode == 130, err  # held until start-up is done, never finished
-        assert "rerun the same command with --resume" in err and "Traceback" not in err, err
+        assert "no output was being written" in err and "Traceback" not in err, err
     assert not (out / "results.csv").exists() or proc.returncode == 0
     assert cli.main(["sweep", str(config), "--out", str(out), "--resume", "--no-report"]) == 0
     assert (out / "results.csv").read_bytes() == reference

@@ -59,3 +59,32 @@ def test_tune_config_errors(tmp_path):
         load_tune_config(tiny(tmp_path, parameters=["gamma"]))
     with pytest.raises(ConfigError, match="cannot read the config"):
         load_tune_config(tmp_path / "missing.yaml")
+
+
+def test_interrupted_tune_resumes_to_the_same_history(tmp_path, capsys, monkeypatch):
+    """A Ctrl-C after the first accepted step: the folder is left as it was, the step is kept
+    beside it, and --resume gives the history of an uninterrupted run, byte for byte."""
+    import hyperjax.studies.tune as tune
+    from hyperjax.cli import main
+
+    config = str(tiny(tmp_path))
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    assert main(["tune", config, "--out", str(whole)]) == 0
+    real = tune.write_atomic
+
+    def stop_after_a_step(path, data):
+        real(path, data)
+        if path.name == "0001.json":
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(tune, "write_atomic", stop_after_a_step)
+    assert main(["tune", config, "--out", str(cut)]) == 130
+    monkeypatch.undo()
+    err = capsys.readouterr().err
+    assert f"{cut} is as it was before this run" in err and "its 1 finished steps" in err, err
+    assert not cut.exists()
+    assert main(["tune", config, "--out", str(cut)]) == 2  # the kept step: refused without a flag
+    assert main(["tune", config, "--out", str(cut), "--resume"]) == 0
+    assert "resume: continuing after iteration 1" in capsys.readouterr().out
+    for name in ("history.csv", "before_after.csv"):
+        assert (cut / name).read_bytes() == (whole / name).read_bytes(), name

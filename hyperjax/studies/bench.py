@@ -63,6 +63,7 @@ from __future__ import annotations
 import argparse
 import csv
 import datetime
+import io
 import json
 import math
 import os
@@ -91,7 +92,10 @@ from hyperjax.core.solvers import ExactSolver, PaperSolver
 from hyperjax.design.presets import PAPER_K, PAPER_P
 from hyperjax.engine.batch import simulate
 from hyperjax.engine.rollout import RolloutConfig, Scenario, make_scenario
+from hyperjax.errors import OutputFolderError
 from hyperjax.studies.arguments import positive_int, positive_seconds
+from hyperjax.studies.io import write_atomic
+from hyperjax.studies.outputs import staged_output
 
 COLUMNS = (
     "section",
@@ -1158,6 +1162,12 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
         help=f"CSV output (default: {DEFAULT_OUT} for a full run, nothing with --quick)",
     )
     parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing --out file (the sections this run measures; its other "
+        "sections are kept); without it an existing file is refused and left untouched",
+    )
+    parser.add_argument(
         "--repeats",
         metavar="K",
         type=positive_int,
@@ -1307,11 +1317,12 @@ def write_csv(rows: list[dict], path: Path) -> None:
             reader = csv.DictReader(fh)
             if reader.fieldnames and "section" in reader.fieldnames:
                 kept = [r for r in reader if r.get("section") not in mine]
-    with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        for r in [*kept, *rows]:
-            writer.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in COLUMNS})
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=COLUMNS, extrasaction="ignore")
+    writer.writeheader()
+    for r in [*kept, *rows]:
+        writer.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in COLUMNS})
+    write_atomic(path, text.getvalue())
 
 
 def _worker(job_text: str) -> int:
@@ -1358,6 +1369,20 @@ def run(args: argparse.Namespace) -> int:
         problem = check_out_path(out)
         if problem is not None:
             return _usage_error(problem)
+    if out is None:
+        return _measure(args, names, None, None)
+    try:
+        # the CSV is written beside --out and renamed over it at the end: an interrupted run
+        # leaves the old file as it was; an existing file only with --overwrite
+        with staged_output(out, overwrite=getattr(args, "overwrite", False), is_file=True) as stage:
+            return _measure(args, names, out, stage)
+    except OutputFolderError as exc:
+        return _usage_error(str(exc))
+
+
+def _measure(args: argparse.Namespace, names, out: Path | None, stage: Path | None) -> int:
+    """Time the cases, print the table, write the CSV to ``stage`` (for ``out``)."""
+    quick, budget = args.quick, args.max_case_seconds
     steps = QUICK_STEPS if quick else STEPS
     batch = QUICK_BATCH if quick else BATCH
     sweep = QUICK_SWEEP if quick else SWEEP
@@ -1391,7 +1416,7 @@ def run(args: argparse.Namespace) -> int:
         r.setdefault("date", date)
         r.setdefault("machine", machine)
     if out is not None:
-        write_csv(rows, out)
+        write_csv(rows, stage)
         wrote = f"wrote {out}"
     else:
         wrote = "no CSV written (--quick without --out)"

@@ -32,6 +32,7 @@ from hyperjax.engine.rollout import RolloutConfig  # noqa: E402
 from hyperjax.errors import ConfigError  # noqa: E402
 from hyperjax.studies.config import is_close_multiple, read_config, steps_of, validate_model  # noqa: E402
 from hyperjax.studies.io import write_atomic  # noqa: E402
+from hyperjax.studies.outputs import staged_output  # noqa: E402
 from hyperjax.studies.report import markdown_table, subplots  # noqa: E402
 
 
@@ -1361,6 +1362,12 @@ def configure_cli(parser: argparse.ArgumentParser) -> None:
         "--out", default="results/paper", help="output folder (default: results/paper)"
     )
     parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace what --out holds once every figure is done (without it a folder "
+        "holding anything is refused and left untouched)",
+    )
+    parser.add_argument(
         "--scale",
         type=float,
         default=1.0,
@@ -1372,6 +1379,9 @@ def run_cli(args: argparse.Namespace) -> int:
     """Run ``hyperjax figures``; exit status 0, or 2 on a bad config (raised as ConfigError)."""
     if not 0 < args.scale <= 1:
         raise ConfigError(f"--scale must lie in (0, 1], got {args.scale}")
-    run_figures(args.config, args.out, scale=args.scale)
+    load_paper_config(args.config)  # a bad config exits 2 before the output is touched
+    # written into a staging folder, swapped in whole once REPORT.md is written
+    with staged_output(args.out, overwrite=args.overwrite) as stage:
+        run_figures(args.config, stage, scale=args.scale)
     print(f"wrote {args.out}/REPORT.md")
     return 0

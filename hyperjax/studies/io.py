@@ -109,19 +109,27 @@ def prepare_output_folder(path: str | Path) -> Path:
 
 
 class FolderLock:
-    """An exclusive lock on an output folder for the lifetime of one run.
+    """An exclusive lock on an output folder (or file) for the lifetime of one run.
 
-    ``DIR/.hyperjax.lock`` is locked with flock (released by the kernel when the process ends,
-    even on kill -9) and holds who holds it; a second run into the same folder fails at once
-    with OutputFolderError naming the holder.
+    ``.NAME.hyperjax.lock`` beside the target is locked with flock (released by the kernel
+    when the process ends, even on kill -9) and holds who holds it; a second run into the same
+    target fails at once with OutputFolderError naming the holder. The lock lies beside the
+    target, not in it, because a finished run swaps a whole new folder in.
     """
 
-    def __init__(self, folder: str | Path):
-        self.path = Path(folder) / ".hyperjax.lock"
+    def __init__(self, target: str | Path):
+        self.target = Path(os.path.abspath(Path(target).expanduser()))
+        self.path = self.target.parent / f".{self.target.name}.hyperjax.lock"
         self.fd: int | None = None
 
     def __enter__(self) -> FolderLock:
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise OutputFolderError(
+                f"{self.path}: cannot open the lock of {self.target} ({exc.strerror or exc}); "
+                "if no hyperjax run is using it, remove it"
+            ) from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -130,7 +138,7 @@ class FolderLock:
             finally:
                 os.close(fd)
             raise OutputFolderError(
-                f"{self.path.parent}: another hyperjax run is writing into this folder "
+                f"{self.target}: another hyperjax run is writing into this folder "
                 f"({holder}); wait for it to finish or choose another --out"
             ) from None
         info = {
@@ -139,8 +147,11 @@ class FolderLock:
             "since": _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat(),
             "command": " ".join(sys.argv[:4]),
         }
-        os.ftruncate(fd, 0)
-        os.write(fd, json.dumps(info).encode())
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, json.dumps(info).encode())
+        except OSError:  # who holds it is a courtesy: a full disk does not stop the lock
+            pass
         self.fd = fd
         return self
 

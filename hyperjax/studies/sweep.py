@@ -49,6 +49,7 @@ from hyperjax.studies.io import (
     to_csv,
     write_atomic,
 )
+from hyperjax.studies.outputs import Units
 from hyperjax.studies.plan import Plan, _cast, applies, plan
 from hyperjax.studies.stats import degradation, summarize
 
@@ -56,6 +57,8 @@ if TYPE_CHECKING:
     from hyperjax.studies.executors import Executor
 
 _CHUNK_TAG = "# hyperjax-chunk"
+# the sweep's resumable units, for the output guard (hyperjax.studies.outputs)
+CHUNKS = Units("chunks", "c*-*.csv")
 
 
 # ---------------------------------------------------------------- chunks
@@ -295,8 +298,9 @@ def run_sweep(
         overwrite: discard the chunk files in ``out_dir`` first. Without resume or overwrite a
             folder that holds chunk files is refused (OutputFolderError): nothing is deleted
             unless asked. Earlier results.csv etc. are replaced only once every chunk is in.
-        locked: the caller already holds ``FolderLock(out_dir)`` (the CLI, which also writes
-            the report under it); otherwise the run takes the lock itself.
+        locked: the caller already holds the lock (the CLI: ``out_dir`` is then the staging
+            folder of hyperjax.studies.outputs.staged_output, which the CLI swaps in after the
+            report is written); otherwise the run locks ``out_dir`` itself.
         progress: tqdm bar (True) or log lines (False); None: a bar iff stderr is a terminal.
         log: where log lines go (default: stderr).
         source: the config's path, recorded in the resolved config.
@@ -456,6 +460,7 @@ def _traces(p: Plan, out: Path, resume: bool, log: Callable[[str], None]) -> pd.
 
 
 __all__ = [
+    "CHUNKS",
     "SweepResult",
     "chunk_path",
     "example_points",

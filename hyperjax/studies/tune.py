@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 import functools
+import hashlib
+import json
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -55,6 +57,7 @@ from hyperjax.studies.config import (  # noqa: E402
 )
 from hyperjax.studies.figures import frame_markdown  # noqa: E402
 from hyperjax.studies.io import write_atomic  # noqa: E402
+from hyperjax.studies.outputs import Units, staged_output  # noqa: E402
 from hyperjax.studies.plan import design_of  # noqa: E402
 from hyperjax.studies.report import subplots  # noqa: E402
 
@@ -226,8 +229,37 @@ def _certified(params: dict, cfg: TuneConfig):
     return cert if cert.valid else None
 
 
-def tune(cfg: TuneConfig, log=print) -> tuple[pd.DataFrame, dict, dict]:
-    """Run the optimisation; return (history, initial params, final params), all certified."""
+STEPS = Units("steps", "*.json")  # one checkpoint per accepted step, for --resume
+
+
+def _checkpoint_key(cfg: TuneConfig) -> str:
+    return hashlib.sha256(cfg.model_dump_json().encode()).hexdigest()[:16]
+
+
+def _last_checkpoint(folder: Path | None, cfg: TuneConfig):
+    """The latest checkpoint of this very config in ``folder/steps`` (None: start afresh)."""
+    if folder is None or not (folder / STEPS.folder).is_dir():
+        return None
+    key = _checkpoint_key(cfg)
+    for path in sorted((folder / STEPS.folder).glob(STEPS.pattern), reverse=True):
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            continue  # a damaged checkpoint: an earlier one is used
+        if isinstance(data, dict) and data.get("hash") == key:
+            return data
+    return None
+
+
+def tune(
+    cfg: TuneConfig, log=print, checkpoints: Path | None = None
+) -> tuple[pd.DataFrame, dict, dict]:
+    """Run the optimisation; return (history, initial params, final params), all certified.
+
+    With ``checkpoints`` (a folder), the state after each accepted step is written to
+    ``checkpoints/steps/NNNN.json``, and a run given the same folder continues from the last
+    one of the same config: the history is the same as that of an uninterrupted run.
+    """
     rc, sc, _ = build_problem(cfg)
     d = _design(cfg)
     params = {"gain_scale": jnp.asarray(1.0), "mu": jnp.asarray(d.mu), "K": jnp.asarray(d.K)}
@@ -260,7 +292,14 @@ def tune(cfg: TuneConfig, log=print) -> tuple[pd.DataFrame, dict, dict]:
         )
 
     record(0, value, params, True, step)
-    for it in range(1, cfg.optimizer.iterations + 1):
+    first = 1
+    state = _last_checkpoint(checkpoints, cfg)
+    if state is not None:
+        params = {k: jnp.asarray(v) for k, v in state["params"].items()}
+        rows[:], step, first = state["rows"], state["step"], state["iteration"] + 1
+        value, grads, n_div = value_and_grad(rc, sc, params, metric, reduce=reduce)
+        log(f"resume: continuing after iteration {state['iteration']}")
+    for it in range(first, cfg.optimizer.iterations + 1):
         accepted = False
         for _ in range(cfg.optimizer.backtracks + 1):
             # relative step: each parameter moves by at most `step` of its own magnitude
@@ -285,6 +324,15 @@ def tune(cfg: TuneConfig, log=print) -> tuple[pd.DataFrame, dict, dict]:
         record(it, value, params, True, step)
         log(f"iteration {it}: objective {value:.6g} (step {step:.3g})")
         step = min(step * 1.5, cfg.optimizer.step)
+        if checkpoints is not None:
+            state = {
+                "hash": _checkpoint_key(cfg),
+                "iteration": it,
+                "step": step,
+                "params": {k: np.asarray(v).tolist() for k, v in params.items()},
+                "rows": rows,
+            }
+            write_atomic(checkpoints / STEPS.folder / f"{it:04d}.json", json.dumps(state))
     return pd.DataFrame(rows), initial, params
 
 
@@ -300,11 +348,15 @@ def _before_after(cfg: TuneConfig, initial: dict, final: dict) -> pd.DataFrame:
 
 
 def run_tune(config_path: str | Path, out: str | Path, log=print) -> pd.DataFrame:
-    """Tune, then write history.csv, tune.png, before_after.csv and report.md into ``out``."""
+    """Tune, then write history.csv, tune.png, before_after.csv and report.md into ``out``.
+
+    ``out/steps/`` holds a checkpoint per accepted step; a run into a folder holding them
+    continues from the last one of the same config.
+    """
     cfg = load_tune_config(config_path)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    history, initial, final = tune(cfg, log=log)
+    history, initial, final = tune(cfg, log=log, checkpoints=out)
     write_atomic(out / "history.csv", history.to_csv(index=False, float_format="%.8g"))
     table = _before_after(cfg, initial, final)
     write_atomic(out / "before_after.csv", table.to_csv(index=False, float_format="%.6g"))
@@ -350,7 +402,7 @@ def run_tune(config_path: str | Path, out: str | Path, log=print) -> pd.DataFram
         frame_markdown(summary.reset_index(), ".4g"),
         "",
         "Files: history.csv (one row per accepted step), before_after.csv (one row per "
-        "scenario and design).",
+        "scenario and design); steps/ holds a checkpoint per accepted step (for --resume).",
         "",
     ]
     write_atomic(out / "report.md", "\n".join(text))
@@ -361,12 +413,27 @@ def configure_cli(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``hyperjax tune``."""
     parser.add_argument("config", help="tuning config (e.g. configs/tune_delay_noise.yaml)")
     parser.add_argument("--out", default=None, help="output folder (default: results/<name>)")
+    again = parser.add_mutually_exclusive_group()
+    again.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted run from its last accepted step (kept beside DIR), or "
+        "from the last step in DIR/steps/ of the same config",
+    )
+    again.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace what DIR holds once the run has finished (without --resume or "
+        "--overwrite a folder holding anything is refused and left untouched)",
+    )
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    """Run ``hyperjax tune``; exit 0, or 2 on a bad config (ConfigError)."""
+    """Run ``hyperjax tune``; exit 0, or 2 on a bad config or a used --out (ConfigError)."""
     cfg = load_tune_config(args.config)
-    out = args.out or f"results/{cfg.name}"
-    run_tune(args.config, out)
+    out = Path(args.out or f"results/{cfg.name}")
+    # written into a staging folder, swapped in whole once the report is written
+    with staged_output(out, overwrite=args.overwrite, resume=args.resume, units=STEPS) as stage:
+        run_tune(args.config, stage)
     print(f"wrote {out}/report.md")
     return 0

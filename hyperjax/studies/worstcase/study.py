@@ -17,8 +17,10 @@ spaces: x0 on a
 Writes search.csv, curves.csv, margins.csv, exponents.csv, plots/*.png, report.md and
 config.resolved.yaml. Each unit of work (one study x controller x solver, the margins and the
 exponents of one controller x solver) is a part file in DIR/parts/ written atomically with the
-config's hash; a folder holding parts is refused unless --resume (keep those of the same
-config) or --overwrite (discard them).
+config's hash. The command line stages the whole output beside DIR and swaps it in at the end
+(hyperjax.studies.outputs): a folder holding anything is refused unless --resume (keep the
+parts of the same config) or --overwrite (replace it), and an interrupted run leaves DIR as it
+was.
 """
 
 from __future__ import annotations
@@ -61,7 +63,8 @@ from hyperjax.studies.config import (
     steps_of,
     validate_model,
 )
-from hyperjax.studies.io import FolderLock, prepare_output_folder, to_csv, write_atomic
+from hyperjax.studies.io import to_csv, write_atomic
+from hyperjax.studies.outputs import Units, staged_output
 from hyperjax.studies.plan import design_of
 from hyperjax.studies.worstcase import search as srch
 
@@ -435,6 +438,9 @@ def study_problem(loop: _Loop, st: Study, trace_every: int = 0):
 
 
 # ---------------------------------------------------------------- parts (resumable units)
+
+
+PARTS = Units("parts", "*.json")  # the resumable units, for the output guard
 
 
 class _Parts:
@@ -953,19 +959,26 @@ def configure_cli(parser: argparse.ArgumentParser) -> None:
     )
     again = parser.add_mutually_exclusive_group()
     again.add_argument(
-        "--resume", action="store_true", help="keep the finished parts of the same config in DIR"
+        "--resume",
+        action="store_true",
+        help="continue an interrupted run from its finished parts (kept beside DIR), or reuse "
+        "the parts in DIR/parts/ of the same config",
     )
     again.add_argument(
-        "--overwrite", action="store_true", help="discard the part files already in DIR"
+        "--overwrite",
+        action="store_true",
+        help="replace what DIR holds once the run has finished (without --resume or "
+        "--overwrite a folder holding anything is refused and left untouched)",
     )
 
 
 def run_cli(args: argparse.Namespace) -> int:
     """Run ``hyperjax worstcase``; 0 on success (ConfigError: exit 2, raised to the CLI)."""
     cfg = load_worstcase_config(args.config, args.overrides)
-    out = prepare_output_folder(Path(args.out) if args.out else Path("results") / cfg.name)
-    with FolderLock(out):
-        run_worstcase(cfg, out, resume=args.resume, overwrite=args.overwrite)
+    out = Path(args.out) if args.out else Path("results") / cfg.name
+    # written into a staging folder, swapped in whole once the report is written
+    with staged_output(out, overwrite=args.overwrite, resume=args.resume, units=PARTS) as stage:
+        run_worstcase(cfg, stage, resume=args.resume, overwrite=args.overwrite)
     print(out / "report.md")
     return 0
 
