@@ -89,6 +89,30 @@ def test_help_lists_commands_and_options(capsys):
     assert "exit 2" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize(
+    "command,flags",
+    [
+        ("sweep", ("--overwrite", "--resume")),
+        ("worstcase", ("--overwrite", "--resume")),
+        ("tune", ("--overwrite", "--resume")),
+        ("figures", ("--overwrite",)),
+        ("bench", ("--overwrite",)),
+    ],
+)
+def test_every_writing_subcommand_has_the_output_guard_flags(command, flags, capsys):
+    """One output guard (hyperjax.studies.outputs): a used --out needs one of these flags;
+    --resume only where a run has resumable units, and never both at once."""
+    assert cli.main([command, "--help"]) == 0
+    out = capsys.readouterr().out
+    for flag in flags:
+        assert flag in out, (command, flag)
+    if "--resume" not in flags:
+        assert "--resume" not in out
+    else:
+        assert cli.main([command, "x.yaml", "--resume", "--overwrite"]) == 2
+        assert "not allowed with argument" in capsys.readouterr().err
+
+
 def test_usage_errors_exit_2(capsys):
     assert cli.main([]) == 2
     assert cli.main(["sweep"]) == 2
