@@ -435,6 +435,35 @@ def _branch(family: Family, outer: bool, g: ReferenceGains, n: int, blocks):
     return w, (-g.nu if outer and family == Family.HYPEREXPONENTIAL_FIXED_TIME else g.mu), True
 
 
+def integrand(
+    family: Family, log_v: float, outer: bool, z: np.ndarray, g: ReferenceGains, blocks=None
+):
+    """Return u_i of the PI law (u = u_P + v, v' = u_i) for the held ln V and branch at z [n].
+
+    Written from the table of ``hyperjax.core.integral``: Ki = -B_c' P; on a dilated branch
+    (z_l = D_w(l) z, weights w, exponent delta) ``u_i = l^(2 delta - w_n) Ki z_l / (z_l' P W
+    z_l)``, W = diag(w); on a linear one (linear, HE outside x'Px < 1) the linear PI Ki z.
+
+    Example:
+        >>> g = as_reference_gains({"P": np.eye(2), "K": [-1.0, -2.0], "mu": 0.5})
+        >>> integrand(Family.LINEAR, 0.0, False, np.array([1.0, 3.0]), g)
+        -3.0
+    """
+    n = z.shape[0]
+    ki = -(_block_chain(n, blocks)[1].T @ g.P)  # [m, n]
+    if log_v == -math.inf:
+        return _as_u(np.zeros(ki.shape[0]) if g.K.ndim == 2 else 0.0)
+    w, delta, dilated = _branch(family, outer, g, n, blocks)
+    if not dilated:
+        u = ki @ z
+    else:
+        s = _held_log_l(family, log_v, outer)
+        with np.errstate(divide="ignore"):
+            zl = np.sign(z) * np.exp(np.log(np.abs(z)) + w * s)  # D_w(l) z without overflow
+        u = math.exp((2.0 * delta - w[-1]) * s) * (ki @ zl) / float(zl @ g.P @ (w * zl))
+    return _as_u(u if g.K.ndim == 2 else u[0])
+
+
 def _held_log_l(family: Family, log_v: float, outer: bool) -> float:
     """ln l of the law for the held ln V (0 on the linear branches)."""
     if family == Family.LINEAR or (family == Family.HYPEREXPONENTIAL and outer):
@@ -840,6 +869,7 @@ def reference_rollout(
         or not chain
         or cf is not None
         or observer is not None
+        or config.integral
     )
     # the simulated plant: nominal A, B perturbed by the uncertainty leaves (neutral: 0 and 1)
     A_sim = A_nom + p["delta_A"]
@@ -875,6 +905,7 @@ def reference_rollout(
     depth = config.max_delay_steps + 1
     ring = [zero_u] * depth
     u_prev = zero_u
+    v_int = np.zeros(u_shape)  # the PI integrator (config.integral)
     diverged = False
 
     norm = _norm(x)
@@ -916,6 +947,8 @@ def reference_rollout(
                 log_v_held = log_v_level  # the implicit scheme holds the level of z+
         else:
             u_now = control(family, log_v_i, outer_i, z, g, blocks)
+        if config.integral:
+            u_now = _as_u(np.asarray(u_now) + v_int)
         if cf is not None:
             u_now = _as_u(f_pre @ zeta + g_pre @ np.reshape(u_now, (m,)))
             u_now = float(u_now[0]) if u_shape == () else u_now
@@ -925,6 +958,15 @@ def reference_rollout(
         if observer is not None:
             estimate_error = x_hat - x
             z_obs = observer.advance(z_obs, y, u_computed)
+        if config.integral:
+            # conditional integration: frozen while an input saturates the way u_i pushes it
+            u_i = np.asarray(integrand(family, log_v_i, outer_i, z, g, blocks))
+            push = u_i if cf is None else g_pre @ np.reshape(u_i, (m,))
+            cap = u_max if on("saturation") else math.inf
+            uc = np.reshape(u_computed, np.shape(push))
+            if np.any((np.abs(uc) > cap) & (push * uc > 0.0)):
+                u_i = np.zeros_like(u_i)
+            v_int = v_int + dt * np.reshape(u_i, u_shape)
         # 4. actuator: delay, quantiser, saturation, lag
         if config.max_delay_steps > 0:
             ring[k % depth] = u_computed
@@ -1098,6 +1140,7 @@ __all__ = [
     "band_limited_noise",
     "control",
     "expm",
+    "integrand",
     "jittered_sample_mask",
     "log_rho",
     "reference_rollout",

@@ -37,6 +37,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from hyperjax.core import integral as pi
 from hyperjax.core.canonical import CanonicalForm, block_chain
 from hyperjax.core.controllers import GainLevel, apply_level, controller, gain_level
 from hyperjax.core.ilf import (
@@ -100,6 +101,9 @@ class RolloutConfig:
             ``hyperjax.engine.channels.OPTIONAL_CHANNELS``; noise and delay have their own fields).
         estimator: what the controller is fed (``hyperjax.engine.estimators``; default the
             measured state).
+        integral: integral action (``hyperjax.core.integral``): u = u_P + v, v' = u_i with
+            conditional integration under saturation; the applied input is then held over
+            each step (v enters like a matched input). False: the proportional law alone.
     """
 
     n: int = 3
@@ -120,9 +124,12 @@ class RolloutConfig:
     channels: tuple[str, ...] = ()
     canonical: CanonicalForm | None = None
     estimator: Estimator = field(default_factory=MeasuredState)
+    integral: bool = False
 
     def __post_init__(self):
         check_order(self.n)
+        if not isinstance(self.integral, bool):
+            raise InvalidParameterError(f"integral must be True or False, got {self.integral!r}")
         if self.plant is None:
             object.__setattr__(self, "plant", chain(self.n))
         if not isinstance(self.plant, LinearPlant):
@@ -242,6 +249,7 @@ class RolloutConfig:
             or ch.holds_input(self)
             or not self.plant.is_chain
             or self.canonical is not None
+            or self.integral
         )
 
 
@@ -338,6 +346,7 @@ class _Carry(NamedTuple):
     metrics: Metrics
     channels: tuple
     estimator: tuple
+    integral: pi.IntegralState | tuple  # () without integral action
 
 
 def _norm(x: jnp.ndarray) -> jnp.ndarray:
@@ -452,6 +461,9 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         solver_state = hold(is_sample, new_solver, carry.solver)
         # the law on the current z with the level held (at an update: the new level)
         impl_level, v, zeta = impl.control(level, z, gains, model, law)
+        if config.integral:
+            held_outer = jnp.where(is_sample, outer, carry.integral.outer)
+            v = v + carry.integral.v
         u_now = plant_input(zeta, v)
         u_held = jnp.where(is_sample, u_now, carry.u_held)
         # held: computed at the update, kept until the next one (a digital controller)
@@ -461,6 +473,20 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
             level = hold(is_sample, impl_level, carry.level)
         estimator_next = estimator.advance(estimator_state, y, u_computed, scenario, ctx, k)
         u_applied = through(point[ch.ACTUATOR], u_computed, states, new, k)
+        integral = carry.integral
+        if config.integral:
+            integral = pi.integrate(
+                carry.integral,
+                level,
+                held_outer,
+                z,
+                gains,
+                law,
+                u_computed,
+                lambda u_i: plant_input(jnp.zeros_like(z), u_i),
+                scenario.u_max if "saturation" in config.channels else jnp.inf,
+                dt,
+            )
         forcing = through(
             point[ch.PLANT_INPUT],
             ch.PlantInput(jnp.zeros(u_shape, f), jnp.zeros((n,), f)),
@@ -529,6 +555,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
             mt.update(carry.metrics, view),
             tuple(new),
             estimator_next,
+            integral,
         )
         return new_carry, (t_next, x_next, u_applied, u_computed, level.log_v, noise)
 
@@ -546,6 +573,9 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         mt.initial(mt.InitView(_norm(x0), eps, zero, x0), specs),
         tuple(c.init(scenario, ctx) for c in order),
         estimator.init(scenario, ctx),
+        pi.IntegralState(jnp.zeros(u_shape, dtype=f), jnp.zeros((), dtype=bool))
+        if config.integral
+        else (),
     )
 
     ks = jnp.arange(config.steps, dtype=jnp.int32)
