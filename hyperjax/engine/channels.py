@@ -110,6 +110,13 @@ class Channel:
     def apply(self, state, signal, sc, ctx: Context, k):
         raise NotImplementedError
 
+    def limit(self, sc):
+        """The bound |u| <= limit this channel clips the input to ([]), or None (no bound).
+
+        Integral action reads it for its anti-windup rule (``hyperjax.core.integral``).
+        """
+        return None
+
 
 def quantize(v: jnp.ndarray, q: jnp.ndarray) -> jnp.ndarray:
     """Uniform quantiser q round(v / q); q = 0 passes v through unchanged."""
@@ -237,6 +244,9 @@ class Saturation(Channel):
         u_max = sc.params["u_max"]
         return jnp.clip(signal, -u_max, u_max), state
 
+    def limit(self, sc):
+        return sc.params["u_max"]
+
 
 class ActuatorLag(Channel):
     """First-order actuator tau_a u_a' = u - u_a, exact over a step with u held."""
@@ -346,6 +356,15 @@ def active(config, point: str) -> list[Channel]:
     return [c for c in CHANNELS if c.point == point and c.active(config)]
 
 
+def input_limit(channels, sc) -> jnp.ndarray:
+    """Return the tightest bound on |u| of the given (active) channels ([]; inf: none)."""
+    bounds = [b for b in (c.limit(sc) for c in channels) if b is not None]
+    out = jnp.asarray(jnp.inf)
+    for b in bounds:
+        out = jnp.minimum(out, b)
+    return out
+
+
 def holds_input(config) -> bool:
     """Whether an active channel holds the applied input constant over each step."""
     return any(c.holds_input and c.active(config) for c in CHANNELS)
@@ -362,5 +381,6 @@ __all__ = [
     "PlantInput",
     "active",
     "holds_input",
+    "input_limit",
     "quantize",
 ]

@@ -484,7 +484,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
                 law,
                 u_computed,
                 lambda u_i: plant_input(jnp.zeros_like(z), u_i),
-                scenario.u_max if "saturation" in config.channels else jnp.inf,
+                ch.input_limit(point[ch.ACTUATOR], scenario),
                 dt,
             )
         forcing = through(
