@@ -614,6 +614,13 @@ class SimulationConfig(_Section):
             "semi_implicit / implicit: the implicit discretisations, held"
         ),
     )
+    integral: _levels(bool) = Field(
+        [False],
+        description=(
+            "integral action (hyperjax.core.integral): false, true or both as a static level; "
+            "u = u_P + v, v' = u_i with conditional integration under saturation"
+        ),
+    )
     precision: Literal["float64", "float32"] = "float64"
 
 
@@ -868,6 +875,7 @@ def planned_size(cfg: SweepConfig) -> tuple[int, int]:
     base = len(cfg.grid.x0) * len(cfg.grid.seeds)
     total = 0
     samplings, integrators = len(cfg.simulation.sampling), len(cfg.simulation.integrator)
+    integrators *= len(cfg.simulation.integral)
     for controller in cfg.controllers:
         kinds = ["none"] if controller == "linear" else []
         for spec in cfg.solvers if controller != "linear" else []:

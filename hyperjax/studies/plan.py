@@ -54,6 +54,7 @@ class Combo:
         rollout: the static RolloutConfig.
         observer: the observer level's label (None when the config has no observer axis: its
             tables then have no observer column).
+        integral: integral action on (``simulation.integral``).
     """
 
     index: int
@@ -66,13 +67,14 @@ class Combo:
     integrator: str
     rollout: RolloutConfig
     observer: str | None = None
+    integral: bool = False
 
     @property
     def label(self) -> str:
         """Short name, e.g. 'hyperexponential / paper (1 STEP) / lyapunov / euler'."""
         return (
             f"{self.controller} / {solver_label(self.solver, self.steps_per_update)} / "
-            f"{self.sampling} / {self.integrator}"
+            f"{self.sampling} / {self.integrator}" + (" / PI" if self.integral else "")
         )
 
 
@@ -287,8 +289,11 @@ def _grid(cfg: SweepConfig, gains: list[Gains], labels: list[str], solver: str):
     return scen, table
 
 
-def _table(combo: Combo, axes: pd.DataFrame) -> pd.DataFrame:
-    """Prefix a grid's axis table with the combination's static settings."""
+def _table(combo: Combo, axes: pd.DataFrame, integral_column: bool = False) -> pd.DataFrame:
+    """Prefix a grid's axis table with the combination's static settings.
+
+    ``integral_column``: write the integral switch (only studies that set it have the column).
+    """
     m = len(axes)
 
     def ints(v):
@@ -304,6 +309,7 @@ def _table(combo: Combo, axes: pd.DataFrame) -> pd.DataFrame:
             "sampling": [combo.sampling] * m,
             "integrator": [combo.integrator] * m,
             **({} if combo.observer is None else {"observer": [combo.observer] * m}),
+            **({"integral": [combo.integral] * m} if integral_column else {}),
         }
     )
     return pd.concat([static, axes], axis=1)
@@ -343,13 +349,18 @@ def plan(cfg: SweepConfig, design=None) -> Plan:
         gains.append(make_gains(d.P, d.K, d.mu, nu=nu))
     combos, tables, scenarios = [], [], []
     grids: dict[str, tuple] = {}  # one grid per solver kind (axes that apply differ)
-    statics = list(itertools.product(cfg.simulation.sampling, cfg.simulation.integrator))
+    statics = list(
+        itertools.product(
+            cfg.simulation.sampling, cfg.simulation.integrator, cfg.simulation.integral
+        )
+    )
+    integral_column = cfg.simulation.integral != [False]
     # the observer axis: one estimator (and its plant, with C for an observer) per level
     observers = [(o.label, o.estimator(cfg.plant_for(o)), cfg.plant_for(o)) for o in cfg.observers]
     levels = itertools.product(
         ((c, v) for c in cfg.controllers for v in _variants(cfg, c)), statics, observers
     )
-    for (controller, var), (sampling, integrator), (observer, estimator, plant) in levels:
+    for (controller, var), (sampling, integrator, integral), (observer, estimator, plant) in levels:
         rollout = RolloutConfig(
             n=cfg.plant.n,
             controller=controller,
@@ -367,6 +378,7 @@ def plan(cfg: SweepConfig, design=None) -> Plan:
             plant=plant,
             canonical=cfg.plant.canonical(),
             estimator=estimator,
+            integral=integral,
         )
         combo = Combo(
             len(combos),
@@ -378,13 +390,14 @@ def plan(cfg: SweepConfig, design=None) -> Plan:
             sampling,
             integrator,
             rollout,
-            observer if cfg.observes else None,
+            observer=observer if cfg.observes else None,
+            integral=integral,
         )
         if var.solver not in grids:
             grids[var.solver] = _grid(cfg, gains, [lab for lab, _ in designs], var.solver)
         scen, axes = grids[var.solver]
         combos.append(combo)
-        tables.append(_table(combo, axes))
+        tables.append(_table(combo, axes, integral_column))
         scenarios.append(scen)
     chunks = []
     for c, table in enumerate(tables):

@@ -19,6 +19,8 @@ from hyperjax.studies.io import NULLABLE_INT_COLUMNS
 COMBO_KEYS = ("controller", "solver_spec", "solver", "iterations", "steps_per_update")
 # Static settings that tell two degradation curves apart (besides the controller).
 STATIC_CONTEXT_KEYS = ("solver_spec", "solver", "iterations", "sampling", "integrator")
+# Static switches written as a column only by the studies that vary them (integral action).
+OPTIONAL_STATIC_KEYS = ("integral",)
 # Columns that identify a trajectory within a grid point (pooled by the statistics).
 TRAJECTORY_KEYS = ("x0_index", "seed")
 # The design axis: its label and mu (set together, so mu never splits a group further).
@@ -29,6 +31,11 @@ def _design_keys(table: pd.DataFrame) -> list[str]:
     """The design-axis columns a table carries (tables written before the axis have none),
     and the observer column of a study with an observer axis."""
     return [k for k in (*DESIGN_KEYS, "observer") if k in table.columns]
+
+
+def _optional_static(table: pd.DataFrame) -> list[str]:
+    """The optional static columns a table carries (other studies' tables have none)."""
+    return [k for k in OPTIONAL_STATIC_KEYS if k in table.columns]
 
 
 def metric_columns(results: pd.DataFrame) -> list[str]:
@@ -49,6 +56,7 @@ def axis_columns(results: pd.DataFrame) -> list[str]:
         *COMBO_KEYS,
         "sampling",
         "integrator",
+        *_optional_static(results),
         *_design_keys(results),
         *axis_column_names(present),
     ]
@@ -61,13 +69,13 @@ def context_keys(results: pd.DataFrame, extra=()) -> list[str]:
     ``extra`` perturbation axes a study asks to see as separate curves (outputs.context_axes).
     """
     axes = [a for a in AXES if a in results.columns and (a in context_axes() or a in extra)]
-    return [*STATIC_CONTEXT_KEYS, *_design_keys(results), *axes]
+    return [*STATIC_CONTEXT_KEYS, *_optional_static(results), *_design_keys(results), *axes]
 
 
 def curve_context(degr: pd.DataFrame) -> list[str]:
     """Context columns of a degradation table (the axis columns it carries besides Vmin)."""
     axes = [a for a in AXES if a in degr.columns and a != "v_min"]
-    return [*STATIC_CONTEXT_KEYS, *_design_keys(degr), *axes]
+    return [*STATIC_CONTEXT_KEYS, *_optional_static(degr), *_design_keys(degr), *axes]
 
 
 def _quantile(values: np.ndarray, q: float) -> float:

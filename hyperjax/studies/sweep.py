@@ -159,7 +159,8 @@ def example_points(cfg: SweepConfig) -> list[tuple[str, dict]]:
 
 
 def _trace_frame(p: Plan) -> pd.DataFrame:
-    """Re-run the example points with traces for the first sampling mode, integrator and design."""
+    """Re-run the example points with traces for the first sampling mode, integrator, integral
+    level and design."""
     cfg = p.config
     dt, n = cfg.simulation.dt, cfg.plant.n
     points = example_points(cfg)
@@ -168,9 +169,10 @@ def _trace_frame(p: Plan) -> pd.DataFrame:
     seed = cfg.grid.seeds[0]
     frames = []
     for combo in p.combos:
-        if (combo.sampling, combo.integrator) != (
+        if (combo.sampling, combo.integrator, combo.integral) != (
             cfg.simulation.sampling[0],
             cfg.simulation.integrator[0],
+            cfg.simulation.integral[0],
         ):
             continue
         parts, v_mins = [], []
