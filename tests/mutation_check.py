@@ -77,6 +77,10 @@ CE = "tests/test_certify.py"
 CF = "tests/test_config.py"
 SW = "tests/test_sweep.py"
 RF = "tests/test_reference.py"
+IA = "tests/test_integral.py"
+IA_BRANCHES = f"{IA}::test_integrand_agrees_with_the_reference_on_every_branch"
+IA_REFERENCE = f"{IA}::test_reference_agrees_with_integral_action"
+IA_REJECTS = f"{IA}::test_integral_action_rejects_a_constant_matched_disturbance"
 
 
 def ref_matrix(*ids: str) -> tuple[str, ...]:
@@ -112,6 +116,7 @@ CG = "hyperjax/studies/config.py"
 CR = "hyperjax/design/certify.py"
 LV = "hyperjax/design/lyapunov.py"
 B = "hyperjax/engine/batch.py"
+PI = "hyperjax/core/integral.py"
 
 # ------------------------------------------------------------------ the mutants
 
@@ -833,6 +838,70 @@ MUTANTS: tuple[Mutant, ...] = (
         'seed=jnp.asarray(table["x0_index"].to_numpy(), dtype=jnp.int32)',
         (NS,),
         "every trajectory of a grid point gets the same seed",
+    ),
+    # ---- integral.py: the PI law (written before reading which lines its tests cover)
+    Mutant(
+        "integral_no_denominator",
+        PI,
+        "inner = scale * matvec(ki, zd) / den",
+        "inner = scale * matvec(ki, zd)",
+        (
+            f"{IA}::test_ft_pi_is_hcs_hpic",
+            IA_BRANCHES,
+        ),
+        "the integrand without 1 / z'PWz (e_hpic.m's form): the cross term no longer cancels",
+    ),
+    Mutant(
+        "integral_law_exponent",
+        PI,
+        "scale = jnp.exp((2.0 * level.delta - level.w[-1]) * level.s)",
+        "scale = jnp.exp((level.delta - level.w[-1]) * level.s)",
+        (
+            f"{IA}::test_ft_pi_is_hcs_hpic",
+            IA_BRANCHES,
+        ),
+        "the integrand scaled by the proportional law's l^(delta - w_n), not l^(2 delta - w_n)",
+    ),
+    Mutant(
+        "integral_gain_sign",
+        PI,
+        "ki = -gains.P[jnp.asarray(rows)]",
+        "ki = gains.P[jnp.asarray(rows)]",
+        (f"{IA}::test_integral_gain_is_minus_b_transpose_p", f"{IA}::test_linear_pi_closed_form"),
+        "Ki = +B'P: the integrator winds the disturbance up instead of cancelling it",
+    ),
+    Mutant(
+        "integral_dilated_on_linear_branch",
+        PI,
+        "u_i = jnp.where(dilated, inner, matvec(ki, z))",
+        "u_i = inner",
+        (
+            IA_BRANCHES,
+            f"{IA}::test_linear_pi_closed_form",
+        ),
+        "the dilated integrand (with 1 / x'PHx) on the linear and HE-outer branches",
+    ),
+    Mutant(
+        "antiwindup_inverted",
+        PI,
+        "(push * u_computed > 0.0)",
+        "(push * u_computed < 0.0)",
+        (
+            f"{IA}::test_conditional_integration_rule",
+            IA_REFERENCE,
+        ),
+        "conditional integration freezes when integrating would leave saturation",
+    ),
+    Mutant(
+        "integral_held_in_rollout_skipped",
+        R,
+        "            v = v + carry.integral.v\n",
+        "            v = v + 0.0 * carry.integral.v\n",
+        (
+            IA_REJECTS,
+            f"{IA}::test_linear_pi_closed_form",
+        ),
+        "the integrator state is carried but never added to the control",
     ),
 )
 

@@ -718,6 +718,90 @@ def _implementation_section(results: pd.DataFrame) -> list[str]:
     ]
 
 
+# the first-passage threshold whose time the integral-action section reports as settling time
+SETTLING_EPS = 1e-4
+
+
+def _integral_section(results: pd.DataFrame) -> list[str]:
+    """Markdown lines on integral action: tail |x| and settling time against the disturbance.
+
+    Only for a study with the integral column (``simulation.integral``). One table per
+    condition present in the grid: the clean constant disturbance, then each perturbation
+    (slow sinusoid, noise, saturation) switched on alone; rows controller x integral, columns
+    the constant disturbance's levels, entries the median tail max |x| over seeds and x0.
+    """
+    if "integral" not in results.columns or "input_disturbance" not in results.columns:
+        return []
+    ok = results[~results["diverged"].astype(bool)]
+    others = {
+        "input_disturbance_amplitude": ("the slow sinusoid on (amplitude {v:g})", "max"),
+        "noise_power": ("measurement noise on (power {v:g})", "max"),
+        "u_max": ("saturation on (|u| <= {v:g})", "min"),
+    }
+    present = {a: spec for a, spec in others.items() if a in ok.columns}
+    neutral = {a: (np.inf if a == "u_max" else 0.0) for a in present}
+    settle = f"first_hit_time_{SETTLING_EPS:g}"
+    levels = sorted(ok["input_disturbance"].unique())
+
+    def table(rows_df, metric):
+        rows = []
+        for (ctrl, on), g in rows_df.groupby(["controller", "integral"], sort=False):
+            label = f"{CONTROLLER_SHORT.get(ctrl, ctrl)} {'PI' if on else 'P'}"
+            cells = [
+                _fmt(float(np.median(g[g["input_disturbance"] == d][metric])))
+                if (g["input_disturbance"] == d).any()
+                else "-"
+                for d in levels
+            ]
+            rows.append([label, *cells])
+        return markdown_table(["controller", *(f"d = {d:g}" for d in levels)], rows)
+
+    def only(axis=None):
+        mask = np.ones(len(ok), dtype=bool)
+        for a in present:
+            if a != axis:
+                mask &= ok[a].to_numpy(dtype=float) == neutral[a]
+        return ok[mask]
+
+    clean = only()
+    lines = [
+        "## Integral action",
+        "",
+        "PI: u = u_P + v, v' = u_i (hyperjax.core.integral; Ki = -B'P, conditional integration "
+        "while the actuator saturates the way u_i pushes); P: the proportional law alone. "
+        "Steady-state error is the median max |x| over the tail window, the settling time the "
+        f"first time |x| <= {SETTLING_EPS:g} (inf: never). Constant disturbance d alone:",
+        "",
+        table(clean, "tail_max_norm"),
+        "",
+    ]
+    if settle in clean.columns:
+        lines += ["Settling time [s] to |x| <= " + f"{SETTLING_EPS:g}:", "", table(clean, settle)]
+        lines += [""]
+    for axis, (title, pick) in present.items():
+        values = ok[axis].to_numpy(dtype=float)
+        away = values[values != neutral[axis]]
+        if not away.size:
+            continue
+        level = float(away.max() if pick == "max" else away.min())
+        part = only(axis)
+        part = part[part[axis].to_numpy(dtype=float) == level]
+        lines += [f"With {title.format(v=level)}:", "", table(part, "tail_max_norm"), ""]
+        if axis == "noise_power":
+            pi = part[part["integral"].astype(bool)]
+            floor = pi.groupby("controller", sort=False)["tail_rms_norm"]
+            spread = [
+                f"{CONTROLLER_SHORT.get(c, c)} {_fmt(float(g.min()))} to {_fmt(float(g.max()))}"
+                for c, g in floor
+            ]
+            lines += [
+                "The noise floor integral action reaches there (median tail RMS |x| over the "
+                f"disturbance levels, PI): {'; '.join(spread)}.",
+                "",
+            ]
+    return lines
+
+
 def _divergence_section(summary: pd.DataFrame) -> list[str]:
     """Markdown lines listing where trajectories diverged (empty when none did)."""
     bad = summary[summary["n_diverged"] > 0]
@@ -841,6 +925,7 @@ def write_report(result: SweepResult) -> list[Path]:
         ]
 
     sections += _implementation_section(result.results)
+    sections += _integral_section(result.results)
     sections += _floor_section(result.results)
     sections += _divergence_section(result.summary)
     if not result.traces.empty:
