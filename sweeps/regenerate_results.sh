@@ -4,6 +4,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 python sweeps/run_all.py                                             # the thirteen sweep studies and their combined report
 hyperjax sweep configs/digital.yaml --out results/digital --overwrite   # the digital implementations
+hyperjax sweep configs/integral.yaml --out results/integral --overwrite   # integral action, the chain
+hyperjax sweep configs/integral_servo.yaml --out results/integral_servo --overwrite   # and the servo
 hyperjax figures configs/paper.yaml --out results/paper --overwrite   # the paper's Figs. 1-8 and REPORT.md
 hyperjax tune configs/tune_delay_noise.yaml --out results/tune_delay_noise --overwrite
 hyperjax worstcase configs/worstcase.yaml --out results/worstcase --overwrite   # worst cases, margins, exponents
