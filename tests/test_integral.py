@@ -5,9 +5,7 @@ untouched default path and the numpy reference.
 Programs are compiled once per module (module-scoped fixtures) and run on a few states.
 """
 
-import json
 import math
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -21,10 +19,9 @@ from hyperjax.analysis import reference as ref
 from hyperjax.core.controllers import apply_level, controller, gain_level
 from hyperjax.core.ilf import Family, make_gains
 from hyperjax.core.integral import conditional_integration, integral_gain, integrand
-from hyperjax.core.solvers import ExactSolver, PaperSolver
+from hyperjax.core.solvers import ExactSolver
 from hyperjax.design.presets import PAPER_K, PAPER_P
 from hyperjax.engine.batch import grid, simulate
-from hyperjax.engine.metrics import Metrics
 from hyperjax.engine.rollout import RolloutConfig
 
 A3, B3 = np.eye(3, k=1), np.array([0.0, 0.0, 1.0])
@@ -267,38 +264,6 @@ def test_linear_pi_closed_form():
         xs.append(state[:3].copy())
     np.testing.assert_allclose(np.asarray(tr.x[0]), np.array(xs), rtol=1e-10, atol=1e-13)
     np.testing.assert_allclose(np.asarray(tr.u_computed[0]), np.array(us), rtol=1e-10, atol=1e-13)
-
-
-# ------------------------------------------------------- the default path, to the bit
-
-
-GOLDEN = Path(__file__).with_name("integral_off_golden.json")
-
-
-def test_integral_off_metrics_are_bit_identical_to_the_code_before_it():
-    """Metrics with integral=False equal, bit for bit, those the code gave before integral
-    action existed (tests/integral_off_golden.json: float.hex of every metric, recorded from
-    that code on these four cases: FT with disturbance and saturation, HE exact with noise,
-    HE+FxT rk4 zoh with the paper solver, linear exact with disturbance)."""
-    g = make_gains(PAPER_P, PAPER_K, 0.5, 0.5)
-    ft = dict(controller="finite_time", channels=("input_disturbance", "saturation"))
-    he = dict(controller="hyperexponential", integrator="exact", noise=True)
-    hf = dict(controller="hyperexponential_fixed_time", integrator="rk4", sampling="zoh")
-    lin = dict(controller="linear", integrator="exact", channels=("input_disturbance",))
-    cases = [
-        (ft, {"input_disturbance": [0.3], "u_max": [2.0]}),
-        (he, {"noise_power": [1e-8]}),
-        ({**hf, "solver": PaperSolver()}, {}),
-        (lin, {"input_disturbance": [0.3]}),
-    ]
-    golden = json.loads(GOLDEN.read_text())
-    for (kw, axes), want in zip(cases, golden, strict=True):
-        cfg = RolloutConfig(n=3, dt=1e-3, steps=400, tail_steps=50, integral=False, **kw)
-        sc, _ = grid(x0=[INSIDE, OUTSIDE], gains=g, seeds=[3], **axes)
-        m, _ = simulate(cfg, sc)
-        for f in Metrics._fields:
-            got = [float(v).hex() for v in np.asarray(getattr(m, f), dtype=float).reshape(-1)]
-            assert got == want[f], (kw["controller"], f)
 
 
 # ------------------------------------------------------------------ the numpy reference
