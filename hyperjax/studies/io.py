@@ -95,17 +95,24 @@ def prepare_output_folder(path: str | Path) -> Path:
         ) from None
     except OSError as exc:
         raise OutputFolderError(f"--out {out}: cannot create it ({exc.strerror or exc})") from None
+    why = write_probe(out)
+    if why is not None:
+        raise OutputFolderError(f"--out {out}: cannot write there ({why})")
+    return out.resolve()
+
+
+def write_probe(folder: Path) -> str | None:
+    """Write and remove a small file in ``folder``; return why that failed (None: it worked)."""
     try:
-        fd, probe = tempfile.mkstemp(dir=out, prefix=".hyperjax-probe.")
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".hyperjax-probe.")
         try:
             os.write(fd, b"probe")
         finally:
             os.close(fd)
             os.unlink(probe)
     except OSError as exc:
-        why = "the disk is full" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))
-        raise OutputFolderError(f"--out {out}: cannot write there ({why})") from None
-    return out.resolve()
+        return "the disk is full" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))
+    return None
 
 
 class FolderLock:

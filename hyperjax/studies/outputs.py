@@ -28,13 +28,12 @@ import os
 import shutil
 import signal
 import sys
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 from hyperjax.errors import OutputFolderError, OutputInterrupted
-from hyperjax.studies.io import FolderLock
+from hyperjax.studies.io import FolderLock, write_probe
 
 _PARTIAL = ".hyperjax-partial"
 _OLD = ".hyperjax-old"
@@ -81,20 +80,13 @@ def _check_writable(out: Path, is_file: bool) -> None:
         raise OutputFolderError(
             f"{what} {out}: cannot create its folder ({exc.strerror or exc}); choose another --out"
         ) from None
-    try:
-        fd, probe = tempfile.mkstemp(dir=out.parent, prefix=".hyperjax-probe.")
-        try:
-            os.write(fd, b"probe")
-        finally:
-            os.close(fd)
-            os.unlink(probe)
-    except OSError as exc:
-        why = "the disk is full" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))
+    why = write_probe(out.parent)
+    if why is not None:
         raise OutputFolderError(
             f"{what} {out}: cannot write there ({why}): the output is staged in {out.parent} "
             "and swapped in at the end; free space, make that folder writable or choose "
             "another --out"
-        ) from None
+        )
 
 
 def _holdings(out: Path, is_file: bool) -> list[str]:
