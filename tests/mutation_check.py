@@ -81,6 +81,8 @@ IA = "tests/test_integral.py"
 IA_BRANCHES = f"{IA}::test_integrand_agrees_with_the_reference_on_every_branch"
 IA_REFERENCE = f"{IA}::test_reference_agrees_with_integral_action"
 IA_REJECTS = f"{IA}::test_integral_action_rejects_a_constant_matched_disturbance"
+OB = "tests/test_observers.py"
+OB_REFERENCE = f"{OB}::test_observer_in_the_loop_matches_the_numpy_reference"
 
 
 def ref_matrix(*ids: str) -> tuple[str, ...]:
@@ -106,6 +108,8 @@ IG = "hyperjax/engine/integrators.py"
 IM = "hyperjax/engine/implementations.py"
 TI = "tests/test_implementations.py"
 ME = "hyperjax/engine/metrics.py"
+ES = "hyperjax/engine/estimators.py"
+OD = "hyperjax/design/observers.py"
 S = "hyperjax/core/solvers.py"
 I = "hyperjax/core/ilf.py"  # noqa: E741
 CO = "hyperjax/core/controllers.py"
@@ -133,9 +137,9 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "noise_seed_shifted_copies",
         C,
-        'noise = std * block_normal(key, k, sc.params["noise_hold_steps"], (ctx.n,), ctx.dtype)',
+        'noise = std * block_normal(key, k, sc.params["noise_hold_steps"], shape, ctx.dtype)',
         "noise = std * block_normal(jax.random.PRNGKey(0), k + sc.seed * "
-        'sc.params["noise_hold_steps"], sc.params["noise_hold_steps"], (ctx.n,), ctx.dtype)',
+        'sc.params["noise_hold_steps"], sc.params["noise_hold_steps"], shape, ctx.dtype)',
         (NS,),
         "every seed's noise is one stream shifted by seed blocks",
     ),
@@ -176,9 +180,9 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "noise_block_shifted_by_seed",
         C,
-        'noise = std * block_normal(key, k, sc.params["noise_hold_steps"], (ctx.n,), ctx.dtype)',
+        'noise = std * block_normal(key, k, sc.params["noise_hold_steps"], shape, ctx.dtype)',
         "noise = std * block_normal(key, k + sc.seed * sc.params["
-        '"noise_hold_steps"], sc.params["noise_hold_steps"], (ctx.n,), ctx.dtype)',
+        '"noise_hold_steps"], sc.params["noise_hold_steps"], shape, ctx.dtype)',
         (NS,),
         "block index k // hold + seed (keys still per seed)",
     ),
@@ -450,8 +454,8 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "tail_rms_normalisation",
         ME,
-        "finalize=lambda m, f: jnp.sqrt(m / f.tail_steps)",
-        "finalize=lambda m, f: jnp.sqrt(m) / f.tail_steps",
+        "m + v.norm_next**2, m),\n        finalize=lambda m, f: jnp.sqrt(m / f.tail_steps)",
+        "m + v.norm_next**2, m),\n        finalize=lambda m, f: jnp.sqrt(m) / f.tail_steps",
         REF_METRICS,
         "tail RMS divided outside the square root",
     ),
@@ -902,6 +906,67 @@ MUTANTS: tuple[Mutant, ...] = (
             f"{IA}::test_linear_pi_closed_form",
         ),
         "the integrator state is carried but never added to the control",
+    ),
+    # observers (hyperjax.engine.estimators, hyperjax.design.observers), written before
+    # reading tests/test_observers.py's coverage
+    Mutant(
+        "observer_injection_sign",
+        ES,
+        "return z + h * (drift + matvec(S, e))",
+        "return z + h * (drift - matvec(S, e))",
+        (f"{OB}::test_sampled_homogeneous_observer_converges_at_first_order", OB_REFERENCE),
+        "the explicit update injects +S e with the wrong sign (the error grows)",
+    ),
+    Mutant(
+        "observer_woodbury_correction_dropped",
+        ES,
+        "return w + matvec(ns, q)",
+        "return w",
+        (f"{OB}::test_implicit_homogeneous_observer_error_collapses", OB_REFERENCE),
+        "the implicit update keeps only (I - h A)^-1 r: no output injection at all",
+    ),
+    Mutant(
+        "observer_gain_power_off_by_one",
+        ES,
+        "near = d.nu - 1.0 + d.weights(d.nu)",
+        "near = d.nu + d.weights(d.nu)",
+        (f"{OB}::test_sampled_homogeneous_observer_converges_at_first_order", OB_REFERENCE),
+        "S(e) scaled by |e|^(nu + q) instead of |e|^(nu - 1 + q)",
+    ),
+    Mutant(
+        "observer_fixed_time_switch_inverted",
+        ES,
+        "jnp.where(safe <= 1.0, jnp.asarray(near, f), jnp.asarray(far, f))",
+        "jnp.where(safe >= 1.0, jnp.asarray(near, f), jnp.asarray(far, f))",
+        (OB_REFERENCE,),
+        "the fixed-time observer takes its far degree near the origin and the near one far out",
+    ),
+    Mutant(
+        "observer_dual_weights_shifted",
+        OD,
+        "return np.concatenate([1.0 + nu * (nj - 1 - np.arange(nj)) for nj in indices])",
+        "return np.concatenate([1.0 + nu * (nj - np.arange(nj)) for nj in indices])",
+        (
+            f"{OB}::test_homogeneous_generator_identities",
+            f"{OB}::test_error_field_is_homogeneous_of_degree_nu",
+        ),
+        "the dual's weights lose their last weight 1 (C Gd = C fails)",
+    ),
+    Mutant(
+        "estimation_metric_signed",
+        ME,
+        "jnp.maximum(m, jnp.abs(v.estimate_error))",
+        "jnp.maximum(m, v.estimate_error)",
+        (OB_REFERENCE,),
+        "the estimation tail max of the signed error, not of its magnitude",
+    ),
+    Mutant(
+        "observer_fed_the_previous_input",
+        R,
+        "estimator.advance(estimator_state, y, u_computed, scenario, ctx, k)",
+        "estimator.advance(estimator_state, y, carry.u_prev, scenario, ctx, k)",
+        (OB_REFERENCE,),
+        "the observer's model advanced with the previous step's input",
     ),
 )
 
