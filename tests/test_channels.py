@@ -6,6 +6,8 @@ shared config is always called with the same batch size, so that one compiled pr
 several tests (the file stays fast).
 """
 
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,7 +18,7 @@ from hyperjax.core.ilf import make_gains
 from hyperjax.core.plant import chain_matrices
 from hyperjax.core.solvers import ExactSolver, PaperSolver
 from hyperjax.design.presets import PAPER_K, PAPER_P
-from hyperjax.engine.axes import leaf_defaults
+from hyperjax.engine.axes import UncertaintyModel, leaf_defaults
 from hyperjax.engine.batch import compiled_programs, simulate
 from hyperjax.engine.channels import OPTIONAL_CHANNELS
 from hyperjax.engine.metrics import METRIC_NAMES
@@ -548,3 +550,59 @@ def test_passage_weight_is_the_logistic_in_ln_x_without_log_or_exp():
     assert np.all(np.isfinite(slope))
     # d/dn of the logistic at n = eps: 4 / (4 eps) = 1 / eps
     assert float(jax.grad(lambda n: _above_eps(n, eps))(eps)) == pytest.approx(1.0 / eps)
+
+
+# --------------------------------------------------------------------------------------------
+# the delay line at its largest delay, the uncertainty box's distribution, the input gain
+
+
+def test_delay_line_holds_every_delay_up_to_its_largest():
+    depth = 6  # max_delay_steps: the ring buffer has depth + 1 slots
+    cfg = RolloutConfig(
+        n=3,
+        controller="linear",
+        dt=LIN_DT,
+        steps=40,
+        trace_every=1,
+        tail_steps=1,
+        max_delay_steps=depth,
+    )
+    delays = (0, 1, depth - 1, depth)
+    _, tr = run(cfg, [make_scenario(X0_LIN, gains(), delay_steps=d) for d in delays])
+    for i, d in enumerate(delays):
+        applied, computed = np.asarray(tr.u_applied[i]), np.asarray(tr.u_computed[i])
+        np.testing.assert_array_equal(applied[:d], 0.0)  # nothing applied before tau
+        np.testing.assert_array_equal(applied[d:], computed[: applied.shape[0] - d])
+        assert np.max(np.abs(computed[: d + 1])) > 0.0
+
+
+def test_uncertainty_box_samples_are_symmetric_in_range_with_mean_zero():
+    box = np.array([[0.0, 0.2, 0.0], [0.1, 0.0, 0.0], [0.3, 0.5, 0.4]])
+    model = UncertaintyModel(box=tuple(map(tuple, box)))
+    seeds = 4000
+    draws = np.array([model.sample(3, 2.0, s) for s in range(seeds)])
+    assert np.all(np.abs(draws) <= 2.0 * box)  # inside the scaled box
+    np.testing.assert_array_equal(draws[:, box == 0], 0.0)
+    live = box > 0
+    u = draws[:, live] / (2.0 * box[live])  # U(-1, 1) per entry
+    # mean 0 within 4 standard errors (sd of U(-1, 1) is 1 / sqrt(3)); both signs, whole range
+    assert np.all(np.abs(u.mean(axis=0)) < 4.0 / math.sqrt(3.0 * seeds))
+    assert np.all(np.abs((u < 0).mean(axis=0) - 0.5) < 0.04)
+    assert np.all(u.min(axis=0) < -0.99) and np.all(u.max(axis=0) > 0.99)
+    # the second moment of U(-1, 1) is 1/3
+    np.testing.assert_allclose((u**2).mean(axis=0), 1.0 / 3.0, atol=0.03)
+    # a fixed delta_A shifts the mean, scaled with the box; seeds are reproducible
+    shifted = UncertaintyModel(delta_A=tuple(map(tuple, np.eye(3))), box=model.box)
+    np.testing.assert_array_equal(shifted.sample(3, 2.0, 5), 2.0 * np.eye(3) + draws[5])
+
+
+@pytest.mark.parametrize("levels, on", [([1.0], False), ([1.0, 0.8], True), ([1.2], True)])
+def test_input_gain_levels_switch_the_uncertainty_channel_on(tmp_path, levels, on):
+    from hyperjax.studies.config import load_config
+
+    path = tmp_path / "s.yaml"
+    path.write_text(
+        "design: {preset: paper, mu: 0.5}\ncontrollers: [linear]\n"
+        f"grid: {{seeds: 1, input_gain: {levels}}}\n"
+    )
+    assert ("uncertainty" in load_config(path).channels) == on
