@@ -192,3 +192,14 @@ def test_eigenvalue_floor_scales_with_the_largest_eigenvalue_of_p():
     assert any("P > 0 fails" in m and "1e-05" in m for m in messages), messages
     unit = certify(np.diag([1.0, 1e-4, 1e-8]), PAPER_K, 0.5)
     assert not any("P > 0 fails" in m for m in unit.failures())
+
+
+@pytest.mark.parametrize("requirement", ["finite_time", "hyperexponential"])
+def test_hp_requirement_is_checked_for_each_rate(requirement) -> None:
+    # P > 0 and a > 0 hold, but H P + P H (H = diag(2, 1), mu = 1) is indefinite
+    P = np.array([[1.0, 0.99], [0.99, 1.0]])
+    cert = certify(P, np.array([-2.0, -3.0]), 1.0)
+    assert cert.P_min_eig > 0 and cert.finite_time_rate > 0 and cert.HP_min_eig < 0
+    with pytest.raises(CertificateError, match=r"HP \+ PH > 0 fails"):
+        cert.require(requirement)
+    assert not cert.valid

@@ -140,3 +140,13 @@ def test_input_errors(kwargs: dict, match: str) -> None:
 def test_fixed_time_nu_is_validated() -> None:
     with pytest.raises(InvalidParameterError, match="nu"):
         design_hyperexponential_fixed_time(3, 0.5, 0.0, rate=0.3)
+
+
+def test_block_fixed_time_design_meets_the_block_weights() -> None:
+    # blocks (3, 1): Hbar = diag(1, 1 + nu, 1 + 2 nu, 1), the last weight 1 in every block
+    nu = 1.0
+    d = design_hyperexponential_fixed_time(4, 0.5, nu, gain_bound=20.0, blocks=(3, 1))
+    Hbar = np.diag([1.0, 1.0 + nu, 1.0 + 2 * nu, 1.0])
+    assert np.linalg.eigvalsh(Hbar @ d.P + d.P @ Hbar)[0] > 0
+    assert d.certificate.valid and d.K.shape == (2, 4)
+    assert np.linalg.norm(d.K, 2) <= 20.0 * (1 + 1e-6)

@@ -388,3 +388,40 @@ def test_outer_branch_and_log_v_at_1e200(fam, paper_gains):
             mp.mpf(float(PAPER_P[i, j])) * x_mp[i] * x_mp[j] for i in range(3) for j in range(3)
         )
         assert expected == pytest.approx(float(mp.log(form) / 2), rel=1e-15)  # V = sqrt(x'Px)
+
+
+def test_newton_ignores_a_warm_start_outside_the_bracket_bit_for_bit(rng):
+    """A warm start outside the (normus) bracket is the cold start: the same bits at any count."""
+    w = jnp.asarray(weights(3, 0.5))
+    P = jnp.asarray(PAPER_P)
+    X = jnp.asarray(rng.normal(size=(64, 3)) * 10.0 ** rng.uniform(-200, 200, size=(64, 1)))
+    warms = jnp.asarray([jnp.nan, -1e4, 1e4, jnp.inf])
+    for iterations in (1, 3):
+        roots = jax.jit(
+            jax.vmap(
+                jax.vmap(
+                    lambda x, v, it=iterations: log_dilation_root(x, P, w, it, "newton", v),
+                    (0, None),
+                ),
+                (None, 0),
+            )
+        )(X, warms)
+        for out in roots[1:]:
+            np.testing.assert_array_equal(out, roots[0])
+
+
+def test_cold_start_reaches_the_root_from_any_scale(paper_gains):
+    """warm_start's cold solve (12 Newton steps) is the 64-step bisection root to 1e-12 in l."""
+    g = paper_gains(0.5)
+    newton = make_solver("exact", method="newton")
+    bisection = make_solver("exact", method="bisection")
+    scales = jnp.asarray([1e-250, 1e-40, 1e-3, 0.5, 1e30, 1e250])
+    X = scales[:, None] * jnp.asarray([0.3, -0.2, 0.1])[None, :]
+    for fam in (Family.FINITE_TIME, Family.HYPEREXPONENTIAL):
+
+        def both(x, fam=fam):
+            s = newton.warm_start(newton.init(), fam, x, g).a
+            return s, bisection.solve(bisection.init(), fam, x, g, 0.0)[3]
+
+        s, ref = jax.jit(jax.vmap(both))(X)
+        assert float(jnp.max(jnp.abs(jnp.expm1(s - ref)))) < 1e-12, fam

@@ -258,3 +258,32 @@ def test_cross_field_errors_name_the_key(tmp_path, capsys):
     sweep = "grid: {seeds: 2}\ncontrollers: [linear]\n"
     assert main(["worstcase", _write(tmp_path, sweep, "s.yaml")]) == 2
     assert "this is a sweep config" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "change, changed",
+    [
+        ("loop.dt=0.005", {"x0", "y0", "margins", "exponents"}),
+        ("loop.v_min=1.0e-5", {"x0", "y0", "margins", "exponents"}),
+        ("search.restarts=3", {"x0", "y0"}),
+        ("search.objective=time_above_eps", {"x0", "y0"}),
+        ("search.studies.1.x0.radius=0.25", {"y0"}),
+        ("margins.threshold=0.2", {"margins"}),
+        ("exponents.seeds=2", {"exponents"}),
+        ("name=renamed", set()),
+    ],
+)
+def test_resume_recomputes_exactly_the_units_a_changed_value_affects(tmp_path, change, changed):
+    from hyperjax.studies.worstcase.study import config_hash, load_worstcase_config
+
+    two = CONFIG.replace(
+        "      x0: {radius: 0.5}\n",
+        "      x0: {radius: 0.5}\n    - name: y0\n      x0: {radius: 1.0}\n",
+    )
+    path = _write(tmp_path, two)
+    units = {"x0": ("study", "x0"), "y0": ("study", "y0"), "margins": ("margins",)}
+    units["exponents"] = ("exponents",)
+    before = load_worstcase_config(path)
+    after = load_worstcase_config(path, [change])
+    moved = {k for k, u in units.items() if config_hash(before, u) != config_hash(after, u)}
+    assert moved == changed
