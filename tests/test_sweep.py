@@ -333,3 +333,18 @@ def test_run_all_combined_report(tiny, tmp_path):
     combined = pd.read_csv(root / "combined" / "degradation.csv")
     assert set(combined["study"]) == {"tiny", "tiny_b"}
     assert (root / "combined" / "he_over_ft.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("error", [KeyboardInterrupt, OSError])
+def test_write_atomic_leaves_no_temporary_after_an_interrupted_write(tmp_path, monkeypatch, error):
+    path = tmp_path / "f.csv"
+    write_atomic(path, "old\n")
+
+    def cut(fd):
+        raise error("interrupted")  # Ctrl-C (or a failing disk) while the data is flushed
+
+    monkeypatch.setattr(hio.os, "fsync", cut)
+    with pytest.raises(error):
+        write_atomic(path, "new\n")
+    assert path.read_text() == "old\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["f.csv"]
