@@ -127,7 +127,7 @@ def test_gradient_search_on_the_gramian_counts_what_it_evaluates(gramian):
     assert abs(np.dot(np.asarray(res.best_u["x0"]), top)) == pytest.approx(1.0, abs=1e-2)
 
 
-@pytest.mark.parametrize("budget", [24, 22])  # a multiple of the batch, and one that is not
+@pytest.mark.parametrize("budget", [24, 23])  # a multiple of the batch, and one that is not
 def test_random_search_on_the_gramian_keeps_to_its_budget(gramian, budget):
     problem, base, W, lam, _ = gramian
     res, counter = run_counted(problem, srch.random_search, base, budget=budget, batch=BATCH)
