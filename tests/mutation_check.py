@@ -121,6 +121,13 @@ CR = "hyperjax/design/certify.py"
 LV = "hyperjax/design/lyapunov.py"
 B = "hyperjax/engine/batch.py"
 PI = "hyperjax/core/integral.py"
+WS = "hyperjax/studies/worstcase/search.py"
+WST = "hyperjax/studies/worstcase/study.py"
+MG = "hyperjax/analysis/margins.py"
+LM = "hyperjax/design/lmi.py"
+KA = "tests/test_known_answers.py"
+WC = "tests/test_worstcase.py"
+LT = "tests/test_lmi.py"
 
 # ------------------------------------------------------------------ the mutants
 
@@ -967,6 +974,139 @@ MUTANTS: tuple[Mutant, ...] = (
         "estimator.advance(estimator_state, y, carry.u_prev, scenario, ctx, k)",
         (OB_REFERENCE,),
         "the observer's model advanced with the previous step's input",
+    ),
+    # ---- issue 25: worst-case search, margins, channels, designs, solver (written before
+    # reading which lines the tests cover)
+    Mutant(
+        "wc_random_overspends",
+        WS,
+        "take = min(batch, budget - c * batch)",
+        "take = batch",
+        (KA,),
+        "random search keeps the whole last batch: more evaluations than its budget",
+    ),
+    Mutant(
+        "wc_ball_projection_to_surface",
+        WS,
+        "return u * jnp.minimum(1.0, 1.0 / safe)",
+        "return u / safe",
+        (KA,),
+        "the ball projection pushes interior points to the surface",
+    ),
+    Mutant(
+        "wc_gradient_cost_ignored",
+        WS,
+        "spent_each = gradient_cost",
+        "spent_each = 1.0",
+        (KA,),
+        "a gradient evaluation counted as one forward rollout whatever its measured cost",
+    ),
+    Mutant(
+        "wc_restart_best_axis",
+        WS,
+        "np.max(np.where(np.isnan(per), -np.inf, per), axis=0),",
+        "np.max(np.where(np.isnan(per), -np.inf, per), axis=1),",
+        (KA,),
+        "best per restart taken over the restarts of each iteration instead",
+    ),
+    Mutant(
+        "wc_cma_minimises",
+        WS,
+        "es.tell(list(xs), list(-np.minimum(np.nan_to_num(v, nan=-1e300), 1e300)))",
+        "es.tell(list(xs), list(np.minimum(np.nan_to_num(v, nan=-1e300), 1e300)))",
+        (KA,),
+        "CMA-ES told the values, not their negatives: it searches for the best case",
+    ),
+    Mutant(
+        "wc_resume_hash_without_loop",
+        WST,
+        'keep = {"loop": data["loop"]}',
+        "keep = {}",
+        (f"{WC}::test_resume_recomputes_exactly_the_units_a_changed_value_affects",),
+        "a unit's hash leaves out the loop section: --resume keeps parts of another loop",
+    ),
+    Mutant(
+        "margins_good_end_not_advanced",
+        MG,
+        "good = float(levels[-1])",
+        "good = float(levels[0])",
+        (KA,),
+        "a round where every level passes advances the good end to the first level only",
+    ),
+    Mutant(
+        "margins_beyond_reports_good",
+        MG,
+        'return Bracket(bad, bad, "beyond", evaluations)',
+        'return Bracket(good, bad, "beyond", evaluations)',
+        (KA,),
+        "a range whose bad end passes reports the good end as the margin",
+    ),
+    Mutant(
+        "margins_bootstrap_one_sided",
+        MG,
+        "alpha = (1.0 - confidence) / 2.0",
+        "alpha = 1.0 - confidence",
+        (KA,),
+        "the bootstrap interval cuts 1 - confidence from each side (a 90% interval for 95%)",
+    ),
+    Mutant(
+        "delay_line_one_short",
+        C,
+        "depth = ctx.config.max_delay_steps + 1",
+        "depth = ctx.config.max_delay_steps",
+        (f"{CH}::test_delay_line_holds_every_delay_up_to_its_largest",),
+        "the ring buffer indexed one slot short: no delay at the largest delay",
+    ),
+    Mutant(
+        "uncertainty_box_one_sided",
+        A,
+        "rng.uniform(-1.0, 1.0, (n, n))",
+        "rng.uniform(0.0, 1.0, (n, n))",
+        (f"{CH}::test_uncertainty_box_samples_are_symmetric_in_range_with_mean_zero",),
+        "the uncertainty box sampled on its positive side only",
+    ),
+    Mutant(
+        "input_gain_no_channel",
+        A,
+        'baseline="neutral",\n        channel="uncertainty",',
+        'baseline="neutral",',
+        (f"{CH}::test_input_gain_levels_switch_the_uncertainty_channel_on",),
+        "input-gain levels do not switch the uncertainty channel on",
+    ),
+    Mutant(
+        "lmi_block_hbar_chain_weights",
+        LM,
+        "Hbar = np.diag(fixed_time_weights(spec.structure, spec.nu))",
+        "Hbar = np.diag(fixed_time_weights(spec.n, spec.nu))",
+        (f"{LT}::test_block_fixed_time_design_meets_the_block_weights", LT),
+        "the block form's Corollary 1 constraint uses the chain's fixed-time weights",
+    ),
+    Mutant(
+        "certify_ft_drops_hp",
+        CR,
+        '("finite_time" in what or "hyperexponential" in what) and not self.HP_min_eig > floor',
+        '"hyperexponential" in what and not self.HP_min_eig > floor',
+        (CE,),
+        "the finite-time requirement no longer checks HP + PH > 0",
+    ),
+    Mutant(
+        "newton_warm_guard_dropped",
+        S,
+        "jnp.isfinite(warm) & (warm > lo) & (warm < hi)",
+        "jnp.isfinite(warm)",
+        (
+            f"{SO}::test_newton_ignores_a_warm_start_outside_the_bracket_bit_for_bit",
+            f"{SO}::test_newton_warm_start_and_derivative",
+        ),
+        "a warm start outside the bracket is used as Newton's start",
+    ),
+    Mutant(
+        "atomic_write_keeps_tmp_on_ctrl_c",
+        "hyperjax/studies/io.py",
+        "    except BaseException:\n        Path(tmp).unlink(missing_ok=True)",
+        "    except Exception:\n        Path(tmp).unlink(missing_ok=True)",
+        (f"{SW}::test_write_atomic_leaves_no_temporary_after_an_interrupted_write",),
+        "Ctrl-C during write_atomic leaves its temporary file behind",
     ),
 )
 
