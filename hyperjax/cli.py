@@ -35,7 +35,7 @@ from pathlib import Path
 from hyperjax import __version__
 from hyperjax.errors import ConfigError, IncompleteResultsError, OutputInterrupted
 from hyperjax.studies import interrupts
-from hyperjax.studies.arguments import positive_int
+from hyperjax.studies.arguments import positive_int, positive_seconds
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -218,14 +218,14 @@ def _configure_sweep(p: argparse.ArgumentParser) -> None:
     ex.add_argument(
         "--workers",
         metavar="N",
-        type=int,
+        type=positive_int,
         default=None,
         help="worker processes of that LocalCluster, one JAX CPU device each (default 2)",
     )
     ex.add_argument(
         "--connect-timeout",
         metavar="S",
-        type=float,
+        type=positive_seconds,
         default=10.0,
         help="seconds to wait for --scheduler before exiting with status 2 (%(default)s)",
     )
@@ -289,7 +289,7 @@ def _run_sweep(args: argparse.Namespace) -> int:
                 executor=executor,
             )
             if not args.no_report:
-                write_report(result)
+                write_report(result, overrides=args.overrides)
     print(f"{out / 'report.md' if not args.no_report else out / 'results.csv'}")
     return EXIT_OK
 
@@ -303,6 +303,11 @@ def _configure_validate(p: argparse.ArgumentParser) -> None:
 
 
 def _run_validate(args: argparse.Namespace) -> int:
+    from hyperjax.studies.config import config_kind, read_config
+
+    kind = config_kind(read_config(args.config)[0])
+    if kind in ("worstcase", "tune", "figures"):
+        return _validate_other(kind, args)
     from hyperjax.studies.sweep import plan
 
     cfg = _load(args)
@@ -313,6 +318,32 @@ def _run_validate(args: argparse.Namespace) -> int:
         f"{p.trajectories} trajectories x {cfg.steps} steps = {steps:.3g} steps, "
         f"{len(p.chunks)} chunks; design {', '.join(label for label, _ in p.designs)}."
     )
+    return EXIT_OK
+
+
+def _validate_other(kind: str, args: argparse.Namespace) -> int:
+    """validate a worst-case, tune or figures config with its own subcommand's loader."""
+    if kind == "worstcase":
+        from hyperjax.studies.worstcase.study import load_worstcase_config
+
+        cfg = load_worstcase_config(args.config, args.overrides)
+        what = (
+            f"{len(cfg.loop.controllers)} controllers x {len(cfg.loop.solvers)} V solvers, "
+            f"{len(cfg.search.studies)} search studies"
+        )
+    elif kind == "tune":
+        from hyperjax.studies.tune import load_tune_config
+
+        cfg = load_tune_config(args.config, args.overrides)
+        s = cfg.scenarios
+        count = len(s.x0) * len(s.seeds) * len(s.noise_power) * len(s.delay)
+        what = f"{cfg.controller}, {count} scenarios, {cfg.optimizer.iterations} iterations"
+    else:
+        from hyperjax.studies.figures import load_paper_config
+
+        cfg = load_paper_config(args.config, args.overrides)
+        what = f"{len(cfg.solvers)} V solvers"
+    print(f"{args.config}: valid {kind} config. {cfg.name}: {what}; run `hyperjax {kind}`.")
     return EXIT_OK
 
 
@@ -332,13 +363,14 @@ add_subcommand(
 )
 add_subcommand(
     "validate",
-    "check a config (schema, cross-field rules, design) without simulating",
+    "check a config of any kind (sweep, worstcase, tune, figures) without simulating",
     _configure_validate,
     _run_validate,
     description=(
-        "Validate CONFIG as 'hyperjax sweep' would (YAML syntax, schema, multiples of dt,\n"
-        "design), print the size of the sweep, and exit 0; exit 2 with the key paths and\n"
-        "YAML lines of every problem otherwise."
+        "Validate CONFIG as the subcommand of its kind would (sweep, worstcase, tune or\n"
+        "figures: YAML syntax, schema, multiples of dt, levels within the horizon, caps,\n"
+        "design), print its size, and exit 0; exit 2 with the key paths and YAML lines of\n"
+        "every problem otherwise."
     ),
 )
 

@@ -332,6 +332,48 @@ SWEEP_CASES = [
         [],
         "this is a tune config; run `hyperjax tune",
     ),
+    (
+        "solver iterations 1e8",
+        replaced("solvers", "[{kind: exact, iterations: 100000000}]"),
+        [],
+        "is more than 256",
+    ),
+    (
+        "divergence bound 1e-300",
+        replaced("metrics", "{tail_window: 0.05, divergence_bound: 1.0e-300}"),
+        [],
+        "metrics.divergence_bound",
+    ),
+    (
+        "rate above max_rate",
+        replaced("design", "{lmi: hyperexponential, mu: 0.2, rate: 2.0, max_rate: 1.0}"),
+        [],
+        "above max_rate",
+    ),
+    (
+        "negative uncertainty box",
+        MINI + "plant: {uncertainty: {box: [[0, 0, 0], [0, -0.5, 0], [0, 0, 0]]}}\n",
+        [],
+        "plant.uncertainty.box[1][1]",
+    ),
+    (
+        "all-zero state disturbance direction",
+        MINI + "plant: {state_disturbance_direction: [0, 0, 0]}\n",
+        [],
+        "is all zeros",
+    ),
+    (
+        "disturbance of 1e300 Hz",
+        replaced("grid", "{input_disturbance_frequency: [1.0e300]}"),
+        [],
+        "grid.input_disturbance_frequency[0]",
+    ),
+    (
+        "--connect-timeout nan",
+        MINI,
+        ["--executor", "dask", "--connect-timeout", "nan"],
+        "must be a finite number of seconds",
+    ),
     ("bad --set path", MINI, ["--set", "grid..seeds=2"], "empty key in the path"),
     ("--set on a value", MINI, ["--set", "name.x=2"], "is a value, not a section"),
     ("--set list index", MINI, ["--set", "controllers[5]=linear"], "no such list index"),
@@ -353,8 +395,10 @@ def test_bad_sweep_input(name, text, extra, expected, tmp_path, capsys, finished
     extra = [e for e in extra if e not in SPECIAL]
     for command in (["validate", path], ["sweep", path, "--out", out]):
         argv = command + list(extra)
-        if command[0] == "validate" and "--chunk-size" in extra:
+        if command[0] == "validate" and ("--chunk-size" in extra or "--executor" in extra):
             continue  # a sweep option
+        if command[0] == "validate" and name in ("figures config", "tune config"):
+            continue  # validate takes every kind of config
         code, err = run_cli(argv, capsys)
         assert code == 2, (name, command[0], err)
         assert expected in err, (name, command[0], err)
@@ -980,6 +1024,11 @@ def tune_with(section: str, key: str, value: str) -> str:
 
 
 TUNE_CASES = [
+    ("infinite step", tune_with("optimizer", "step", ".inf"), "optimizer.step"),
+    ("noise power 1e300", tune_with("scenarios", "noise_power", "[1.0e300]"), "every rollout"),
+    ("iterations 1e8", tune_with("optimizer", "iterations", "100000000"), "optimizer.iterations"),
+    ("iterations true", tune_with("optimizer", "iterations", "true"), "valid integer"),
+    ("step as text", tune_with("optimizer", "step", '"0.1"'), "optimizer.step"),
     ("unknown controller", tune_with("", "controller", "sliding"), "controller"),
     ("unknown integrator", tune_with("scenarios", "integrator", "rk5"), "scenarios.integrator"),
     ("unknown reduce", tune_with("objective", "reduce", "median"), "objective.reduce"),
@@ -1018,10 +1067,112 @@ TUNE_CASES = [
 def test_bad_tune_input(name, text, expected, tmp_path, capsys):
     path = write(tmp_path, text, "tune.yaml")
     out = tmp_path / "out"
-    code, err = run_cli(["tune", path, "--out", out], capsys)
-    assert code == 2, (name, err)
-    assert expected in err and "Traceback" not in err, (name, err)
+    commands = [["tune", path, "--out", out]]
+    if name != "a sweep config":  # validate takes every kind of config
+        commands.append(["validate", path])
+    for argv in commands:
+        code, err = run_cli(argv, capsys)
+        assert code == 2, (name, argv[0], err)
+        assert expected in err and "Traceback" not in err, (name, argv[0], err)
     assert not out.exists()
+
+
+def test_tune_set_is_validated_like_the_file(tmp_path, capsys):
+    path = write(tmp_path, TUNE, "tune.yaml")
+    argv = ["tune", path, "--out", tmp_path / "out", "--set", "scenarios.horizon=.nan"]
+    code, err = run_cli(argv, capsys)
+    assert code == 2 and "scenarios.horizon (from --set)" in err, err
+
+
+WORSTCASE = (ROOT / "configs" / "worstcase.yaml").read_text()
+
+
+def worstcase_with(section: str, key: str, value: str) -> str:
+    import yaml
+
+    data = yaml.safe_load(WORSTCASE)
+    data[section][key] = yaml.safe_load(value)
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+# (id, config text, expected substring): refused by worstcase and validate before any work
+WORSTCASE_CASES = [
+    ("exponent delay past the horizon", worstcase_with("exponents", "delay", "[0.004, 20.0]"),
+     "exponents.delay.1"),
+    ("sampling period past the horizon",
+     worstcase_with("exponents", "sampling_period", "[0.004, 20.0]"), "not shorter than"),
+    ("trace_every beyond the run", worstcase_with("exponents", "trace_every", "1000000"),
+     "exponents.trace_every"),
+    ("v_min 5", worstcase_with("loop", "v_min", "5.0"), "loop.v_min"),
+    ("restarts true", worstcase_with("search", "restarts", "true"), "search.restarts"),
+    ("iterations as text", worstcase_with("search", "iterations", '"20"'), "search.iterations"),
+    ("divergence bound 1e-300", worstcase_with("loop", "divergence_bound", "1.0e-300"),
+     "loop.divergence_bound"),
+    ("solver iterations 1e8",
+     worstcase_with("loop", "solvers", "[{kind: exact, iterations: 100000000}]"),
+     "is more than 256"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("name,text,expected", WORSTCASE_CASES, ids=[c[0] for c in WORSTCASE_CASES])
+def test_bad_worstcase_input(name, text, expected, tmp_path, capsys):
+    path = write(tmp_path, text, "wc.yaml")
+    out = tmp_path / "out"
+    for argv in (["worstcase", path, "--out", out], ["validate", path]):
+        code, err = run_cli(argv, capsys)
+        assert code == 2, (name, argv[0], err)
+        assert expected in err and "Traceback" not in err, (name, argv[0], err)
+    assert not out.exists()
+
+
+PAPER = (ROOT / "configs" / "paper.yaml").read_text()
+
+
+def paper_with(section: str, key: str, value: str) -> str:
+    import yaml
+
+    data = yaml.safe_load(PAPER)
+    data[section][key] = yaml.safe_load(value)
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+# (id, config text, expected substring): refused by figures and validate before fig1 is drawn
+FIGURES_CASES = [
+    ("fig8 delay past the horizon", paper_with("fig8", "delay", "20.0"), "not shorter than"),
+    ("horizon 0", paper_with("fig6", "horizon", "0.0"), "fig6.horizon"),
+    ("horizon NaN", paper_with("fig6", "horizon", ".nan"), "fig6.horizon"),
+    ("horizon negative", paper_with("fig6", "horizon", "-1.0"), "fig6.horizon"),
+    ("x0 of 2 entries", paper_with("fig7", "x0", "[0.5, 0.0]"), "fig7.x0"),
+    ("integrator rk45", paper_with("fig7", "integrator", "rk45"), "fig7.integrator"),
+    ("NaN x0", paper_with("fig7", "x0", "[.nan, 0, 0]"), "fig7.x0[0]"),
+    ("dt inf", paper_with("fig7", "dt", ".inf"), "fig7.dt"),
+    ("empty seeds", paper_with("fig7", "seeds", "[]"), "fig7.seeds"),
+    ("negative noise", paper_with("fig7", "noise_power", "-1.0"), "fig7.noise_power"),
+]
+
+
+@pytest.mark.parametrize("name,text,expected", FIGURES_CASES, ids=[c[0] for c in FIGURES_CASES])
+def test_bad_figures_config(name, text, expected, tmp_path, capsys):
+    path = write(tmp_path, text, "paper.yaml")
+    out = tmp_path / "out"
+    for argv in (["figures", path, "--out", out], ["validate", path]):
+        code, err = run_cli(argv, capsys)
+        assert code == 2, (name, argv[0], err)
+        assert expected in err and "Traceback" not in err, (name, argv[0], err)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "config", ["worstcase.yaml", "tune_delay_noise.yaml", "paper.yaml", "default.yaml"]
+)
+def test_validate_accepts_every_kind_of_config(config, capsys):
+    code, err = run_cli(["validate", ROOT / "configs" / config], capsys)
+    assert code == 0 and "valid" in err, err
+
+
+def test_figures_scale_nan_is_refused(tmp_path, capsys):
+    code, err = run_cli(["figures", "--scale", "nan", "--out", tmp_path / "o"], capsys)
+    assert code == 2 and "--scale must lie in (0, 1]" in err, err
 
 
 @pytest.mark.parametrize(

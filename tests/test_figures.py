@@ -59,6 +59,10 @@ def test_figures_end_to_end(tmp_path):
         "Theorem 5",
     ):
         assert f"## {heading}" in report
+    # a shortened run says so at its top and at every verdict, with its --scale
+    assert "**Reduced scale: --scale 0.05.**" in report and "--scale 0.05`;" in report
+    assert report.count("(at reduced scale --scale 0.05, not the full runs)") >= 4
+    assert "Verdict: " not in report
     for link in re.findall(r"\]\(([^)]+\.png)\)", report):
         assert (out / link).exists()
     meas = pd.read_csv(out / "measurements.csv")

@@ -287,3 +287,22 @@ def test_resume_recomputes_exactly_the_units_a_changed_value_affects(tmp_path, c
     after = load_worstcase_config(path, [change])
     moved = {k for k, u in units.items() if config_hash(before, u) != config_hash(after, u)}
     assert moved == changed
+
+
+def test_a_loop_that_never_converges_is_said_not_to_be_trusted(tmp_path):
+    """Shrunk to 8 steps, the unperturbed loop misses the threshold: a warning names it (and the
+    report carries it); at the full horizon with a loose threshold there is none."""
+    from hyperjax.studies.worstcase.study import (
+        _Loop,
+        load_worstcase_config,
+        unperturbed_warnings,
+    )
+
+    path = _write(tmp_path, CONFIG)
+    shrunk = ["loop.horizon=0.08", "loop.tail_window=0.04", "margins.delay=[0.0, 0.05]"]
+    short = load_worstcase_config(path, [*shrunk, "exponents.trace_every=2"])
+    loop = _Loop(short, "linear", short.loop.solvers[0])
+    (warning,) = unperturbed_warnings(loop)
+    assert "does not reach the convergence threshold 0.3" in warning and "linear" in warning
+    loose = load_worstcase_config(path, ["margins.threshold=10.0"])
+    assert unperturbed_warnings(_Loop(loose, "linear", loose.loop.solvers[0])) == []

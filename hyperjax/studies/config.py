@@ -48,8 +48,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import re
+import shlex
 import stat
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -94,6 +96,12 @@ MAX_SEED_COUNT = 1_000_000
 MAX_TRAJECTORIES = 2_000_000
 MAX_TRAJECTORY_STEPS = 10**12
 MAX_STEPS = 10**9
+# a V update runs its solver's iterations at every step: Newton converges in about 4, bisection
+# reaches float64 resolution in about 64; more only multiplies the run time
+MAX_SOLVER_ITERATIONS = 256
+# |x| above the divergence bound stops a trajectory; above this its square overflows nothing,
+# but no state of a study is this large and a bound beyond it is a typo
+MAX_DIVERGENCE_BOUND = 1e100
 # YAML: a config is small; an alias-expanded document of more nodes than this is refused
 MAX_YAML_NODES = 200_000
 # a config is a few kilobytes: a larger file is not one (and is refused before it is read)
@@ -319,13 +327,16 @@ class _Section(BaseModel):
 
 
 Matrix = Annotated[list[Annotated[list[Finite], Field(min_length=1)]], Field(min_length=1)]
+NonNegativeMatrix = Annotated[
+    list[Annotated[list[NonNegative], Field(min_length=1)]], Field(min_length=1)
+]
 
 
 class UncertaintySection(_Section):
     """plant.uncertainty: dA = grid.uncertainty_scale * (delta_A + U(-box, box) per trajectory)."""
 
     delta_A: Matrix | None = Field(None, description="fixed perturbation of A [n, n]")
-    box: Matrix | None = Field(
+    box: NonNegativeMatrix | None = Field(
         None, description="half-widths [n, n] of a box sampled uniformly per trajectory (seed)"
     )
 
@@ -485,6 +496,11 @@ class DesignConfig(_Section):
             raise ValueError(
                 "an LMI design needs 'rate', or 'gain_bound' / 'cond_bound' to maximise it under"
             )
+        if self.rate is not None and self.max_rate is not None and self.rate > self.max_rate:
+            raise ValueError(
+                f"rate = {self.rate!r} is above max_rate = {self.max_rate!r}: the LMI cannot meet "
+                "both; lower rate or raise max_rate"
+            )
         if self.lmi == "hyperexponential_fixed_time" and self.nu is None:
             raise ValueError("lmi: hyperexponential_fixed_time needs 'nu' (Corollary 1)")
         return self
@@ -544,6 +560,12 @@ class SolverSpec(_Section):
                 verb = "apply" if len(wrong) > 1 else "applies"
                 raise ValueError(f"{' and '.join(wrong)} {verb} only to kind: paper")
             self.method = self.method or "newton"
+            if self.iterations is not None and self.iterations > MAX_SOLVER_ITERATIONS:
+                raise ValueError(
+                    f"iterations = {self.iterations} is more than {MAX_SOLVER_ITERATIONS}: every "
+                    "V update runs them at every step (Newton converges in about 4, bisection "
+                    f"reaches float64 resolution in about 64); give at most {MAX_SOLVER_ITERATIONS}"
+                )
             if self.iterations is None:
                 self.iterations = DEFAULT_NEWTON_ITERATIONS if self.method == "newton" else 64
         else:
@@ -1010,6 +1032,22 @@ def validate_cross_fields(
             ("plant", "state_disturbance_direction"),
             f"needs plant.n = {n} entries, got {len(direction)}",
         )
+    elif direction is not None and not any(direction):
+        problems.add(
+            ("plant", "state_disturbance_direction"),
+            "is all zeros: the state disturbance would act nowhere; give a non-zero direction "
+            "(or leave the key out for e_n)",
+        )
+    x0_norm = max((math.hypot(*x) for x in grid.x0), default=0.0)
+    msg = divergence_bound_problem(cfg.metrics.divergence_bound, x0_norm)
+    if msg:
+        problems.add(("metrics", "divergence_bound"), msg)
+    for spec in AXIS_LIST:
+        if spec.name.endswith("_frequency"):
+            for i, f in enumerate(getattr(grid, spec.name)):
+                msg = frequency_problem(f, dt)
+                if msg:
+                    problems.add(("grid", spec.name, i), msg)
     if sim.horizon / dt > limits.max_steps:
         problems.add(
             ("simulation", "horizon"),
@@ -1285,6 +1323,42 @@ def config_hash(cfg: SweepConfig) -> str:
 def dump_yaml(data: Any) -> str:
     """Return data as block-style YAML in the key order given."""
     return yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
+
+
+def divergence_bound_problem(bound: float, x0_norm: float) -> str | None:
+    """Return why a divergence bound is unusable for initial states of norm x0_norm, or None."""
+    if bound > MAX_DIVERGENCE_BOUND:
+        return (
+            f"{bound!r} is above {MAX_DIVERGENCE_BOUND:g}; no state of a study is that large: "
+            "give a bound such as the default 1e6"
+        )
+    if bound <= x0_norm:
+        return (
+            f"{bound!r} is not above |x0| = {x0_norm:.4g}: every trajectory would be flagged "
+            "diverged at its first step; give a bound well above the initial states (default 1e6)"
+        )
+    return None
+
+
+def frequency_problem(hz: float, dt: float) -> str | None:
+    """Return why a signal frequency cannot be simulated with step dt, or None (Nyquist)."""
+    nyquist = 0.5 / dt
+    if hz > nyquist * (1 + MULTIPLE_RTOL):
+        return (
+            f"{hz!r} Hz is above 1 / (2 dt) = {nyquist:.6g} Hz, the highest frequency a step of "
+            f"{dt!r} s represents (it would be aliased); give at most {nyquist:.6g} Hz or a "
+            "smaller dt"
+        )
+    return None
+
+
+def command_line(
+    command: str, config: str | Path, overrides: Sequence[str] = (), *extra: str
+) -> str:
+    """Return the command that reproduces a run, its ``--set`` overrides included (reports)."""
+    words = ["hyperjax", command, str(config), *extra]
+    words += [f"--set {shlex.quote(o)}" for o in overrides]
+    return " ".join(words)
 
 
 def steps_of(seconds: float, dt: float) -> int:

@@ -12,12 +12,13 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
+from typing import Annotated, Literal
 
 import jax
 import jax.numpy as jnp
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-from pydantic import BaseModel, ConfigDict, Field, model_validator  # noqa: E402
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator  # noqa: E402
 
 from hyperjax.analysis.rates import confusion_matrix, fit_rate, rho  # noqa: E402
 from hyperjax.core.controllers import CONTROLLERS, feedback  # noqa: E402
@@ -30,31 +31,40 @@ from hyperjax.design.presets import PAPER_K, PAPER_P  # noqa: E402
 from hyperjax.engine.batch import grid, simulate  # noqa: E402
 from hyperjax.engine.rollout import RolloutConfig  # noqa: E402
 from hyperjax.errors import ConfigError  # noqa: E402
-from hyperjax.studies.config import is_close_multiple, read_config, steps_of, validate_model  # noqa: E402
+from hyperjax.studies.config import (  # noqa: E402
+    MAX_SEED,
+    MAX_STEPS,
+    _unique,
+    command_line,
+    is_close_multiple,
+    read_config,
+    steps_of,
+    validate_model,
+)
 from hyperjax.studies.io import write_atomic  # noqa: E402
 from hyperjax.studies.outputs import staged_output  # noqa: E402
 from hyperjax.studies.report import markdown_table, subplots  # noqa: E402
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # strict as the sweep schema: `steps_per_update: true` or `dt: "0.01"` is refused
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+# a figure's trace is decimated to at most this many points; more only fills the PNG
+MAX_TRACE_POINTS = 100_000
 
 
 class SolverChoice(_Model):
     """One real-time V computation: exact, or Remark 1's bisection with floor and STEP budget."""
 
-    kind: str = "exact"
-    v_min: float = Field(1e-6, gt=0, lt=1)
-    steps_per_update: int = Field(1, ge=1)
-    recursion: str = "combined"  # paper only: 'combined' ILF or Remark 1 as 'printed'
-
-    @model_validator(mode="after")
-    def _kind(self):
-        if self.kind not in ("exact", "paper"):
-            raise ValueError(f"solver kind must be 'exact' or 'paper', got {self.kind!r}")
-        if self.recursion not in RECURSIONS:
-            raise ValueError(f"recursion must be one of {RECURSIONS}, got {self.recursion!r}")
-        return self
+    kind: Literal["exact", "paper"] = "exact"
+    v_min: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)] = 1e-6
+    steps_per_update: int = Field(1, ge=1, le=1000)
+    recursion: Literal[RECURSIONS] = "combined"  # paper only: 'combined' ILF or as 'printed'
 
     @property
     def label(self) -> str:
@@ -65,20 +75,48 @@ class SolverChoice(_Model):
 
 
 class Run(_Model):
-    """One simulated experiment."""
+    """One simulated experiment (the paper's Example 1: n = 3)."""
 
-    mu: float = Field(0.2, gt=0, le=1)
-    x0: list[float] = [1.0, 0.0, 0.0]
-    dt: float = Field(1e-3, gt=0)
-    horizon: float = Field(10.0, gt=0)
-    integrator: str = "exact"
-    sampling_period: float | None = None  # None: V updated every step
-    noise_power: float = Field(0.0, ge=0)
-    noise_sample_time: float | None = None  # None: dt
-    delay: float = Field(0.0, ge=0)
-    seeds: list[int] = [0]
-    tail_window: float = Field(2.0, gt=0)
-    trace_points: int = Field(1000, ge=10)
+    mu: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = 0.2
+    x0: Annotated[list[Finite], Field(min_length=3, max_length=3)] = [1.0, 0.0, 0.0]
+    dt: Positive = 1e-3
+    horizon: Positive = 10.0
+    integrator: Literal["euler", "rk4", "exact"] = "exact"
+    sampling_period: Positive | None = None  # None: V updated every step
+    noise_power: NonNegative = 0.0
+    noise_sample_time: Positive | None = None  # None: dt
+    delay: NonNegative = 0.0
+    seeds: Annotated[
+        list[Annotated[int, Field(ge=0, le=MAX_SEED)]],
+        Field(min_length=1, max_length=1000),
+        AfterValidator(_unique),
+    ] = [0]
+    tail_window: Positive = 2.0
+    trace_points: int = Field(1000, ge=10, le=MAX_TRACE_POINTS)
+
+    @model_validator(mode="after")
+    def _times(self):
+        problems = []
+        if self.horizon / self.dt > MAX_STEPS:
+            problems.append(f"horizon / dt = {self.horizon / self.dt:.3g} steps is too many")
+        for name in ("horizon", "tail_window", "sampling_period", "noise_sample_time", "delay"):
+            value = getattr(self, name)
+            if value and not is_close_multiple(value, self.dt):
+                problems.append(f"{name} = {value!r} s is not a multiple of dt = {self.dt!r} s")
+        for name in ("sampling_period", "noise_sample_time", "delay"):
+            value = getattr(self, name)
+            if value and value >= self.horizon:
+                problems.append(
+                    f"{name} = {value!r} s is not shorter than the horizon {self.horizon!r} s"
+                )
+        if self.tail_window > self.horizon * (1 + 1e-9):
+            problems.append(
+                f"tail_window = {self.tail_window!r} s is longer than the horizon "
+                f"{self.horizon!r} s"
+            )
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
 
     def steps_of(self, seconds: float, what: str) -> int:
         if not is_close_multiple(seconds, self.dt) or steps_of(seconds, self.dt) < 1:
@@ -95,10 +133,41 @@ class Claims(_Model):
     """
 
     base: Run
-    inside_x0: list[float] = [0.5, 0.0, 0.0]
-    noise_power: list[float] = [1e-7, 1e-6, 1e-5, 1e-4]
-    delay: list[float] = [0.01, 0.02, 0.05, 0.1]
-    sampling_period: list[float] = [0.01, 0.05, 0.1, 0.5]
+    inside_x0: Annotated[list[Finite], Field(min_length=1)] = [0.5, 0.0, 0.0]
+    noise_power: Annotated[list[NonNegative], Field(max_length=100)] = [
+        1e-7,
+        1e-6,
+        1e-5,
+        1e-4,
+    ]
+    delay: Annotated[list[NonNegative], Field(max_length=100)] = [
+        0.01,
+        0.02,
+        0.05,
+        0.1,
+    ]
+    sampling_period: Annotated[list[Positive], Field(max_length=100)] = [
+        0.01,
+        0.05,
+        0.1,
+        0.5,
+    ]
+
+    @model_validator(mode="after")
+    def _levels_inside_the_run(self):
+        problems = []
+        base = self.base
+        for key in ("delay", "sampling_period"):
+            for j, t in enumerate(getattr(self, key)):
+                if not is_close_multiple(t, base.dt):
+                    problems.append(f"{key}[{j}] = {t!r} s is not a multiple of base.dt")
+                elif t >= base.horizon:
+                    problems.append(
+                        f"{key}[{j}] = {t!r} s is not shorter than base.horizon {base.horizon!r} s"
+                    )
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
 
     @model_validator(mode="after")
     def _inside(self):
@@ -120,8 +189,11 @@ class PaperConfig(_Model):
     """configs/paper.yaml: the settings of each figure (the paper's unstated choices included)."""
 
     name: str = "paper"
-    solvers: list[SolverChoice] = [SolverChoice(), SolverChoice(kind="paper")]
-    fig1_horizon: float = 2.0
+    solvers: Annotated[list[SolverChoice], Field(min_length=1, max_length=16)] = [
+        SolverChoice(),
+        SolverChoice(kind="paper"),
+    ]
+    fig1_horizon: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 2.0
     example1: Run
     example2: Run
     fig6: Run
@@ -130,9 +202,10 @@ class PaperConfig(_Model):
     claims: Claims
 
 
-def load_paper_config(path: str | Path) -> PaperConfig:
-    """Read and validate a figures config; ConfigError with the key path and line on bad input."""
-    data, lines = read_config(path)
+def load_paper_config(path: str | Path, overrides=()) -> PaperConfig:
+    """Read and validate a figures config (``key=value`` overrides applied first); ConfigError
+    with the key path and line on bad input."""
+    data, lines = read_config(path, overrides)
     return validate_model(PaperConfig, data, source=str(path), lines=lines, kind="figures")
 
 
@@ -140,7 +213,8 @@ def _scaled(run: Run, scale: float) -> Run:
     """Shorter horizon (and fewer seeds) for quick runs; the tail window shrinks with it."""
     if scale >= 1.0:
         return run
-    horizon = max(run.dt * 20, round(run.horizon * scale / run.dt) * run.dt)
+    # never longer than the run itself (a short run is kept as it is)
+    horizon = min(run.horizon, max(run.dt * 20, round(run.horizon * scale / run.dt) * run.dt))
     tail = min(run.tail_window, horizon / 4)
     tail = max(run.dt, round(tail / run.dt) * run.dt)
     period = run.sampling_period
@@ -1052,15 +1126,29 @@ def _classifier_lines() -> list[str]:
 
 
 def write_report(
-    out: Path, cfg: PaperConfig, m: dict, comp: pd.DataFrame, claims: pd.DataFrame
+    out: Path,
+    cfg: PaperConfig,
+    m: dict,
+    comp: pd.DataFrame,
+    claims: pd.DataFrame,
+    *,
+    command: str = "hyperjax figures configs/paper.yaml --out results/paper",
+    scale: float = 1.0,
 ) -> None:
-    """REPORT.md: per figure, the claim, the measured numbers, the verdict."""
+    """REPORT.md: per figure, the claim, the measured numbers, the verdict.
+
+    ``command`` is the command line that made the run; with ``scale`` < 1 the report says at
+    its top and at every verdict that the horizons were shortened (a verdict may differ there).
+    """
     cert5, cert2 = certify(PAPER_P, PAPER_K, 0.5), certify(PAPER_P, PAPER_K, 0.2)
     icheck = m["integrator_check"]
+    # every verdict of a shortened run says so where it is read
+    reduced = f" (at reduced scale --scale {scale:g}, not the full runs)" if scale < 1 else ""
     L = [
         f"# {cfg.name}: the paper's experiments, measured",
         "",
-        "Generated by `hyperjax figures configs/paper.yaml --out results/paper`; every number "
+        *_reduced_scale_lines(scale),
+        f"Generated by `{command}`; every number "
         "below comes from that run. P and K are the paper's (Example 1). Their independent "
         "certificate "
         f"(hyperjax.design.certify): finite-time rate a = {cert5.finite_time_rate:.4g}; "
@@ -1137,7 +1225,8 @@ def write_report(
     )
     text_all, _ = rate_verdict(m[f"{tag}_kind"], m[f"{tag}_degree"], diverged=m[f"{tag}_diverged"])
     L += [
-        f"Verdict (window before the underflow): {text} (fitted kind '{m[f'{tag}_pre_kind']}'). "
+        f"Verdict{reduced} (window before the underflow): {text} "
+        f"(fitted kind '{m[f'{tag}_pre_kind']}'). "
         f"Whole horizon: {text_all} (fitted kind '{m[f'{tag}_kind']}'; the zero there is the "
         "underflow).",
         "",
@@ -1167,7 +1256,7 @@ def write_report(
         f"and |x| = 0 exactly {_when(m[f'{tag}_time_to_0'])}; FT "
         f"{_when(m[f'{tag}_other_time_to_1e-12'])} and {_when(m[f'{tag}_other_time_to_0'])}.",
         "",
-        f"Verdict: {text} (fitted kind '{m[f'{tag}_kind']}'). The HE law with exact V is "
+        f"Verdict{reduced}: {text} (fitted kind '{m[f'{tag}_kind']}'). The HE law with exact V is "
         "hyperexponential only in the trivial sense of a finite-time law; a hyperexponential "
         "decay that is not finite-time appears with V sampled (Figs. 2-3); the paper solver's "
         "runs are classified in Fig. 6, before and after their floor time.",
@@ -1222,7 +1311,10 @@ def write_report(
                     if row.seeds > 1
                     else f"ratio {row.ratio_median:.3g}"
                 )
-                L.append(f"- {row.solver}: {verdict(he_over_ft(he, ft.loc[he.index]))} ({spread}).")
+                L.append(
+                    f"- {row.solver}: {verdict(he_over_ft(he, ft.loc[he.index]))} ({spread})"
+                    f"{reduced}."
+                )
         floors = floor_table(part)
         if not floors.empty:
             L += [
@@ -1293,9 +1385,36 @@ def write_report(
     write_atomic(out / "REPORT.md", "\n".join(L))
 
 
-def run_figures(config_path: str | Path, out: str | Path, *, scale: float = 1.0, log=print) -> dict:
-    """Run every figure of the config into ``out``; return the measurements dict."""
-    cfg = load_paper_config(config_path)
+def _reduced_scale_lines(scale: float) -> list[str]:
+    if scale >= 1.0:
+        return []
+    return [
+        f"**Reduced scale: --scale {scale:g}.** Every horizon was multiplied by {scale:g} (the "
+        "tail windows and sample periods shortened with it, at most two seeds): the numbers "
+        "and verdicts below are of these shortened runs, not of the paper's experiments, and a "
+        "verdict may differ from the full run's. Run without --scale for the verdicts of record.",
+        "",
+    ]
+
+
+def run_figures(
+    config_path: str | Path,
+    out: str | Path,
+    *,
+    scale: float = 1.0,
+    log=print,
+    command: str | None = None,
+    overrides=(),
+) -> dict:
+    """Run every figure of the config into ``out``; return the measurements dict.
+
+    ``command`` is the command line restated in REPORT.md (default: this config into ``out``,
+    with ``--scale`` when it is not 1).
+    """
+    if command is None:
+        extra = ("--out", str(out), *(("--scale", f"{scale:g}") if scale != 1.0 else ()))
+        command = command_line("figures", config_path, overrides, *extra)
+    cfg = load_paper_config(config_path, overrides)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     m = figure1(out, cfg.fig1_horizon)
@@ -1346,6 +1465,8 @@ def run_figures(config_path: str | Path, out: str | Path, *, scale: float = 1.0,
         m,
         comp,
         claims,
+        command=command,
+        scale=scale,
     )
     return m
 
@@ -1371,17 +1492,30 @@ def configure_cli(parser: argparse.ArgumentParser) -> None:
         "--scale",
         type=float,
         default=1.0,
-        help="horizon scale in (0, 1] for a quick look (default 1: the full runs)",
+        help="horizon scale in (0, 1] for a quick look (default 1: the full runs); REPORT.md "
+        "says so at every verdict",
+    )
+    parser.add_argument(
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        dest="overrides",
+        help="override a config key, e.g. --set fig8.delay=0.02 (value read as YAML; "
+        "repeatable; restated in REPORT.md)",
     )
 
 
 def run_cli(args: argparse.Namespace) -> int:
     """Run ``hyperjax figures``; exit status 0, or 2 on a bad config (raised as ConfigError)."""
-    if not 0 < args.scale <= 1:
-        raise ConfigError(f"--scale must lie in (0, 1], got {args.scale}")
-    load_paper_config(args.config)  # a bad config exits 2 before the output is touched
+    if not 0 < args.scale <= 1:  # NaN fails this too
+        raise ConfigError(f"--scale must lie in (0, 1], got {args.scale}; give e.g. --scale 0.1")
+    # a bad config exits 2 before the output is touched
+    load_paper_config(args.config, args.overrides)
     # written into a staging folder, swapped in whole once REPORT.md is written
+    extra = ("--out", str(args.out), *(("--scale", f"{args.scale:g}") if args.scale != 1 else ()))
+    command = command_line("figures", args.config, args.overrides, *extra)
     with staged_output(args.out, overwrite=args.overwrite) as stage:
-        run_figures(args.config, stage, scale=args.scale)
+        run_figures(args.config, stage, scale=args.scale, command=command, overrides=args.overrides)
     print(f"wrote {args.out}/REPORT.md")
     return 0

@@ -853,8 +853,10 @@ _READING = (
 )
 
 
-def write_report(result: SweepResult) -> list[Path]:
+def write_report(result: SweepResult, overrides: Sequence[str] = ()) -> list[Path]:
     """Write the plots and report.md of a finished sweep; return the files written.
+
+    ``overrides``: the ``--set`` values the config was loaded with, listed under the title.
 
     Example:
         >>> write_report(run_sweep(cfg, "results/default"))                  # doctest: +SKIP
@@ -873,6 +875,8 @@ def write_report(result: SweepResult) -> list[Path]:
     sections = [f"# {cfg.name}: finite-time vs hyperexponential degradation", ""]
     if cfg.description:
         sections += [cfg.description.strip(), ""]
+    if overrides:
+        sections += [f"Config overrides (--set): {', '.join(f'`{o}`' for o in overrides)}.", ""]
     sections += ["## Setup", "", _setup(result), "", _READING, ""]
 
     if axes:

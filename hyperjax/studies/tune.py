@@ -15,6 +15,8 @@ import argparse
 import functools
 import hashlib
 import json
+import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -44,12 +46,14 @@ from hyperjax.errors import ConfigError  # noqa: E402
 from hyperjax.studies.config import (  # noqa: E402
     MAX_SEED,
     MAX_STEPS,
+    MAX_TRAJECTORIES,
     DesignConfig,
     Finite,
     NonNegative,
     Positive,
     _plain_name,
     _unique,
+    command_line,
     is_close_multiple,
     read_config,
     steps_of,
@@ -64,8 +68,17 @@ from hyperjax.studies.report import subplots  # noqa: E402
 TUNABLE = ("gain_scale", "mu", "K")
 
 
+# caps on the counts a config sets: each iteration is a gradient through every rollout, and a
+# step halved 60 times is below float64 resolution of any parameter
+MAX_ITERATIONS = 1000
+MAX_BACKTRACKS = 60
+# |x| above this flags a rollout diverged (RolloutConfig's default, which tune uses)
+DIVERGENCE_BOUND = 1e6
+
+
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # strict as the sweep schema: `iterations: true` or `step: "0.1"` is refused, not coerced
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class ScenarioSet(_Model):
@@ -112,6 +125,27 @@ class ScenarioSet(_Model):
                 f"the tail window {self.tail_window!r} s is longer than the horizon "
                 f"{self.horizon!r} s"
             )
+        hold = self.noise_sample_time or self.dt
+        for p in self.noise_power:
+            rms = math.sqrt(p / hold)
+            if rms >= DIVERGENCE_BOUND:
+                problems.append(
+                    f"noise_power {p!r} gives a noise of rms {rms:.3g} per sample (power / "
+                    f"sample time), above the divergence bound {DIVERGENCE_BOUND:g}: every "
+                    "rollout would diverge at once; give a power of at most "
+                    f"{DIVERGENCE_BOUND**2 * hold / 100:.3g}"
+                )
+        count = len(self.x0) * len(self.seeds) * len(self.noise_power) * len(self.delay)
+        if count > MAX_TRAJECTORIES:
+            problems.append(
+                f"the scenario set has {count:,} rollouts, more than {MAX_TRAJECTORIES:,}; use "
+                "fewer initial states, seeds or levels"
+            )
+        if self.checkpoint_every > self.horizon / self.dt:
+            problems.append(
+                f"checkpoint_every = {self.checkpoint_every} steps is longer than the run "
+                f"({steps_of(self.horizon, self.dt)} steps)"
+            )
         if problems:
             raise ValueError("; ".join(problems))
         return self
@@ -130,9 +164,10 @@ class Objective(_Model):
 
 
 class Optimizer(_Model):
-    iterations: int = Field(25, ge=1)
-    step: float = Field(0.1, gt=0)  # initial step, relative to each parameter's scale
-    backtracks: int = Field(6, ge=0)
+    iterations: int = Field(25, ge=1, le=MAX_ITERATIONS)
+    # initial step, relative to each parameter's scale: above 1 a step could flip a gain's sign
+    step: float = Field(0.1, gt=0, le=1, allow_inf_nan=False)
+    backtracks: int = Field(6, ge=0, le=MAX_BACKTRACKS)
 
 
 class TuneConfig(_Model):
@@ -165,9 +200,10 @@ class TuneConfig(_Model):
         return v
 
 
-def load_tune_config(path: str | Path) -> TuneConfig:
-    """Read and validate a tuning config; ConfigError with the key path and line on bad input."""
-    data, lines = read_config(path)
+def load_tune_config(path: str | Path, overrides=()) -> TuneConfig:
+    """Read and validate a tuning config (``key=value`` overrides applied first); ConfigError
+    with the key path and line on bad input."""
+    data, lines = read_config(path, overrides)
     return validate_model(TuneConfig, data, source=str(path), lines=lines, kind="tune")
 
 
@@ -347,13 +383,16 @@ def _before_after(cfg: TuneConfig, initial: dict, final: dict) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
-def run_tune(config_path: str | Path, out: str | Path, log=print) -> pd.DataFrame:
+def run_tune(
+    config_path: str | Path, out: str | Path, log=print, *, overrides: Sequence[str] = ()
+) -> pd.DataFrame:
     """Tune, then write history.csv, tune.png, before_after.csv and report.md into ``out``.
 
     ``out/steps/`` holds a checkpoint per accepted step; a run into a folder holding them
-    continues from the last one of the same config.
+    continues from the last one of the same config. ``overrides`` (``key=value``, as ``--set``)
+    are applied to the config and listed in report.md.
     """
-    cfg = load_tune_config(config_path)
+    cfg = load_tune_config(config_path, overrides)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     history, initial, final = tune(cfg, log=log, checkpoints=out)
@@ -380,6 +419,8 @@ def run_tune(config_path: str | Path, out: str | Path, log=print) -> pd.DataFram
     s = cfg.scenarios
     text = [
         f"# Tuning: {cfg.name}",
+        "",
+        f"Generated by `{command_line('tune', config_path, overrides)}`.",
         "",
         f"Controller {cfg.controller}, design {_design(cfg).name}; "
         f"parameters tuned: {', '.join(cfg.parameters)}. "
@@ -413,6 +454,15 @@ def configure_cli(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``hyperjax tune``."""
     parser.add_argument("config", help="tuning config (e.g. configs/tune_delay_noise.yaml)")
     parser.add_argument("--out", default=None, help="output folder (default: results/<name>)")
+    parser.add_argument(
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        dest="overrides",
+        help="override a config key, e.g. --set optimizer.iterations=5 (value read as YAML; "
+        "repeatable; listed in report.md)",
+    )
     again = parser.add_mutually_exclusive_group()
     again.add_argument(
         "--resume",
@@ -430,10 +480,10 @@ def configure_cli(parser: argparse.ArgumentParser) -> None:
 
 def run_cli(args: argparse.Namespace) -> int:
     """Run ``hyperjax tune``; exit 0, or 2 on a bad config or a used --out (ConfigError)."""
-    cfg = load_tune_config(args.config)
+    cfg = load_tune_config(args.config, args.overrides)
     out = Path(args.out or f"results/{cfg.name}")
     # written into a staging folder, swapped in whole once the report is written
     with staged_output(out, overwrite=args.overwrite, resume=args.resume, units=STEPS) as stage:
-        run_tune(args.config, stage)
+        run_tune(args.config, stage, overrides=args.overrides)
     print(f"wrote {out}/report.md")
     return 0

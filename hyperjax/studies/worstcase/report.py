@@ -142,14 +142,33 @@ def _summary_table(search: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def write_outputs(cfg, out: Path, tables: dict, trajectories: dict, raw: list[dict]) -> None:
-    """Write plots/*.png and report.md from the tables of a worst-case run."""
+def write_outputs(
+    cfg,
+    out: Path,
+    tables: dict,
+    trajectories: dict,
+    raw: list[dict],
+    *,
+    warnings: list[str] = (),
+    overrides: list[str] = (),
+) -> None:
+    """Write plots/*.png and report.md from the tables of a worst-case run.
+
+    ``warnings`` (results not to be trusted) head the report; ``overrides`` (``--set``) are
+    listed under it.
+    """
     s = cfg.search
     text = [
         f"# Worst-case robustness: {cfg.name}",
         "",
+        *[f"**Warning: {w}.**\n" for w in warnings],
         cfg.description.strip(),
         "",
+        *(
+            [f"Config overrides (--set): {', '.join(f'`{o}`' for o in overrides)}.", ""]
+            if overrides
+            else []
+        ),
         f"Loop: design {cfg.loop.design.source} mu = "
         f"{cfg.loop.design.mu[0]:g}; controllers {', '.join(cfg.loop.controllers)}; dt "
         f"{cfg.loop.dt:g} s, horizon {cfg.loop.horizon:g} s, tail window "

@@ -58,6 +58,7 @@ from hyperjax.studies.config import (
     Positive,
     SolverSpec,
     _plain_name,
+    divergence_bound_problem,
     is_close_multiple,
     read_config,
     steps_of,
@@ -73,7 +74,8 @@ REACH_RTOL = 1e-3
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # strict as the sweep schema: `restarts: true` or `iterations: "20"` is refused, not coerced
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 def _positive_pair(v):
@@ -95,7 +97,7 @@ class LoopSection(_Model):
     solvers: list[SolverSpec] = Field(
         default_factory=lambda: [SolverSpec(kind="exact")], min_length=1
     )
-    v_min: Positive = 1e-6
+    v_min: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)] = 1e-6
     dt: Positive = 2e-3
     horizon: Positive = 4.0
     tail_window: Positive = 1.0
@@ -236,7 +238,7 @@ class ExponentsSection(_Model):
     sampling_period: Annotated[list[Positive], Field(min_length=2)] | None = None
     seeds: int = Field(4, ge=1, le=1000)
     bootstrap: int = Field(1000, ge=10, le=100_000)
-    trace_every: int = Field(5, ge=1)
+    trace_every: int = Field(5, ge=1, description="steps between trace samples (tail max)")
     worst_noise: WorstNoise | None = None
 
 
@@ -280,6 +282,9 @@ def _cross_check(cfg: WorstcaseConfig, source: str, lines: dict) -> None:
 
     if loop.design.preset == "paper" and n != 3:
         add(("loop", "x0"), f"the paper's design is for n = 3, x0 has {n} entries")
+    msg = divergence_bound_problem(loop.divergence_bound, math.hypot(*loop.x0))
+    if msg:
+        add(("loop", "divergence_bound"), msg)
     for i, st in enumerate(cfg.search.studies):
         for key in ("noise", "disturbance"):
             sig = getattr(st, key)
@@ -312,8 +317,27 @@ def _cross_check(cfg: WorstcaseConfig, source: str, lines: dict) -> None:
             for j, t in enumerate(getattr(e, key) or []):
                 if not is_close_multiple(t, dt):
                     add(("exponents", key, j), f"{t} s is not a multiple of loop.dt = {dt} s")
+                elif t >= loop.horizon:
+                    add(
+                        ("exponents", key, j),
+                        f"{t} s is not shorter than loop.horizon = {loop.horizon} s; give levels "
+                        "well inside the run (the fit reads the tail window)",
+                    )
         if e.noise_sample_time is not None and not is_close_multiple(e.noise_sample_time, dt):
             add(("exponents", "noise_sample_time"), "must be a multiple of loop.dt")
+        elif e.noise_sample_time is not None and e.noise_sample_time >= loop.horizon:
+            add(
+                ("exponents", "noise_sample_time"),
+                f"{e.noise_sample_time} s is not shorter than loop.horizon = {loop.horizon} s",
+            )
+        tail_steps = steps_of(loop.tail_window, dt)
+        if e.trace_every > tail_steps:
+            add(
+                ("exponents", "trace_every"),
+                f"{e.trace_every} steps is more than the tail window's {tail_steps} steps "
+                f"(loop.tail_window = {loop.tail_window} s): no trace sample would fall in it; "
+                f"give at most {tail_steps}",
+            )
         wn = e.worst_noise
         if wn is not None and not (
             is_close_multiple(wn.sample_time, dt)
@@ -723,6 +747,49 @@ def _worst_of(problem, base, restarts: int, iterations: int, seed: int):
     )
 
 
+def convergence_threshold(cfg: WorstcaseConfig) -> float:
+    """The tail max |x| below which a loop counts as converged (margins.threshold)."""
+    return cfg.margins.threshold if cfg.margins is not None else MarginsSection().threshold
+
+
+def unperturbed_warnings(loop: _Loop) -> list[str]:
+    """Say when the loop without any perturbation misses the convergence threshold.
+
+    Then every margin is NaN (no level converges) and the exponents and worst cases measure
+    the transient, not the perturbation: the run is not to be trusted.
+    """
+    cfg = loop.cfg
+    threshold = convergence_threshold(cfg)
+    rc = _robust_config(loop, _max_delay_steps(cfg))
+    metrics, _ = _simulate(rc, _batch(loop, [{}]))
+    tail = float(np.asarray(metrics.tail_max_norm)[0])
+    if np.asarray(metrics.diverged)[0] or not tail <= threshold:
+        return [
+            f"{loop.controller} / {loop.solver_label}: the unperturbed loop does not reach the "
+            f"convergence threshold {threshold:g} (tail max |x| = {tail:.3g} over the last "
+            f"{cfg.loop.tail_window:g} s of {cfg.loop.horizon:g} s): margins are NaN and the "
+            "worst cases and exponents measure the transient; lengthen loop.horizon or raise "
+            "margins.threshold"
+        ]
+    return []
+
+
+def level_warnings(cfg: WorstcaseConfig) -> list[str]:
+    """Say when a search level is far outside a physically meaningful range (above the
+    divergence bound: every trajectory diverges and the search has nothing to compare)."""
+    out = []
+    bound = cfg.loop.divergence_bound
+    for st in cfg.search.studies:
+        for key in ("noise", "disturbance"):
+            sig = getattr(st, key)
+            if sig is not None and sig.level >= bound:
+                out.append(
+                    f"search.studies.{st.name}.{key}.level = {sig.level:g} is not below "
+                    f"loop.divergence_bound = {bound:g}: every trajectory diverges"
+                )
+    return out
+
+
 def _tail_max(cfg: WorstcaseConfig, trace) -> np.ndarray:
     """Per-component tail max |x_i| [b, n] from a decimated trace."""
     x = np.abs(np.asarray(trace.x))  # [b, m, n]
@@ -864,14 +931,22 @@ def run_worstcase(
     resume: bool = False,
     overwrite: bool = False,
     log=print,
+    overrides: tuple[str, ...] | list[str] = (),
 ) -> dict[str, pd.DataFrame]:
-    """Run every part (resuming those already done), then write the tables, plots and report."""
+    """Run every part (resuming those already done), then write the tables, plots and report.
+
+    ``overrides`` (the ``--set`` values the config was loaded with) are listed in report.md.
+    """
     parts = _Parts(out, resume, overwrite)
     loops = [
         _Loop(cfg, c, spec)
         for c in cfg.loop.controllers
         for spec in sorted(cfg.loop.solvers, key=lambda s: s.kind != "exact")
     ]
+    warnings = [w for loop in loops for w in unperturbed_warnings(loop)]
+    warnings += level_warnings(cfg)
+    for w in warnings:
+        log(f"warning: {w}")
     search_rows, curves, trajectories, margin_rows, exp_rows, raw = [], [], {}, [], [], []
     budgets: dict = {}
     for st in cfg.search.studies:
@@ -933,7 +1008,7 @@ def run_worstcase(
             write_atomic(out / f"{name}.csv", to_csv(df, float_format="%.6g"))
     from hyperjax.studies.worstcase.report import write_outputs
 
-    write_outputs(cfg, out, tables, trajectories, raw)
+    write_outputs(cfg, out, tables, trajectories, raw, warnings=warnings, overrides=overrides)
     write_atomic(
         out / "config.resolved.yaml",
         yaml.safe_dump(resolved_dict(cfg), sort_keys=False, default_flow_style=None),
@@ -978,7 +1053,9 @@ def run_cli(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("results") / cfg.name
     # written into a staging folder, swapped in whole once the report is written
     with staged_output(out, overwrite=args.overwrite, resume=args.resume, units=PARTS) as stage:
-        run_worstcase(cfg, stage, resume=args.resume, overwrite=args.overwrite)
+        run_worstcase(
+            cfg, stage, resume=args.resume, overwrite=args.overwrite, overrides=args.overrides
+        )
     print(out / "report.md")
     return 0
 
