@@ -166,3 +166,85 @@ def test_two_input_plant_needs_a_gain_matrix(no_compilation):
         simulate(cfg, batch_of(raw_gains(K=PAPER_K)))
     with pytest.raises(AssertionError, match="compiled program"):  # K [2, 3] passes
         simulate(cfg, batch_of(raw_gains(K=np.stack([PAPER_K, [-0.3, -0.5, 0.0]]))))
+
+
+# The public API's boundary: shapes, dtypes, integrality and sizes refused with typed errors
+# (before: str / None / complex x0 raised numpy's errors, 2**40 an OverflowError, a wrongly
+# shaped direction a broadcasting error, 2.7 steps and seed 1.5 were truncated).
+def _api_rows():
+    from hyperjax.core.canonical import canonical_form
+    from hyperjax.engine.batch import MAX_GRID_SIZE, grid
+
+    g = make_gains(PAPER_P, PAPER_K, 0.5, 0.5)
+    x = [0.5, 0.0, 0.0]
+    cfg = dict(steps=8, tail_steps=2)
+    return [
+        ("x0_str", lambda: make_scenario("abc", g), ["x0", "text"]),
+        ("x0_none", lambda: make_scenario(None, g), ["x0", "None"]),
+        ("x0_complex", lambda: make_scenario([1j, 0, 0], g), ["x0", "complex"]),
+        ("x0_empty", lambda: make_scenario([], g), ["x0", "[0]"]),
+        ("x0_matrix", lambda: make_scenario(np.zeros((2, 3)), g), ["x0", "[2, 3]"]),
+        ("seed_2_40", lambda: make_scenario(x, g, seed=2**40), ["seed", "2147483647"]),
+        ("seed_fraction", lambda: make_scenario(x, g, seed=1.5), ["seed", "not truncated"]),
+        ("seed_bool", lambda: make_scenario(x, g, seed=True), ["seed", "whole number"]),
+        ("sample_steps_2_40", lambda: make_scenario(x, g, sample_steps=2**40),
+         ["sample_steps", "2147483647"]),
+        ("delay_steps_fraction", lambda: make_scenario(x, g, delay_steps=2.7),
+         ["delay_steps", "not truncated"]),
+        ("delta_A_shape", lambda: make_scenario(x, g, delta_A=np.zeros((2, 2))),
+         ["delta_A", "[3, 3]", "[2, 2]"]),
+        ("direction_shape", lambda: make_scenario(x, g, state_disturbance_direction=[1.0, 0]),
+         ["state_disturbance_direction", "[3]"]),
+        ("grid_direction_shape",
+         lambda: grid(x0=[x], gains=g, state_disturbance_direction=[1.0, 0.0]),
+         ["state_disturbance_direction", "[3]"]),
+        ("grid_seed_2_40", lambda: grid(x0=[x], gains=g, seeds=[2**40]), ["seeds"]),
+        ("grid_seed_2_70", lambda: grid(x0=[x], gains=g, seeds=[2**70]), ["seeds"]),
+        ("grid_delay_fraction", lambda: grid(x0=[x], gains=g, delay_steps=[2.7]),
+         ["delay_steps", "not truncated"]),
+        ("grid_ragged_x0", lambda: grid(x0=[x, [0.5, 0]], gains=g), ["x0", "rectangular"]),
+        ("grid_ragged_levels", lambda: grid(x0=[x], gains=g, noise_power=[[0.0], [1.0, 2.0]]),
+         ["noise_power", "rectangular"]),
+        ("grid_nested_levels", lambda: grid(x0=[x], gains=g, noise_power=[[0.0, 1.0]]),
+         ["noise_power", "flat list"]),
+        ("grid_empty_seeds", lambda: grid(x0=[x], gains=g, seeds=[]), ["seeds", "empty"]),
+        ("grid_too_large",
+         lambda: grid(x0=[x], gains=g, seeds=range(10**4), noise_power=np.arange(10**4.0)),
+         ["100,000,000 combinations", f"{MAX_GRID_SIZE:,}"]),
+        ("channels_string", lambda: RolloutConfig(**cfg, channels="saturation"),
+         ["channels", "('saturation',)"]),
+        ("canonical_without_B", lambda: canonical_form(np.eye(3, k=1)), ["canonical_form(A, B)"]),
+        ("complex_A", lambda: canonical_form(np.eye(3, k=1) + 1j * np.eye(3), np.eye(3)[:, [2]]),
+         ["A must be real", "complex"]),
+        ("dt_bool", lambda: RolloutConfig(dt=True, **cfg), ["dt", "True"]),
+        ("steps_bool", lambda: RolloutConfig(steps=True, tail_steps=1), ["steps", "True"]),
+        ("tail_steps_fraction", lambda: RolloutConfig(steps=100, tail_steps=50.5),
+         ["tail_steps", "50.5"]),
+        ("max_delay_fraction", lambda: RolloutConfig(**cfg, max_delay_steps=2.5),
+         ["max_delay_steps"]),
+    ]  # fmt: skip
+
+
+API_ROWS = _api_rows()
+
+
+@pytest.mark.parametrize("row", API_ROWS, ids=[r[0] for r in API_ROWS])
+def test_bad_api_input_raises_a_typed_error(row):
+    _, call, needles = row
+    with pytest.raises(InvalidParameterError) as info:
+        call()
+    for needle in needles:
+        assert needle in str(info.value), f"{needle!r} missing from: {info.value}"
+
+
+def test_empty_batch_is_refused(no_compilation):
+    empty = jax.tree_util.tree_map(lambda a: a[:0], batch_of(rows=2))
+    with pytest.raises(InvalidParameterError, match="the batch is empty"):
+        simulate(CFG, empty)
+
+
+def test_whole_floats_and_numpy_integers_are_still_accepted():
+    g = make_gains(PAPER_P, PAPER_K, 0.5, 0.5)
+    sc = make_scenario(np.array([0.5, 0, 0]), g, seed=np.int64(3), delay_steps=4.0)
+    assert int(sc.seed) == 3 and int(sc.delay_steps) == 4
+    assert RolloutConfig(steps=np.int64(8), tail_steps=2).steps == 8

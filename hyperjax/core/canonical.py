@@ -334,6 +334,11 @@ def canonical_form(A, B=None, *, rtol: float = DEFAULT_CONTROLLABILITY_RTOL) -> 
     """
     if isinstance(A, LinearPlant):
         A, B = A.A, A.B
+    elif B is None:
+        raise InvalidParameterError(
+            "canonical_form needs the input matrix: canonical_form(A, B) with B [n, m], or "
+            "canonical_form(plant) with a LinearPlant"
+        )
     A, B = _checked(A, B, rtol)
     n, m = B.shape
     indices, kept = _selection(A, B)

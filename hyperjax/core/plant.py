@@ -57,9 +57,67 @@ def check_nu(nu: float) -> float:
     return value
 
 
+def as_real_array(name: str, value) -> np.ndarray:
+    """Return value as a float64 array; InvalidParameterError for None, text, complex numbers,
+    booleans or ragged nested lists (which numpy would read as something else or not at all)."""
+    if value is None:
+        raise InvalidParameterError(f"{name} is required, got None")
+    if isinstance(value, (str, bytes)):
+        raise InvalidParameterError(f"{name} must be numbers, got the text {value!r}")
+    try:
+        arr = np.asarray(value)
+    except ValueError:
+        raise InvalidParameterError(
+            f"{name} must be a rectangular array of numbers (every row of the same length)"
+        ) from None
+    if np.iscomplexobj(arr):
+        raise InvalidParameterError(
+            f"{name} must be real, got complex entries (the imaginary part would be dropped)"
+        )
+    if arr.dtype == bool or not (
+        np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)
+    ):
+        raise InvalidParameterError(
+            f"{name} must be an array of real numbers, got dtype {arr.dtype} "
+            "(ragged rows, text or booleans?)"
+        )
+    return arr.astype(np.float64)
+
+
+def as_integer_array(name: str, value, low: int, high: int) -> np.ndarray:
+    """Return value as an int64 array of whole numbers in [low, high]; InvalidParameterError for
+    a fraction (never truncated), a boolean or a number out of range (no OverflowError)."""
+    if isinstance(value, (bool, np.bool_)) or (
+        isinstance(value, np.ndarray) and value.dtype == bool
+    ):
+        raise InvalidParameterError(f"{name} must be a whole number, got {value!r}")
+    try:
+        arr = np.asarray(value)
+    except ValueError:
+        raise InvalidParameterError(f"{name} must be a flat list of whole numbers") from None
+    if arr.dtype == object:  # Python ints beyond int64 or mixed objects
+        try:
+            big = [int(v) for v in arr.ravel()]
+        except (TypeError, ValueError):
+            raise InvalidParameterError(f"{name} must be whole numbers, got {value!r}") from None
+        if any(not low <= v <= high for v in big) or any(
+            float(v) != float(x) for v, x in zip(big, arr.ravel(), strict=True)
+        ):
+            raise InvalidParameterError(f"{name} must lie in [{low}, {high}], got {value!r}")
+        arr = np.array(big, dtype=np.int64).reshape(arr.shape)
+    real = as_real_array(name, arr)
+    if not np.all(np.isfinite(real)) or np.any(real != np.round(real)):
+        raise InvalidParameterError(
+            f"{name} must be whole numbers (a fraction is not truncated), got {value!r}"
+        )
+    if np.any(real < low) or np.any(real > high):
+        raise InvalidParameterError(f"{name} must lie in [{low}, {high}], got {value!r}")
+    return real.astype(np.int64)
+
+
 def check_finite(name: str, value: np.ndarray) -> np.ndarray:
     """Return value as a float64 array if every entry is finite, else raise."""
-    arr = np.asarray(value, dtype=np.float64)
+    arr = as_real_array(name, value)
     if not np.all(np.isfinite(arr)):
         raise InvalidParameterError(f"{name} must contain only finite numbers, got {arr!r}")
     return arr

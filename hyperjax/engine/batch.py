@@ -9,6 +9,7 @@ padded) so that memory stays bounded and no chunk recompiles.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Iterable, Sequence
 
 import jax
@@ -17,11 +18,12 @@ import numpy as np
 import pandas as pd
 
 from hyperjax.core.ilf import Gains
+from hyperjax.core.plant import as_integer_array, as_real_array
 from hyperjax.design.certify import SYMMETRY_RTOL
 from hyperjax.engine import simulator
 from hyperjax.engine.axes import AXES, AXES_BY_LEAF, leaf_defaults
 from hyperjax.engine.metrics import Metrics, metrics_frame
-from hyperjax.engine.rollout import RolloutConfig, Scenario, Trace, as_leaf
+from hyperjax.engine.rollout import INT32_MAX, INT32_MIN, RolloutConfig, Scenario, Trace, as_leaf
 from hyperjax.engine.simulator import program
 from hyperjax.errors import InvalidParameterError
 
@@ -42,6 +44,8 @@ def _validate(config: RolloutConfig, scenarios: Scenario) -> None:
             f"x0 must have shape [batch, n={config.n}], got {tuple(scenarios.x0.shape)}"
         )
     b = scenarios.x0.shape[0]
+    if b == 0:
+        raise InvalidParameterError("the batch is empty (0 trajectories): nothing to simulate")
     if not isinstance(scenarios.gains, Gains):
         raise InvalidParameterError(
             f"scenario gains must be a hyperjax.core.ilf.Gains (build it with make_gains), got "
@@ -291,6 +295,26 @@ def compiled_programs() -> int:
     return simulator.compiled_programs()
 
 
+# the most combinations grid() builds: its table takes about 600 bytes a row, and the batch
+# of scenarios as much again (2,000,000 rows: about 2.4 GB), as a sweep's --max-trajectories
+MAX_GRID_SIZE = 2_000_000
+
+
+def _levels(name: str, levels, integer: bool) -> list:
+    """The levels of one grid axis as a flat, non-empty list of Python numbers."""
+    if integer:
+        arr = as_integer_array(name, levels, INT32_MIN, INT32_MAX)
+    else:
+        arr = as_real_array(name, levels)
+    if arr.ndim != 1:
+        raise InvalidParameterError(
+            f"{name} must be a flat list of levels, got shape {list(arr.shape)}"
+        )
+    if arr.size == 0:
+        raise InvalidParameterError(f"{name} has no levels: the grid (and its batch) is empty")
+    return [int(v) for v in arr] if integer else [float(v) for v in arr]
+
+
 def grid(
     *,
     x0: Sequence[Sequence[float]],
@@ -318,9 +342,15 @@ def grid(
         (Scenario with leading axis m * |seeds| * ..., DataFrame with one row per trajectory).
     """
     designs = [gains] if isinstance(gains, Gains) else list(gains)
-    x0 = np.asarray(x0, dtype=np.float64)
-    if x0.ndim != 2:
-        raise InvalidParameterError(f"x0 must be a list of states [m, n], got shape {x0.shape}")
+    if not designs or not all(isinstance(g, Gains) for g in designs):
+        raise InvalidParameterError(
+            "gains must be a Gains (make_gains) or a non-empty list of them"
+        )
+    x0 = as_real_array("x0", x0)
+    if x0.ndim != 2 or x0.shape[0] < 1 or x0.shape[1] < 2:
+        raise InvalidParameterError(
+            f"x0 must be a non-empty list of states [m, n] with n >= 2, got shape {list(x0.shape)}"
+        )
     n = x0.shape[1]
     defaults = leaf_defaults(n)
     known = {a.leaf for a in AXES.values()} - {"delta_A"}
@@ -330,12 +360,26 @@ def grid(
             f"unknown grid axes {unknown}; known: {', '.join(sorted(known))}"
         )
     axes = {"design": list(range(len(designs))), "x0_index": list(range(x0.shape[0]))}
-    axes["seed"] = [int(s) for s in seeds]
+    axes["seed"] = _levels("seeds", list(seeds) if not np.isscalar(seeds) else seeds, True)
     for leaf, levels in axes_in.items():
-        integer = AXES_BY_LEAF[leaf].leaf_dtype() == "int32"
-        axes[leaf] = [int(v) if integer else float(v) for v in levels]
+        axes[leaf] = _levels(leaf, levels, AXES_BY_LEAF[leaf].leaf_dtype() == "int32")
     for name, levels in (table_axes or {}).items():
-        axes[name] = [float(v) for v in levels]
+        axes[name] = _levels(name, levels, False)
+    size = math.prod(len(v) for v in axes.values())
+    if size > MAX_GRID_SIZE:
+        counts = " x ".join(f"{len(v)} {k}" for k, v in axes.items() if len(v) > 1)
+        raise InvalidParameterError(
+            f"the grid has {counts} = {size:,} combinations, more than MAX_GRID_SIZE = "
+            f"{MAX_GRID_SIZE:,} (its table alone would take about {size * 600 / 1e9:.1f} GB); "
+            "use fewer levels, or build and simulate the grid in parts"
+        )
+    if state_disturbance_direction is not None:
+        direction = as_real_array("state_disturbance_direction", state_disturbance_direction)
+        if direction.shape != (n,):
+            raise InvalidParameterError(
+                f"state_disturbance_direction must have shape [n] = [{n}], got "
+                f"{list(direction.shape)}"
+            )
     rows = list(itertools.product(*axes.values()))
     table = pd.DataFrame(rows, columns=list(axes))
     d_idx = table["design"].to_numpy()
@@ -359,9 +403,12 @@ def grid(
             "state_disturbance_direction", np.broadcast_to(direction, (m, n))
         )
     if delta_A is not None:
-        params["delta_A"] = as_leaf(
-            "delta_A", np.stack([delta_A(row) for row in table.itertuples(index=False)])
-        )
+        dA = as_real_array("delta_A", [delta_A(row) for row in table.itertuples(index=False)])
+        if dA.shape != (m, n, n):
+            raise InvalidParameterError(
+                f"delta_A(row) must return an [n, n] = [{n}, {n}] matrix, got {list(dA.shape[1:])}"
+            )
+        params["delta_A"] = as_leaf("delta_A", dA)
     scen = Scenario(
         x0=jnp.asarray(x0[table["x0_index"].to_numpy()], dtype=jnp.result_type(float)),
         seed=jnp.asarray(table["seed"].to_numpy(), dtype=jnp.int32),
@@ -373,4 +420,4 @@ def grid(
     return scen, table
 
 
-__all__ = ["batch_size", "compiled_programs", "grid", "metrics_frame", "simulate"]
+__all__ = ["MAX_GRID_SIZE", "batch_size", "compiled_programs", "grid", "metrics_frame", "simulate"]

@@ -36,6 +36,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from hyperjax.core import integral as pi
 from hyperjax.core.canonical import CanonicalForm, block_chain
@@ -50,6 +51,8 @@ from hyperjax.core.ilf import (
 )
 from hyperjax.core.plant import (
     LinearPlant,
+    as_integer_array,
+    as_real_array,
     chain,
     check_order,
     matvec,
@@ -155,6 +158,11 @@ class RolloutConfig:
                     f"{cf.residuals(self.plant.A, self.plant.B):.3g}); build it with "
                     "canonical_form(plant)"
                 )
+        if isinstance(self.channels, str):  # a string would be read letter by letter
+            raise InvalidParameterError(
+                f"channels must be a tuple of channel names, e.g. channels=({self.channels!r},),"
+                f" got the string {self.channels!r}"
+            )
         names = tuple(sorted(set(self.channels)))
         unknown = [c for c in names if c not in ch.OPTIONAL_CHANNELS]
         if unknown:
@@ -168,8 +176,19 @@ class RolloutConfig:
                 f"solver must be a V solver ({', '.join(s.__name__ for s in SOLVERS.values())}),"
                 f" got {self.solver!r}"
             )
-        if not (math.isfinite(self.dt) and self.dt > 0):
-            raise InvalidParameterError(f"dt must be a finite step > 0, got {self.dt!r}")
+        if (
+            isinstance(self.dt, bool)
+            or not isinstance(self.dt, (int, float, np.floating, np.integer))
+            or not (math.isfinite(self.dt) and self.dt > 0)
+        ):
+            raise InvalidParameterError(f"dt must be a finite step > 0 [s], got {self.dt!r}")
+        for name in ("steps", "tail_steps", "max_delay_steps", "trace_every", "checkpoint_every"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise InvalidParameterError(
+                    f"{name} must be a whole number of steps (an int), got {value!r}"
+                )
+            object.__setattr__(self, name, int(value))
         if not isinstance(self.steps, int) or self.steps < 1:
             raise InvalidParameterError(f"steps must be an integer >= 1, got {self.steps!r}")
         if self.integrator not in INTEGRATORS:
@@ -224,7 +243,7 @@ class RolloutConfig:
                 f"eps must be a non-empty list of finite thresholds > 0, got {self.eps!r}"
             )
         object.__setattr__(self, "eps", eps)
-        if not self.divergence_bound > 0:
+        if isinstance(self.divergence_bound, bool) or not self.divergence_bound > 0:
             raise InvalidParameterError(
                 f"divergence_bound must be > 0, got {self.divergence_bound!r}"
             )
@@ -296,6 +315,12 @@ def make_scenario(x0, gains: Gains, *, seed=0, **params) -> Scenario:
     Example:
         >>> sc = make_scenario([1.0, 0, 0], gains, delay_steps=50, u_max=2.0)  # doctest: +SKIP
     """
+    if not _traced(x0):
+        x0 = as_real_array("x0", x0)
+        if x0.ndim != 1 or x0.shape[0] < 2:
+            raise InvalidParameterError(
+                f"x0 must be one state [n] with n >= 2 entries, got shape {list(x0.shape)}"
+            )
     x0 = jnp.asarray(x0, dtype=jnp.result_type(float))
     values = leaf_defaults(int(x0.shape[-1]))
     unknown = sorted(set(params) - set(values))
@@ -303,6 +328,17 @@ def make_scenario(x0, gains: Gains, *, seed=0, **params) -> Scenario:
         raise InvalidParameterError(
             f"unknown scenario parameters {unknown}; known: {', '.join(sorted(values))}"
         )
+    if not _traced(seed):
+        seed = as_integer_array("seed", seed, INT32_MIN, INT32_MAX)
+        if seed.ndim != 0:
+            raise InvalidParameterError(f"seed must be one whole number, got shape {seed.shape}")
+    for name, value in params.items():
+        want = tuple(np.shape(values[name]))
+        got = tuple(np.shape(value))
+        if got != want:
+            raise InvalidParameterError(
+                f"{name} must have shape {list(want)} for n = {x0.shape[-1]}, got {list(got)}"
+            )
     values.update(params)
     return Scenario(
         x0=x0,
@@ -312,10 +348,30 @@ def make_scenario(x0, gains: Gains, *, seed=0, **params) -> Scenario:
     )
 
 
+# the range of the int32 leaves (seeds, step counts): beyond it a value would wrap or overflow
+INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+
+
+def _traced(value) -> bool:
+    # values inside jit / grad are checked where they were made, not here
+    return isinstance(value, jax.core.Tracer)
+
+
 def as_leaf(name: str, value) -> jnp.ndarray:
-    """Return a parameter value as an array of its leaf dtype (int32 for step counts)."""
+    """Return a parameter value as an array of its leaf dtype (int32 for step counts).
+
+    Raises InvalidParameterError for text, complex numbers or ragged lists, and for a step
+    count that is not a whole number in the int32 range (never truncated).
+    """
     spec = AXES_BY_LEAF.get(name)
-    if spec is not None and spec.leaf_dtype() == "int32":
+    integer = spec is not None and spec.leaf_dtype() == "int32"
+    if not _traced(value):
+        value = (
+            as_integer_array(name, value, INT32_MIN, INT32_MAX)
+            if integer
+            else as_real_array(name, value)
+        )
+    if integer:
         return jnp.asarray(value, dtype=jnp.int32)
     return jnp.asarray(value, dtype=jnp.result_type(float))
 
