@@ -530,6 +530,51 @@ def test_actuator_lag_is_exact_over_the_step_and_first_order_in_tau():
         assert 0.8 <= order <= 1.2, (name, order, err)
 
 
+def lag_cascade(A, B, tau, dt):
+    """exp of plant plus lag ``[[A, B, 0], [0, -I/tau, I/tau], [0, 0, 0]] dt`` by scipy: the
+    propagator of (x, u_a) [n + m, n + m] and of the held command u [n + m, m]."""
+    n, m = B.shape
+    M = np.zeros((n + 2 * m, n + 2 * m))
+    M[:n, :n], M[:n, n : n + m] = A, B
+    M[n : n + m, n : n + m] = -np.eye(m) / tau
+    M[n : n + m, n + m :] = np.eye(m) / tau
+    E = scipy.linalg.expm(M * dt)
+    return E[: n + m, : n + m], E[: n + m, n + m :]
+
+
+@pytest.mark.parametrize("integrator", ["exact", "rk4"])
+def test_actuator_lag_plant_is_the_augmented_exponential(integrator):
+    """Plant plus lag under a held command: x follows one exponential of the augmented block
+    to 1e-12 (exact, and rk4, exact on the chain with a held input), where handing the plant
+    the held step mean alone is second order in dt (3.1e-5 here at dt = 10 ms)."""
+    g = gains()
+    dt, steps, taus = 1e-2, 300, (0.02, 0.005)
+    x0 = [1.0, 0.0, 0.0]
+    cfg = RolloutConfig(
+        n=3,
+        controller="linear",
+        dt=dt,
+        steps=steps,
+        integrator=integrator,
+        trace_every=1,
+        tail_steps=10,
+        channels=("actuator_lag",),
+    )
+    _, tr = run(cfg, [make_scenario(x0, g, actuator_lag=tau) for tau in taus])
+    for i, tau in enumerate(taus):
+        E, Eu = lag_cascade(A3, B3, tau, dt)
+        phi, gam = zoh(A3, B3, dt)
+        z, x_mean, xs, means = np.append(x0, 0.0), np.asarray(x0), [], []
+        for k in range(steps):
+            z = E @ z + Eu[:, 0] * tr.u_computed[i, k]
+            xs.append(z[:3])
+            x_mean = phi @ x_mean + gam[:, 0] * tr.u_applied[i, k]
+            means.append(x_mean)
+        np.testing.assert_allclose(tr.x[i], np.array(xs), rtol=0, atol=1e-12)
+        # the held mean alone is off by far more than the tolerance: the test sees the lag
+        assert np.max(np.abs(np.array(means) - np.array(xs))) > 1e-5
+
+
 def test_passage_weight_is_the_logistic_in_ln_x_without_log_or_exp():
     """time_above_eps adds dt r^4 / (1 + r^4), r = |x| / eps: the logistic of width 0.25 in
     ln |x| (the numpy reference's form) to 1e-14, finite with a finite derivative at |x| = 0

@@ -35,10 +35,11 @@ Step k (t_k = k dt):
 4. actuator, in this order: delay (a ring buffer of ``max_delay_steps + 1`` computed controls;
    the one computed ``delay_steps`` earlier is applied, zero before that), quantiser
    ``q_u round(u / q_u)``, saturation ``clip(u, -u_max, u_max)``, first-order lag
-   ``tau_a u_a' = u - u_a`` with u held over the step: the plant receives the exact mean
+   ``tau_a u_a' = u - u_a`` with u held over the step: u_applied is the exact mean
    ``u + (u_a - u)(tau_a / dt)(1 - e^(-dt / tau_a))`` and u_a becomes
-   ``u + (u_a - u) e^(-dt / tau_a)`` (tau_a = 0: u itself). The actuator output is the applied
-   control u_applied of the metrics (max_abs_u, total_variation_u) and of the trace;
+   ``u + (u_a - u) e^(-dt / tau_a)`` (tau_a = 0: u itself). u_applied is the applied
+   control of the metrics (max_abs_u, total_variation_u) and of the trace; the plant sees
+   u_a(t) itself (step 7);
 5. plant input: input disturbance ``d = c + a sin(2 pi f t_mid + phase) + noise_d`` and state
    disturbance w of the same form (own leaves), at t_mid = (k + 0.5) dt, held over the step;
    their noises are given by the caller like the measurement noise;
@@ -51,7 +52,11 @@ Step k (t_k = k dt):
    (V_i and n_k held) and exact integrates the frozen linear loop with a matrix exponential.
    Otherwise the applied input (and d, w) is held over the step: euler ``x + dt f(x)``, rk4
    with the held input, exact the exponential of the augmented block
-   ``[[A_sim, B_sim, direction], [0, 0, 0]] dt``;
+   ``[[A_sim, B_sim, direction], [0, 0, 0]] dt``. With the actuator lag (tau_a > 0), exact
+   advances (x, u_a) as one linear system, the exponential of
+   ``[[A_sim, B_sim, 0, B_sim, direction], [0, -I/tau_a, I/tau_a, 0, 0], [0, ..., 0]] dt`` with
+   the command u, d and w held, and rk4 adds to its held-mean step the exact response of x
+   to the lag's transient beyond that mean (from the same exponential); euler holds the mean;
 8. a non-finite state or |x| > divergence_bound freezes the trajectory and flags it;
    metrics accumulate only while the trajectory is live (see ``hyperjax.engine.metrics``,
    including the smooth soft_tail_max_norm and time_above_eps).
@@ -879,6 +884,17 @@ def reference_rollout(
         # x(t+dt) = phi x + gamma_u (u + d) + gamma_w w, with u, d, w held over the step
         phi, gam = _augmented_expm(A_sim, np.column_stack([B_sim, direction]), dt)
         gamma_u, gamma_w = gam[:, :m], gam[:, m]
+    lagged = holds and tau_a > 0.0 and config.integrator != "euler"
+    if lagged:
+        # plant plus lag is one linear system in (x, u_a) driven by the held (u, d, w):
+        # [[A, B], [0, -I / tau_a]] with inputs [[0, B, direction], [I / tau_a, 0, 0]]
+        m_s = np.zeros((n + m, n + m))
+        m_s[:n, :n], m_s[:n, n:], m_s[n:, n:] = A_sim, B_sim, -np.eye(m) / tau_a
+        f_s = np.zeros((n + m, 2 * m + 1))
+        f_s[:n, m : 2 * m], f_s[:n, 2 * m], f_s[n:, :m] = B_sim, direction, np.eye(m) / tau_a
+        phi_s, gam_s = _augmented_expm(m_s, f_s, dt)
+        if config.integrator == "rk4":
+            gamma_held = _augmented_expm(A_sim, B_sim, dt)[1]
     if not holds:  # the chain (m = 1): the frozen-loop closed form and the per-stage law
         A, B = _chain(n)
         bk = g.gain_scale * g.K.reshape(-1)
@@ -974,6 +990,7 @@ def reference_rollout(
         else:
             u = u_computed
         u = np.clip(_quantize(u, q_u), -u_max, u_max)
+        u_lag_start = u_lag  # u_a(t_k), the lag's state entering the step
         if tau_a > 0.0:
             u_applied = _as_u(u + (u_lag - u) * lag_mean)
             u_lag = u + (u_lag - u) * lag_decay
@@ -989,10 +1006,17 @@ def reference_rollout(
         with np.errstate(all="ignore"):
             if holds:
                 v = np.reshape(np.asarray(u_applied) + d, (m,))
-                if config.integrator == "euler":
+                if config.integrator == "euler":  # the lag's step mean held
                     x_next = x + dt * held_rhs(v, w)(x)
+                elif lagged and config.integrator == "exact":
+                    drive = np.concatenate([np.reshape(u, (m,)), np.reshape(d, (m,)), [w]])
+                    x_next = (phi_s @ np.concatenate([x, np.reshape(u_lag_start, (m,))]))[:n]
+                    x_next = x_next + (gam_s @ drive)[:n]
                 elif config.integrator == "rk4":
                     x_next = _rk4(held_rhs(v, w), x, dt)
+                    if lagged:  # u_a(t) = u + e e^(-s/tau_a): its exact part beyond the mean
+                        e = np.reshape(u_lag_start - np.asarray(u), (m,))
+                        x_next = x_next + (phi_s[:n, n:] - lag_mean * gamma_held) @ e
                 else:
                     x_next = phi @ x + gamma_u @ v + gamma_w * w
             elif config.integrator == "euler":

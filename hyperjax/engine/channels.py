@@ -29,9 +29,13 @@ Timing conventions (the numpy reference ``hyperjax.analysis.reference`` implemen
   arbitrary instants);
 * delay: the control computed ``delay_steps`` earlier, zero before that;
 * saturation: ``clip(u, -u_max, u_max)``;
-* actuator lag: ``tau_a u_a' = u - u_a`` with the command u held over the step; the plant gets
-  the exact mean of u_a over the step, ``u + (u_a - u) (tau_a / dt) (1 - exp(-dt / tau_a))``,
-  and u_a its exact end value (tau_a = 0: u itself);
+* actuator lag: ``tau_a u_a' = u - u_a`` with the command u held over the step, so that
+  ``u_a(t_k + s) = u + e exp(-s / tau_a)``, ``e = u_a(t_k) - u``; the applied control of the
+  metrics and traces is its exact step mean ``u + e (tau_a / dt) (1 - exp(-dt / tau_a))`` and
+  u_a its exact end value (tau_a = 0: u itself). The plant sees u_a(t) itself: exact and rk4
+  add the closed-form response of x to e beyond the mean (plant plus lag as one augmented
+  linear system, ``hyperjax.engine.integrators.lag_response``; exact to round-off, and for rk4
+  on the chain), euler holds the step mean (first order, like every euler step);
 * disturbances: ``c + a sin(2 pi f t + phase) + noise`` evaluated at the middle of the step
   and held over it; the input disturbance d is added to the applied control (matched:
   B (u + d)), the state disturbance w enters as ``direction * w`` in x';
@@ -248,13 +252,28 @@ class Saturation(Channel):
         return sc.params["u_max"]
 
 
+class LagState(NamedTuple):
+    """u_a: [] or [m] the lag's output at the end of the step; transient: [] or [m] the
+    decaying part e = u_a(t_k) - u of the step just applied (u_a(t_k + s) = u + e e^(-s/tau_a))."""
+
+    u_a: jnp.ndarray
+    transient: jnp.ndarray
+
+
 class ActuatorLag(Channel):
-    """First-order actuator tau_a u_a' = u - u_a, exact over a step with u held."""
+    """First-order actuator tau_a u_a' = u - u_a, exact over a step with the command u held.
+
+    The signal handed on is the step mean of u_a (what the metrics, the trace and a held euler
+    step see); the state keeps the decaying part e of the step, so that exact and rk4 add the
+    plant's exact response to e beyond the mean (``hyperjax.engine.integrators.lag_response``:
+    plant plus lag as one augmented linear system).
+    """
 
     name, point, holds_input = "actuator_lag", ACTUATOR, True
 
     def init(self, sc, ctx):
-        return jnp.zeros(ctx.u_shape, dtype=ctx.dtype)
+        zero = jnp.zeros(ctx.u_shape, dtype=ctx.dtype)
+        return LagState(zero, zero)
 
     def apply(self, state, signal, sc, ctx, k):
         tau = sc.params["actuator_lag"]
@@ -262,10 +281,14 @@ class ActuatorLag(Channel):
         safe = jnp.where(lagged, tau, 1.0)
         ratio = ctx.dt / safe
         decay = jnp.exp(-ratio)
+        transient = state.u_a - signal
         # mean of u_a over the step: u + (u_a - u) (1 - e^-r) / r, with -expm1 for small r
-        mean = signal + (state - signal) * (-jnp.expm1(-ratio) / ratio)
-        end = signal + (state - signal) * decay
-        return jnp.where(lagged, mean, signal), jnp.where(lagged, end, signal)
+        mean = signal + transient * (-jnp.expm1(-ratio) / ratio)
+        end = signal + transient * decay
+        zero = jnp.zeros_like(transient)
+        return jnp.where(lagged, mean, signal), LagState(
+            jnp.where(lagged, end, signal), jnp.where(lagged, transient, zero)
+        )
 
 
 class _Disturbance(Channel):
@@ -377,6 +400,7 @@ __all__ = [
     "POINTS",
     "Channel",
     "Context",
+    "LagState",
     "Measurement",
     "PlantInput",
     "active",

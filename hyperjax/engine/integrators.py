@@ -17,7 +17,7 @@ import numpy as np
 
 from hyperjax.core.controllers import GainLevel, controller
 from hyperjax.core.ilf import Gains, dilate, fold_sum
-from hyperjax.core.plant import held_propagator_jax, input_vector, matvec
+from hyperjax.core.plant import expm_jax, held_propagator_jax, input_vector, matvec
 from hyperjax.errors import InvalidParameterError
 
 
@@ -136,6 +136,32 @@ def frozen_loop_step(x, noise, level: GainLevel, gains: Gains, loop: FrozenLoop,
     return dilate(z_new, -level.s, level.w)
 
 
+def lag_response(A: jnp.ndarray, B: jnp.ndarray, tau: jnp.ndarray, dt: float) -> jnp.ndarray:
+    """Return [n, m] the response of x over a step to the actuator lag's transient beyond its
+    held step mean, for x' = A x + B u_a, tau u_a' = u - u_a, the command u held over dt.
+
+    Over a step the lag outputs ``u_a(t_k + s) = u + e exp(-s / tau)``; the plant is handed
+    the step mean ``u + c e`` held (c = (1 - e^-r) / r, r = dt / tau), and the rest is
+    ``(Gamma_e - c Gamma) e`` with Gamma_e = int_0^dt e^(A (dt - s)) B e^(-s / tau) ds and
+    Gamma the held-input propagator: plant plus lag is one linear system, and both blocks come
+    from one exponential of ``[[A, B, B], [0, -I / tau, 0], [0, 0, 0]] dt`` (per trajectory,
+    outside the scan; tau = 0 gives 0).
+
+    Args:
+        A: [n, n], B: [n, m] the simulated plant; tau: [] the time constant (0: no lag).
+    """
+    n, m = B.shape
+    lagged = tau > 0
+    rate = jnp.where(lagged, 1.0 / jnp.where(lagged, tau, 1.0), 0.0)
+    r = rate * dt
+    eye = jnp.eye(m, dtype=A.dtype)
+    M = jnp.zeros((n + 2 * m, n + 2 * m), dtype=A.dtype)
+    M = M.at[:n, :n].set(A * dt).at[:n, n : n + m].set(B * dt).at[:n, n + m :].set(B * dt)
+    E = expm_jax(M.at[n : n + m, n : n + m].set(-r * eye))
+    mean = jnp.where(lagged, -jnp.expm1(-r) / jnp.where(lagged, r, 1.0), 1.0)
+    return jnp.where(lagged, E[:n, n : n + m] - mean * E[:n, n + m :], 0.0)
+
+
 class SimulatedPlant(NamedTuple):
     """The plant a trajectory integrates: rhs and exact held-input propagator (Phi, Gamma)."""
 
@@ -144,13 +170,16 @@ class SimulatedPlant(NamedTuple):
     phi: jnp.ndarray
     gamma: jnp.ndarray
     gamma_w: jnp.ndarray | None  # propagator of an additive state forcing (state disturbance)
+    gamma_lag: jnp.ndarray | None = None  # lag_response (None: no lag, or euler)
 
 
-def simulated_plant(config, sc, ctx, plant_channels, forced: bool) -> SimulatedPlant:
+def simulated_plant(config, sc, ctx, plant_channels, forced: bool, lagged: bool = False):
     """Nominal (numpy, computed once) or perturbed per trajectory (JAX, outside the scan).
 
     plant_channels: the active channels of the plant point, applied in order to (A, B);
-    forced: whether a state forcing w enters (its propagator is then computed too).
+    forced: whether a state forcing w enters (its propagator is then computed too);
+    lagged: whether the actuator lag is on (its ``lag_response`` is then computed, per
+    trajectory: tau_a is a leaf).
     """
     plant, dt, f = config.plant, config.dt, ctx.dtype
     if plant_channels:
@@ -160,15 +189,28 @@ def simulated_plant(config, sc, ctx, plant_channels, forced: bool) -> SimulatedP
         G = jnp.concatenate([B, jnp.eye(config.n, dtype=f)], axis=1) if forced else B
         phi, gamma = held_propagator_jax(A, G, dt)
         gamma_w = gamma[:, plant.m :] if forced else None
-        return SimulatedPlant(A, B, phi, gamma[:, : plant.m], gamma_w)
-    parts = plant.held_input_propagator(dt, np.eye(config.n) if forced else None)
-    phi, gamma = (jnp.asarray(a, dtype=f) for a in parts[:2])
-    gamma_w = jnp.asarray(parts[2], dtype=f) if forced else None
-    return SimulatedPlant(None, None, phi, gamma, gamma_w)
+        sim = SimulatedPlant(A, B, phi, gamma[:, : plant.m], gamma_w)
+    else:
+        parts = plant.held_input_propagator(dt, np.eye(config.n) if forced else None)
+        phi, gamma = (jnp.asarray(a, dtype=f) for a in parts[:2])
+        gamma_w = jnp.asarray(parts[2], dtype=f) if forced else None
+        sim = SimulatedPlant(None, None, phi, gamma, gamma_w)
+    if not lagged or config.integrator == "euler":  # euler holds the step mean
+        return sim
+    A = jnp.asarray(plant.A, f) if sim.A is None else sim.A
+    B = jnp.asarray(plant.B, f) if sim.B is None else sim.B
+    tau = jnp.asarray(sc.params["actuator_lag"], f)
+    return sim._replace(gamma_lag=lag_response(A, B, tau, dt))
 
 
-def plant_step(config, sim: SimulatedPlant, x, u, w):
-    """Advance x over one step with the input u (and state forcing w) held."""
+def plant_step(config, sim: SimulatedPlant, x, u, w, transient=None):
+    """Advance x over one step with the input u (and state forcing w) held.
+
+    transient: [] or [m] the actuator lag's e of the step (``channels.LagState``; u is then
+    its step mean), or None. rk4 and exact add its closed-form response ``sim.gamma_lag e``
+    (plant plus lag is then exact to round-off for exact, and for rk4 on a nilpotent plant such
+    as the chain); euler keeps the held mean (first order, as every euler step).
+    """
     dt = config.dt
 
     def rhs(xx):
@@ -181,7 +223,12 @@ def plant_step(config, sim: SimulatedPlant, x, u, w):
     if config.integrator == "euler":
         return x + dt * rhs(x)
     if config.integrator == "rk4":
-        return rk4(rhs, x, dt)
-    gamma_u = sim.gamma[:, 0] * u if jnp.ndim(u) == 0 else sim.gamma @ u
-    x_next = sim.phi @ x + gamma_u
-    return x_next if w is None else x_next + sim.gamma_w @ w
+        x_next = rk4(rhs, x, dt)
+    else:
+        gamma_u = sim.gamma[:, 0] * u if jnp.ndim(u) == 0 else sim.gamma @ u
+        x_next = sim.phi @ x + gamma_u
+        x_next = x_next if w is None else x_next + sim.gamma_w @ w
+    if transient is not None and sim.gamma_lag is not None:
+        g = sim.gamma_lag
+        x_next = x_next + (g[:, 0] * transient if jnp.ndim(transient) == 0 else g @ transient)
+    return x_next

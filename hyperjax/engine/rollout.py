@@ -469,8 +469,15 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
     has_floor = solver.has_floor and law.uses_v
     log_v_min = jnp.log(jnp.asarray(scenario.v_min, dtype=f))
     point = {p: ch.active(config, p) for p in ch.POINTS}
+    lag = ch.CHANNEL_BY_NAME["actuator_lag"]
+    lagged = lag in point[ch.ACTUATOR]
     sim = integ.simulated_plant(
-        config, scenario, ctx, point[ch.PLANT], any(c.forces_state for c in point[ch.PLANT_INPUT])
+        config,
+        scenario,
+        ctx,
+        point[ch.PLANT],
+        any(c.forces_state for c in point[ch.PLANT_INPUT]),
+        lagged,
     )
     forced_input = any(c.forces_input for c in point[ch.PLANT_INPUT])
     model = _controller_model(config, gains, scenario, f) if impl.needs_model else None
@@ -555,7 +562,9 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         if holds:
             u_plant = u_applied + forcing.d if forced_input else u_applied
             w = forcing.w if sim.gamma_w is not None else None
-            x_next = integ.plant_step(config, sim, x, u_plant, w)
+            # the lag's decaying part of this step (the plant sees u_a(t), not its mean)
+            transient = new[index[lag.name]].transient if lagged else None
+            x_next = integ.plant_step(config, sim, x, u_plant, w, transient)
         elif config.integrator == "euler":
             x_next = x + dt * config.plant.rhs(x, u_applied)
         elif config.integrator == "rk4":
