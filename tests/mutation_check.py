@@ -301,10 +301,18 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "actuator_lag_mean_is_end_value",
         C,
-        "mean = signal + (state - signal) * (-jnp.expm1(-ratio) / ratio)",
-        "mean = signal + (state - signal) * decay",
+        "mean = signal + transient * (-jnp.expm1(-ratio) / ratio)",
+        "mean = signal + transient * decay",
         (f"{CH}::test_actuator_lag_is_exact_over_the_step_and_first_order_in_tau",),
         "the plant gets the lag's end value instead of its mean over the step",
+    ),
+    Mutant(
+        "actuator_lag_transient_dropped",
+        C,
+        "jnp.where(lagged, end, signal), jnp.where(lagged, transient, zero)",
+        "jnp.where(lagged, end, signal), zero",
+        (f"{CH}::test_actuator_lag_plant_is_the_augmented_exponential",),
+        "the plant gets the lag's step mean held (second order) instead of plant plus lag exact",
     ),
     Mutant(
         "jitter_sample_late",

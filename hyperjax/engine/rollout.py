@@ -20,7 +20,10 @@ Timing of one step k (t_k = k dt), every branch written with ``jnp.where`` (vmap
    frozen linear loop ``z' = l^delta ((A + BK) z + BK D(l) n)`` in closed form. Otherwise
    (``zoh``, a delay line, or any channel that holds the input) the applied input is held over
    the step and rk4 / exact integrate ``x' = A x + B (u + d) + w`` with it (exact: the matrix
-   exponential of the augmented block, ``hyperjax.core.plant``);
+   exponential of the augmented block, ``hyperjax.core.plant``; the actuator lag's output
+   u_a(t) is not constant over the step, and rk4 / exact add the closed-form response to its
+   part beyond the held step mean, ``integrators.lag_response``). The loop is then
+   sampled-data at dt, first order in dt against the continuous loop whatever the integrator;
 6. divergence: a non-finite state or |x| > divergence_bound freezes the trajectory at its last
    finite state; its metrics stop accumulating there and it is flagged.
 
