@@ -490,6 +490,32 @@ def test_sampling_jitter_intervals_statistics_and_determinism():
         np.testing.assert_array_equal(on[1].x[i], on[1].x[0])
 
 
+def test_jitter_intervals_keep_their_mean_where_one_step_would_clip():
+    """h = 2 steps, j = 0.9: h (1 + j U) reaches 0.2, and clipping the rounded interval at one
+    step gave a mean of 2.09; the jitter is capped at 1 - 0.5 / h (uniform 0.5 .. 3.5 here),
+    so the intervals are 1, 2, 3 with mean h. The numpy reference draws the same law."""
+    from hyperjax.analysis.reference import jittered_sample_mask
+    from hyperjax.engine import channels as ch
+
+    h, j, steps = 2, 0.9, 40000
+    cfg = RolloutConfig(n=3, channels=("sampling_jitter",))
+    sc = make_scenario([1.0, 0.0, 0.0], gains(), sample_steps=h, sampling_jitter=j, seed=5)
+    ctx = ch.Context(1e-3, 3, (), jnp.result_type(float), cfg)
+    sampling = ch.Sampling()
+
+    def step(state, k):
+        is_sample, state = sampling.apply(state, None, sc, ctx, k)
+        return state, is_sample
+
+    ks = jnp.arange(steps, dtype=jnp.int32)
+    _, mask = jax.lax.scan(step, sampling.init(sc, ctx), ks)
+    ref = jittered_sample_mask(np.random.default_rng(5), steps, h, j)
+    for gaps in (np.diff(np.flatnonzero(np.asarray(mask))), np.diff(np.flatnonzero(ref))):
+        assert set(gaps) == {1, 2, 3}
+        # 1, 2, 3 with probability 1/3 each: variance 2/3
+        assert abs(gaps.mean() - h) < 4 * np.sqrt(2.0 / 3.0 / gaps.size), gaps.mean()
+
+
 # --------------------------------------------------------------------------------------------
 # test 6: actuator lag
 

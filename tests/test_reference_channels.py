@@ -68,7 +68,8 @@ def jax_block_stream(seed, salt, hold, steps, shape, power, dt):
 
 
 def jax_jitter_mask(seed, steps, sample_steps, jitter):
-    """The JAX update instants: k = 0, then next = k + max(1, round(h (1 + j U_k)))."""
+    """The JAX update instants: k = 0, then next = k + max(1, round(h (1 + j' U_k))),
+    j' = min(j, 1 - 0.5 / h)."""
     key = jax.random.fold_in(jax.random.PRNGKey(seed), jnp.uint32(ch._SALT_JITTER))
     ks = jnp.arange(steps, dtype=jnp.int32)
     u = np.asarray(
@@ -78,7 +79,8 @@ def jax_jitter_mask(seed, steps, sample_steps, jitter):
     k = 0
     while k < steps:
         mask[k] = True
-        k += max(1, int(np.round(sample_steps * (1.0 + jitter * u[k]))))
+        j = min(jitter, 1.0 - 0.5 / sample_steps)
+        k += max(1, int(np.round(sample_steps * (1.0 + j * u[k]))))
     return mask
 
 

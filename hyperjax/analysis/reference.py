@@ -156,8 +156,9 @@ def jittered_sample_mask(
 ) -> np.ndarray:
     """Return a [steps] bool mask of jittered update instants (statistics of the JAX rule).
 
-    The first instant is k = 0; each next one is ``k + max(1, round(h (1 + j U)))`` steps later,
-    U uniform in [-1, 1), h = sample_steps, j = jitter (numpy round: half to even).
+    The first instant is k = 0; each next one is ``k + max(1, round(h (1 + j' U)))`` steps later,
+    U uniform in [-1, 1), h = sample_steps, j' = min(jitter, 1 - 0.5 / h) (so that no interval
+    rounds below one step and the mean stays h; numpy round: half to even).
 
     Example:
         >>> m = jittered_sample_mask(np.random.default_rng(0), 10, 2, 0.0)
@@ -169,7 +170,8 @@ def jittered_sample_mask(
     while k < steps:
         mask[k] = True
         u = rng.uniform(-1.0, 1.0)
-        k += max(1, int(np.round(sample_steps * (1.0 + jitter * u))))
+        j = min(jitter, 1.0 - 0.5 / sample_steps)
+        k += max(1, int(np.round(sample_steps * (1.0 + j * u))))
     return mask
 
 

@@ -25,8 +25,9 @@ Timing conventions (the numpy reference ``hyperjax.analysis.reference`` implemen
 * quantisers: ``q round(v / q)`` (q = 0: none), so the output is on the lattice q Z and the
   error is at most q / 2;
 * sampling: instants every ``sample_steps``; with jitter j each interval is
-  ``max(1, round(h (1 + j U)))`` steps, U uniform in [-1, 1) from the seed (Corollary 2 allows
-  arbitrary instants);
+  ``max(1, round(h (1 + j' U)))`` steps, U uniform in [-1, 1) from the seed (Corollary 2 allows
+  arbitrary instants), j' = min(j, 1 - 0.5 / h): the interval never rounds below one step, so
+  its mean stays h (clipping at one step instead gave 2.09 for h = 2, j = 0.9);
 * delay: the control computed ``delay_steps`` earlier, zero before that;
 * saturation: ``clip(u, -u_max, u_max)``;
 * actuator lag: ``tau_a u_a' = u - u_a`` with the command u held over the step, so that
@@ -211,7 +212,10 @@ class Sampling(Channel):
         u = jax.random.uniform(
             jax.random.fold_in(key, k), (), dtype=jnp.result_type(float), minval=-1.0
         ).astype(ctx.dtype)
+        # j capped at 1 - 0.5 / h, so that h (1 + j U) >= 0.5 rounds to >= 1 step: clipping at
+        # one step would bias the mean (h = 2, j = 0.9: 2.09); the cap keeps it at h
         j = sc.params["sampling_jitter"]
+        j = jnp.minimum(j, (1.0 - 0.5 / h).astype(j.dtype))
         interval = jnp.maximum(1, jnp.round(h * (1.0 + j * u)).astype(jnp.int32))
         return is_sample, (key, jnp.where(is_sample, k + interval, next_k))
 
