@@ -306,3 +306,19 @@ def test_a_loop_that_never_converges_is_said_not_to_be_trusted(tmp_path):
     assert "does not reach the convergence threshold 0.3" in warning and "linear" in warning
     loose = load_worstcase_config(path, ["margins.threshold=10.0"])
     assert unperturbed_warnings(_Loop(loose, "linear", loose.loop.solvers[0])) == []
+
+
+def test_uncertainty_scale_zero_is_the_nominal_input_gain_for_any_range():
+    """The input-gain range [1.2, 1.6] is not symmetric about 1: scale 0 gives the nominal
+    gain 1 (it gave the middle, 1.4), scale 1 spans the range, scale 0.5 half-way to it."""
+    from hyperjax.design.presets import PAPER_K, PAPER_P
+
+    g = make_gains(PAPER_P, PAPER_K, 0.5)
+    space = srch.uncertainty_space(np.full((3, 3), 0.1), (1.2, 1.6))
+    base = make_scenario([1.0, 0.0, 0.0], g)
+    for scale, lo, hi in ((0.0, 1.0, 1.0), (1.0, 1.2, 1.6), (0.5, 1.1, 1.3)):
+        sc = base._replace(params={**base.params, srch.UNCERTAINTY_SCALE: jnp.asarray(scale)})
+        gains_at = [
+            float(space.apply(sc, jnp.full(10, u)).params["input_gain"]) for u in (-1.0, 1.0)
+        ]
+        np.testing.assert_allclose(gains_at, [lo, hi], rtol=1e-15)

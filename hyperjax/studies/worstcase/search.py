@@ -164,7 +164,9 @@ class DisturbanceSequence(_SignalTable):
 
 @dataclass(frozen=True)
 class UncertaintyBox(Space):
-    """dA = s W * u[:n*n] and input gain mid + half * u[n*n] (s: the base scenario's scale)."""
+    """dA = s W * u[:n*n] and input gain 1 + s (mid - 1) + s half u[n*n] (s: the base
+    scenario's scale): at s = 1 the gain spans [lo, hi], at s = 0 it is nominal (1) whatever
+    the range, so that the scale measures the distance from the nominal plant for both."""
 
     box: tuple[tuple[float, ...], ...] = ()
     input_gain: tuple[float, float] | None = None
@@ -177,7 +179,9 @@ class UncertaintyBox(Space):
         if self.input_gain is not None:
             lo, hi = self.input_gain
             mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
-            params["input_gain"] = sc.params["input_gain"] * (mid + s * half * u[n * n])
+            # about the nominal 1, not the range's middle: mid + s half u left s = 0 at mid
+            gain = 1.0 + s * (mid - 1.0) + s * half * u[n * n]
+            params["input_gain"] = sc.params["input_gain"] * gain
         return sc._replace(params=params)
 
 

@@ -147,7 +147,8 @@ class SignalSpace(_Model):
 
 
 class UncertaintySpace(_Model):
-    """dA in the box |dA_ij| <= box_ij (optionally times a scale), input gain in a range."""
+    """dA in the box |dA_ij| <= box_ij (optionally times a scale), input gain in a range
+    [lo, hi] (a scale s gives 1 + s (g - 1), g in the range: nominal at s = 0 for any range)."""
 
     box: Annotated[list[Annotated[list[NonNegative], Field(min_length=1)]], Field(min_length=1)]
     input_gain: Annotated[list[Positive], AfterValidator(_positive_pair)] | None = None
