@@ -8,6 +8,9 @@ import scipy.integrate
 import scipy.linalg
 
 from hyperjax.core.canonical import (
+    COND_T_WARNING,
+    IllConditionedCanonicalFormWarning,
+    _construct,
     block_chain,
     block_dilation,
     canonical_form,
@@ -171,3 +174,42 @@ def test_controllability_margin_scales_with_the_weak_direction():
     margins = [controllability_margin(A, np.array([[1.0], [1.0], [e]]))[0] for e in (1e-2, 1e-4)]
     # the weak direction is the third state: sigma_3 is proportional to its input entry
     assert margins[0] / margins[1] == pytest.approx(100.0, rel=1e-3)
+
+
+def ill_ordered_pair():
+    """A (3, 1) pair, sigma_n / sigma_1 = 0.0117, built from x = T0 z, u = F0 z + G0 v: its
+    first input barely drives the long chain (G0[0, 0] = 0.01), so crate order from that
+    input gives cond(T) = 3.1e7; from the second input, 53."""
+    T0 = np.array(
+        [[0.2, 0.0, 0.2, 0.6], [0.4, 0.5, 0.0, 0.0], [-0.4, -0.4, 0.7, -0.2], [0.1, 0.0, -0.5, 0.7]]
+    )
+    F0 = np.array([[-1.8, 1.3, -0.5, -0.4], [0.0, -0.5, 1.3, 0.4]])
+    G0 = np.array([[0.01, 1.0], [1.0, 0.5]])
+    A_c, B_c = block_chain((3, 1))
+    return T0 @ (A_c + B_c @ F0) @ np.linalg.inv(T0), T0 @ B_c @ G0
+
+
+def test_the_input_order_with_the_smallest_cond_T_is_chosen():
+    A, B = ill_ordered_pair()
+    assert controllability_margin(A, B)[1] == pytest.approx(0.0117, abs=5e-5)
+    costs = {order: _construct(A, B, order).cond_T for order in ((0, 1), (1, 0))}
+    assert costs[(0, 1)] > 1e7 and costs[(1, 0)] < 1e2, costs
+    for BB, best in ((B, (1, 0)), (B[:, ::-1], (0, 1))):
+        cf = canonical_form(A, BB)
+        assert cf.cond_T < 1e3 and cf.input_order == best
+        assert cf.cond_T == pytest.approx(min(costs.values()))
+        # F, G act on the plant's inputs in their own order
+        A_c, B_c = cf.matrices()
+        S, T = cf.T_inv, cf.T
+        np.testing.assert_allclose(S @ (A @ T + BB @ cf.F), A_c, atol=1e-10)
+        np.testing.assert_allclose(S @ BB @ cf.G, B_c, atol=1e-10)
+
+
+def test_an_ill_conditioned_best_form_warns():
+    # one input, no order to choose: the chain in x = D z, D = diag(1, 1e-4, 1e-8), has
+    # cond(T) = 1e8 (sigma_n / sigma_1 = 1e-8 passes the refusal test)
+    D = np.diag([1.0, 1e-4, 1e-8])
+    A, B = D @ np.eye(3, k=1) @ np.linalg.inv(D), D @ np.eye(3)[:, [2]]
+    with pytest.warns(IllConditionedCanonicalFormWarning, match="cond"):
+        cf = canonical_form(A, B)
+    assert cf.cond_T > COND_T_WARNING

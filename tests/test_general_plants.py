@@ -187,3 +187,29 @@ def test_block_laws_match_the_reference_and_corollary_1s_identity(rng):
         lhs = dbar * (A_c @ z + B_c @ u)
         rhs = np.exp(nu * log_v) * ((A_c + B_c @ K) @ (dbar * z))
         np.testing.assert_allclose(lhs, rhs, rtol=1e-12)
+
+
+def test_the_sweep_outputs_report_cond_T(shipped):
+    """The resolved config's provenance and the report's plant line carry cond(T); a plant
+    whose best form is still ill conditioned gets a warning on that line."""
+    from hyperjax.studies.report import _plant_line
+    from hyperjax.studies.sweep import provenance
+
+    cfg, _, cf, _ = shipped["mimo"]
+    form = provenance(cfg)["canonical_form"]
+    assert form == {"indices": [3, 1], "input_order": [1, 2], "cond_T": pytest.approx(cf.cond_T)}
+    assert f"cond(T) = {cf.cond_T:.3g})" in _plant_line(cfg) and "Warning" not in _plant_line(cfg)
+    assert "canonical_form" not in provenance(load_config(ROOT / "configs" / "default.yaml"))
+    # the chain in x = D z, D = diag(1, 1e-4, 1e-8): cond(T) = 1e8
+    D = np.diag([1.0, 1e-4, 1e-8])
+    A, B = D @ np.eye(3, k=1) @ np.linalg.inv(D), D @ np.eye(3)[:, [2]]
+    bad = cfg.model_copy(
+        update={
+            "plant": cfg.plant.model_copy(
+                update={"A": A.tolist(), "B": B.tolist(), "C": None, "uncertainty": None}
+            )
+        }
+    )
+    with pytest.warns(UserWarning, match="cond"):
+        line = _plant_line(bad)
+    assert "**Warning**: cond(T) is above 1e+06" in line and "8 of float64" in line

@@ -26,7 +26,9 @@ Example:
 
 from __future__ import annotations
 
+import itertools
 import math
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -48,6 +50,15 @@ DEFAULT_CONTROLLABILITY_RTOL = 1e-10
 _INDEPENDENCE_RTOL = 1e-8
 # S B must vanish outside the blocks' last rows; a larger relative residual is a failure.
 _RESIDUAL_RTOL = 1e-8
+# Every input order is tried up to this many inputs (5! = 120 constructions of n x n algebra).
+ORDER_SEARCH_MAX_M = 5
+# cond(T) above this warns: z = T^-1 x then loses about 6 of float64's 16 digits (the 3.1e7
+# pair of the canonical tests left a 4e-5 trajectory mismatch).
+COND_T_WARNING = 1e6
+
+
+class IllConditionedCanonicalFormWarning(UserWarning):
+    """The best canonical form found still has cond(T) above COND_T_WARNING."""
 
 
 def _frozen(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
@@ -245,6 +256,8 @@ class CanonicalForm:
         cond_T: 2-norm condition number of T.
         residual: max relative residual of S (A T + B F) = A_c and S B G = B_c (S = T^-1).
         sigma_min: smallest singular value of the controllability matrix.
+        input_order: the order in which the inputs were scanned (block j is driven through
+            input input_order[j] first; F, G act on the plant's inputs in their own order).
     """
 
     indices: tuple[int, ...]
@@ -255,6 +268,7 @@ class CanonicalForm:
     cond_T: float
     residual: float
     sigma_min: float
+    input_order: tuple[int, ...] = ()
 
     @property
     def T(self) -> np.ndarray:
@@ -317,6 +331,14 @@ class CanonicalForm:
 def canonical_form(A, B=None, *, rtol: float = DEFAULT_CONTROLLABILITY_RTOL) -> CanonicalForm:
     """Return the Brunovsky form (indices, T, F, G) of a controllable pair (A, B).
 
+    The crate-order construction depends on the order of the inputs, and so does cond(T):
+    one (3, 1) pair with sigma_n / sigma_1 = 0.0117 gives cond(T) = 3.1e7 in one order and 53
+    in the other. Every input order is tried (m! constructions, for m <= ORDER_SEARCH_MAX_M;
+    above that the given order only) and the one with the smallest cond(T) kept (ties: the
+    earlier order, the given one first); ``CanonicalForm.input_order`` records it, and F, G
+    act on the plant's own inputs whatever the order. A cond(T) above
+    ``COND_T_WARNING`` still warns (``IllConditionedCanonicalFormWarning``).
+
     Args:
         A: [n, n] state matrix, or a ``LinearPlant`` (then B is None).
         B: [n, m] input matrix with independent columns ([n]: one input).
@@ -340,8 +362,42 @@ def canonical_form(A, B=None, *, rtol: float = DEFAULT_CONTROLLABILITY_RTOL) -> 
             "canonical_form(plant) with a LinearPlant"
         )
     A, B = _checked(A, B, rtol)
+    m = B.shape[1]
+    orders = (
+        list(itertools.permutations(range(m))) if m <= ORDER_SEARCH_MAX_M else [tuple(range(m))]
+    )
+    best, first_error = None, None
+    for order in orders:
+        try:
+            cf = _construct(A, B, order)
+        except InvalidParameterError as exc:  # round-off in this order: try the others
+            first_error = first_error or exc
+            continue
+        if best is None or cf.cond_T < best.cond_T:
+            best = cf
+    if best is None:
+        raise first_error
+    if best.cond_T > COND_T_WARNING:
+        warnings.warn(
+            f"the canonical form of (A, B) has cond(T) = {best.cond_T:.3g} (above "
+            f"{COND_T_WARNING:g}) in its best input order {best.input_order}: z = T^-1 x "
+            "loses about log10(cond(T)) digits; rescale the states or inputs",
+            IllConditionedCanonicalFormWarning,
+            stacklevel=2,
+        )
+    return best
+
+
+def _construct(A: np.ndarray, B: np.ndarray, order: tuple[int, ...]) -> CanonicalForm:
+    """The crate-order canonical form of (A, B) with the inputs taken in ``order``.
+
+    With B' = B[:, order] and u' = F' z + G' v its form, u = P u' (u[order[j]] = u'[j]), so
+    F = P F' and G = P G' act on the plant's own inputs.
+    """
     n, m = B.shape
-    indices, kept = _selection(A, B)
+    order = tuple(order)
+    B_p = B[:, list(order)]
+    indices, kept = _selection(A, B_p)
     M = np.hstack(kept)  # [b_1 .. A^(n_1-1) b_1 | b_2 .. | ..]
     rows = last_rows(indices)
     # q_j = row sigma_j of M^-1, i.e. M' q_j = e_sigma_j (one solve, no explicit inverse)
@@ -354,7 +410,7 @@ def canonical_form(A, B=None, *, rtol: float = DEFAULT_CONTROLLABILITY_RTOL) -> 
             r = r @ A
     S = np.vstack(S_rows)  # T^-1
     T = np.linalg.solve(S, np.eye(n))
-    A_z, B_z = S @ A @ T, S @ B
+    A_z, B_z = S @ A @ T, S @ B_p
     gamma = B_z[rows]  # [m, m], unit upper triangular in exact arithmetic
     G = np.linalg.solve(gamma, np.eye(m))
     F = -G @ A_z[rows]
@@ -367,15 +423,18 @@ def canonical_form(A, B=None, *, rtol: float = DEFAULT_CONTROLLABILITY_RTOL) -> 
             f"cond(T) = {np.linalg.cond(T):.3g}); rescale the states or inputs"
         )
     sigma_n, _ = controllability_margin(A, B)
+    F_u, G_u = np.zeros((m, n)), np.zeros((m, m))
+    F_u[list(order)], G_u[list(order)] = F, G
     cf = CanonicalForm(
         indices=indices,
         T_rows=_frozen(T),
         T_inv_rows=_frozen(S),
-        F_rows=_frozen(F + 0.0),  # + 0.0: no negative zeros from -G A_z
-        G_rows=_frozen(G),
+        F_rows=_frozen(F_u + 0.0),  # + 0.0: no negative zeros from -G A_z
+        G_rows=_frozen(G_u),
         cond_T=float(np.linalg.cond(T)),
         residual=0.0,
         sigma_min=sigma_n,
+        input_order=order,
     )
     return replace(cf, residual=cf.residuals(A, B))
 
@@ -415,7 +474,10 @@ def from_state_space(sys, *, rtol: float = DEFAULT_CONTROLLABILITY_RTOL):
 
 __all__ = [
     "DEFAULT_CONTROLLABILITY_RTOL",
+    "COND_T_WARNING",
     "CanonicalForm",
+    "IllConditionedCanonicalFormWarning",
+    "ORDER_SEARCH_MAX_M",
     "block_chain",
     "block_dilation",
     "canonical_form",

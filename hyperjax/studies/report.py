@@ -24,6 +24,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from hyperjax.core.canonical import COND_T_WARNING
 from hyperjax.core.controllers import CONTROLLERS
 from hyperjax.engine.axes import AXES, axis_title, perturbation_axes, worst_level
 from hyperjax.engine.metrics import DEGRADATION_METRICS, METRIC_TITLES
@@ -520,11 +521,21 @@ def _plant_line(cfg) -> str:
         return np.array2string(np.asarray(M), precision=4, separator=", ").replace("\n", "")
 
     plant = cfg.plant.linear_plant()
+    order = ""
+    if canon.input_order and canon.input_order != tuple(range(canon.m)):
+        # the input order with the smallest cond(T) (hyperjax.core.canonical)
+        order = f", inputs scanned in the order {', '.join(str(j + 1) for j in canon.input_order)}"
+    warn = ""
+    if canon.cond_T > COND_T_WARNING:
+        warn = (
+            f" **Warning**: cond(T) is above {COND_T_WARNING:g}; z = T^-1 y loses about "
+            f"{math.log10(canon.cond_T):.0f} of float64's 16 digits."
+        )
     return (
         f"- **Plant**: x' = Ax + Bu with A = {mat(plant.A)}, B = {mat(plant.B)} (n = {plant.n}, "
         f"m = {plant.m}); the controller works in its canonical form (controllability indices "
-        f"{', '.join(str(i) for i in canon.indices)}, cond(T) = {canon.cond_T:.3g}): "
-        "z = T^-1 y, v = K(V) z, u = F z + G v applied to the real plant."
+        f"{', '.join(str(i) for i in canon.indices)}, cond(T) = {canon.cond_T:.3g}{order}): "
+        "z = T^-1 y, v = K(V) z, u = F z + G v applied to the real plant." + warn
     )
 
 

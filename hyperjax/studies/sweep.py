@@ -262,6 +262,21 @@ def provenance(cfg: SweepConfig, source: str | None = None) -> dict:
         "x64": bool(jax.config.jax_enable_x64),
         "config_hash": config_hash(cfg),
         "source": source,
+        **_canonical_provenance(cfg),
+    }
+
+
+def _canonical_provenance(cfg: SweepConfig) -> dict:
+    """The canonical form's conditioning, for a plant other than the chain ({} for the chain)."""
+    cf = cfg.plant.canonical()
+    if cf is None:
+        return {}
+    return {
+        "canonical_form": {
+            "indices": list(cf.indices),
+            "input_order": [j + 1 for j in cf.input_order],  # 1-based, as the report
+            "cond_T": float(f"{cf.cond_T:.6g}"),
+        }
     }
 
 
