@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import textwrap
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -322,3 +323,44 @@ def test_uncertainty_scale_zero_is_the_nominal_input_gain_for_any_range():
             float(space.apply(sc, jnp.full(10, u)).params["input_gain"]) for u in (-1.0, 1.0)
         ]
         np.testing.assert_allclose(gains_at, [lo, hi], rtol=1e-15)
+
+
+def test_margins_say_what_they_measure_with_the_linear_check_beside():
+    """The committed worst-case loops: exact V gives amplitude-threshold delay margins; HE with
+    Remark 1's floor needs l = 17.5 at |x| = 0.01 along x0 above rho(1e-6) = 14.36, so its
+    delay margin is the floored linear loop's stability margin, whose closed form is the
+    nominal phase margin 53.97 deg at 3.637 rad/s (0.259 s) over rho^mu = 1.704: 0.152 s; FT's
+    floor 1/Vmin = 1e6 is not reached above the threshold."""
+    from hyperjax.analysis.margins import floor_level, level_at, linear_delay_margin
+    from hyperjax.core.plant import chain_matrices
+    from hyperjax.design.presets import PAPER_K
+    from hyperjax.studies.worstcase import study as wc
+
+    A, B = chain_matrices(3)
+    nominal = linear_delay_margin(A, B, PAPER_K)
+    assert math.degrees(nominal.phase_margin) == pytest.approx(53.968, abs=1e-3)
+    assert nominal.crossover == pytest.approx(3.6372, abs=1e-4)
+    assert nominal.tau == pytest.approx(0.25897, abs=1e-5)
+    # the closed form against the characteristic equation det(sI - A - B K e^(-s tau)) = 0
+    s = 1j * nominal.crossover
+    char = s * np.eye(3) - A - np.outer(B, PAPER_K) * np.exp(-s * nominal.tau)
+    assert abs(np.linalg.det(char)) < 1e-9
+    assert floor_level("hyperexponential", 1e-6) == pytest.approx(14.3568, abs=1e-4)
+    assert floor_level("finite_time", 1e-6) == 1e6
+    cfg = wc.load_worstcase_config(Path(__file__).resolve().parents[1] / "configs/worstcase.yaml")
+    rows = {}
+    for controller in cfg.loop.controllers:
+        for spec in cfg.loop.solvers:
+            loop = wc._Loop(cfg, controller, spec)
+            rows[(controller, spec.kind)] = wc._delay_meaning(loop)
+    he = rows[("hyperexponential", "paper")]
+    assert he["kind"] == "stability (floored linear loop)"
+    assert he["level_at_threshold"] == pytest.approx(17.49, abs=0.01)
+    assert he["linear_check_s"] == pytest.approx(0.15200, abs=1e-4)
+    assert level_at(np.asarray(loop.gains.P), [1.4, 1.2, 1.0], [0.01, 0, 0]) == pytest.approx(
+        he["level_at_threshold"]
+    )
+    for key in (("finite_time", "exact"), ("finite_time", "paper"), ("hyperexponential", "exact")):
+        assert rows[key]["kind"] == "amplitude threshold" and math.isnan(
+            rows[key]["linear_check_s"]
+        )

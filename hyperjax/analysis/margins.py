@@ -117,6 +117,94 @@ def bisect(
     return Bracket(float(good), float(bad), "found", evaluations)
 
 
+# ---------------------------------------------------------------- the linear-loop check
+
+
+@dataclass(frozen=True)
+class LinearDelayMargin:
+    """Delay margin of a linear loop by its phase margin: tau = phi / w_c (MATH.md point 10).
+
+    tau [s]: the smallest delay that puts a closed-loop pole on the imaginary axis;
+    phase_margin [rad] and crossover [rad/s] of the gain crossover that sets it.
+    """
+
+    tau: float
+    phase_margin: float
+    crossover: float
+
+
+def linear_delay_margin(A, B, K) -> LinearDelayMargin:
+    """Return the delay margin of u = K x on x' = A x + B u (one input) from the loop broken at
+    the input, L(s) = -K (sI - A)^-1 B: at each gain crossover |L(j w)| = 1 the delay
+    (pi + arg L(j w)) mod 2 pi / w closes the loop on the imaginary axis; the smallest wins.
+
+    Example:
+        >>> A, B = np.zeros((1, 1)), np.ones((1, 1))   # x' = u, u = -2 x: tau = pi / 4
+        >>> round(linear_delay_margin(A, B, [[-2.0]]).tau, 6)
+        0.785398
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
+    K = np.asarray(K, dtype=float).reshape(1, -1)
+    if B.shape[1] != 1:
+        raise InvalidParameterError("linear_delay_margin needs a one-input loop")
+    eye = np.eye(A.shape[0])
+
+    def loop(w: float) -> complex:
+        return complex(-(K @ np.linalg.solve(1j * w * eye - A, B))[0, 0])
+
+    grid = np.logspace(-4, 4, 4001)
+    excess = np.array([abs(loop(w)) - 1.0 for w in grid])
+    best = LinearDelayMargin(math.inf, math.nan, math.nan)
+    for i in np.flatnonzero(np.sign(excess[:-1]) != np.sign(excess[1:])):
+        lo, hi = math.log(grid[i]), math.log(grid[i + 1])
+        for _ in range(100):  # bisection on ln w to the last bits
+            mid = 0.5 * (lo + hi)
+            if (abs(loop(math.exp(mid))) > 1.0) == (excess[i] > 0):
+                lo = mid
+            else:
+                hi = mid
+        w = math.exp(0.5 * (lo + hi))
+        phi = (math.pi + np.angle(loop(w))) % (2.0 * math.pi)
+        if phi / w < best.tau:
+            best = LinearDelayMargin(float(phi / w), float(phi), float(w))
+    return best
+
+
+def level_at(P, weights, x) -> float:
+    """Return the ILF level l > 0 at x: the root of x' D(l) P D(l) x = 1, D(l) = diag(l^w).
+
+    The FT and HE laws share it inside x'Px < 1 (MATH.md point 1); l = 1/V for FT and
+    rho(V) for HE. Bisection on ln l (the left side increases with l).
+    """
+    P = np.asarray(P, dtype=float)
+    w = np.asarray(weights, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if not np.any(x):
+        return math.inf
+
+    def excess(s: float) -> float:
+        z = np.exp(w * s) * x
+        return float(z @ P @ z) - 1.0
+
+    lo, hi = -1.0, 1.0
+    while excess(lo) > 0:
+        lo *= 2.0
+    while excess(hi) < 0:
+        hi *= 2.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if excess(mid) < 0 else (lo, mid)
+    return math.exp(0.5 * (lo + hi))
+
+
+def floor_level(family: str, v_min: float) -> float:
+    """Return the level Remark 1's floor Vmin caps the gain at: rho(Vmin) for HE, 1/Vmin for FT."""
+    if family.startswith("hyperexponential"):
+        return math.log1p((math.e - 1.0) / v_min)
+    return 1.0 / v_min
+
+
 # ---------------------------------------------------------------- accuracy exponents
 
 
@@ -191,8 +279,12 @@ def predicted_exponents(axis: str, n: int, mu: float) -> np.ndarray:
 __all__ = [
     "Bracket",
     "Exponent",
+    "LinearDelayMargin",
     "bisect",
     "fit_power_law",
     "homogeneous_weights",
+    "floor_level",
+    "level_at",
+    "linear_delay_margin",
     "predicted_exponents",
 ]

@@ -239,6 +239,22 @@ def write_outputs(
             "failing levels; status `none`: even the low end fails, `beyond`: the high end "
             "still passes.",
             "",
+            "The same test measures different things (`kind`). With exact V the loop is "
+            "homogeneous and no delay destabilises it: the residual set grows like "
+            "tau^(r_i / mu), and the delay margin is the delay at which it reaches the "
+            f"threshold {m.threshold:g}, an **amplitude-threshold margin** (it moves with the "
+            "threshold, about as threshold^(mu / r_1)), not a stability margin. With Remark 1's "
+            "floor, when the gain level the loop needs at the threshold amplitude along x0 "
+            "(`level_at_threshold`, the root l of x' D(l) P D(l) x = 1) exceeds the floor's "
+            "(`floor_level`: rho(Vmin) for HE, 1/Vmin for FT), the loop there is the linear "
+            "loop u = l_f^(mu-1) K D(l_f) x, the nominal loop A + BK time-scaled by l_f^mu: "
+            "its delay margin is a **stability margin**, and `linear_check_s` prints its "
+            "closed form tau = phi / (w_c l_f^mu) from the nominal loop's phase margin phi at "
+            "crossover w_c (MATH.md point 10) beside the bisected value (which also carries "
+            "the dt / 2 of the held input). Saturation and uncertainty margins are the "
+            "threshold test itself (`threshold test`: loss of stability, a limit cycle above "
+            "the threshold or a slow transient are not told apart).",
+            "",
             frame_markdown(margins, ".4g"),
             "",
             f"![margins]({_plot_margins(out, margins)})",

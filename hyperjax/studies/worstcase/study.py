@@ -44,6 +44,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validat
 from hyperjax import __version__
 from hyperjax.analysis import margins as mg
 from hyperjax.core.ilf import make_gains
+from hyperjax.core.plant import chain_matrices, weights
 from hyperjax.core.solvers import make_solver
 from hyperjax.engine.rollout import RolloutConfig, make_scenario
 from hyperjax.engine.simulator import program
@@ -671,7 +672,12 @@ def run_margins(loop: _Loop, log=print) -> dict:
             rounds=m.rounds + 3,
             integer=True,
         )
-        rows.append(_margin_row(loop, "delay", "s", b, dt, "rollouts at each delay"))
+        rows.append(
+            {
+                **_margin_row(loop, "delay", "s", b, dt, "rollouts at each delay"),
+                **_delay_meaning(loop),
+            }
+        )
     if m.u_max is not None:
         b = mg.bisect(
             lambda lv: converges([{"u_max": float(v)} for v in lv]),
@@ -681,11 +687,66 @@ def run_margins(loop: _Loop, log=print) -> dict:
             rounds=m.rounds,
             log=True,
         )
-        rows.append(_margin_row(loop, "saturation u_max", "", b, 1.0, "rollouts at each u_max"))
+        rows.append(
+            {
+                **_margin_row(loop, "saturation u_max", "", b, 1.0, "rollouts at each u_max"),
+                **_THRESHOLD_TEST,
+            }
+        )
     if m.uncertainty_scale is not None:
-        rows.append(_uncertainty_margin(loop, log))
+        rows.append({**_uncertainty_margin(loop, log), **_THRESHOLD_TEST})
     log(f"  margins / {loop.controller} / {loop.solver_label} ({time.perf_counter() - t0:.1f} s)")
     return {"rows": rows}
+
+
+# what a saturation or uncertainty margin measures: the convergence test itself, its cause
+# (loss of stability, a limit cycle above the threshold, a slower transient) not classified
+_THRESHOLD_TEST = {
+    "kind": "threshold test",
+    "level_at_threshold": math.nan,
+    "floor_level": math.nan,
+    "linear_check_s": math.nan,
+}
+
+
+def _delay_meaning(loop) -> dict:
+    """What the delay margin of this loop is, and the closed-form check where it applies.
+
+    With exact V the loop is homogeneous: a delay never destabilises it, the residual set
+    grows like tau^(r_i / mu) and the margin is the delay at which it reaches the threshold
+    (an amplitude-threshold margin). With Remark 1's floor, once the gain level l the loop
+    needs at the threshold amplitude (along x0) exceeds the floor's l_f, the loop there is the
+    linear one u = l_f^(mu-1) K D(l_f) x, the time-scaled nominal loop (D(l) A = l^mu A D(l)):
+    it loses stability at tau = phi / (w_c l_f^mu), phi and w_c the nominal loop's phase
+    margin and crossover (MATH.md point 10), a stability margin.
+    """
+    cfg = loop.cfg
+    P, K = np.asarray(loop.gains.P), np.asarray(loop.gains.K)
+    x0 = np.asarray(cfg.loop.x0, dtype=float)
+    at = mg.level_at(P, weights(loop.n, loop.mu), cfg.margins.threshold * x0 / np.linalg.norm(x0))
+    if loop.spec.kind == "exact" or loop.controller == "linear":
+        return {
+            "kind": "amplitude threshold",
+            "level_at_threshold": at,
+            "floor_level": math.nan,
+            "linear_check_s": math.nan,
+        }
+    floor = mg.floor_level(loop.controller, cfg.loop.v_min)
+    if at <= floor:  # the floor is not reached above the threshold
+        return {
+            "kind": "amplitude threshold",
+            "level_at_threshold": at,
+            "floor_level": floor,
+            "linear_check_s": math.nan,
+        }
+    A, B = chain_matrices(loop.n)
+    nominal = mg.linear_delay_margin(A, B, K)
+    return {
+        "kind": "stability (floored linear loop)",
+        "level_at_threshold": at,
+        "floor_level": floor,
+        "linear_check_s": nominal.tau / floor**loop.mu,
+    }
 
 
 def _margin_row(loop, kind, unit, b: mg.Bracket, scale, how) -> dict:
