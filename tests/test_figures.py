@@ -259,3 +259,17 @@ def test_report_states_the_classifier_confusion_matrix():
     wrong = int(cm.to_numpy().sum()) - sum(int(cm.loc[t, t]) for t in cm.index)
     wrong -= int(cm["indeterminate"].sum())
     assert f"gives {wrong} wrong definite labels" in text
+
+
+def test_interval_sentence_names_every_fall_of_the_rates():
+    """Example 1's table goes 0.904 -> 0.599 between t = 2 and 3 s: the sentence must not say
+    the rates grow at every sample (it said so, judging the second half only)."""
+    from hyperjax.studies.figures import _interval_sentence
+
+    rates = [0.386, 0.485, 0.904, 0.599, 0.985, 2.17, 3.77, 7.16, 36.3]
+    iv = pd.DataFrame({"t_i": np.arange(9.0), "measured_rate": rates, "zero_at": np.nan})
+    text = _interval_sentence(iv, 0.01, 1e-20)
+    assert "do not grow at every sample (they fall 0.904 -> 0.599 from t = 2 to 3 s)" in text
+    assert "grow at every sample from t = 3 s on" in text and "Proposition 1" in text
+    up = _interval_sentence(iv.assign(measured_rate=np.arange(1.0, 10.0)), 0.01, 1e-20)
+    assert "they grow at every sample (over the second half" in up

@@ -997,20 +997,31 @@ def _run_line(run: Run) -> str:
 
 def _interval_sentence(iv: pd.DataFrame, dt: float, smallest: float) -> str:
     """What the per-interval rates of Figs. 2-3 show, in measured numbers."""
-    r = iv.measured_rate.to_numpy()
-    r = r[np.isfinite(r)]
+    finite = np.isfinite(iv.measured_rate.to_numpy())
+    r = iv.measured_rate.to_numpy()[finite]
+    t = iv.t_i.to_numpy()[finite]
     if r.size < 2:
         return "Too few intervals with a measurable rate to compare them."
     grows = bool(np.all(np.diff(r[r.size // 2 :]) > 0))
-    text = (
-        f"Measured rates from {r[0]:.3g} to {r[-1]:.3g} per s; over the second half of the "
-        f"intervals they {'grow at every sample' if grows else 'do not grow at every sample'}"
-        + (
-            " (faster than any fixed exponential, never 0 in exact arithmetic: the "
-            "hyperexponential, not finite-time, decay of Proposition 1)."
-            if grows
-            else "."
+    # every fall between neighbouring intervals is named: "grow" must not hide one
+    falls = np.flatnonzero(np.diff(r) <= 0)
+    if falls.size == 0:
+        trend = "they grow at every sample"
+    else:
+        named = ", ".join(
+            f"{r[i]:.3g} -> {r[i + 1]:.3g} from t = {t[i]:g} to {t[i + 1]:g} s" for i in falls[:3]
         )
+        more = f" and {falls.size - 3} more" if falls.size > 3 else ""
+        since = int(falls[-1]) + 1
+        trend = f"they do not grow at every sample (they fall {named}{more})"
+        if since < r.size - 1:
+            trend += f"; they grow at every sample from t = {t[since]:g} s on"
+    text = f"Measured rates from {r[0]:.3g} to {r[-1]:.3g} per s; {trend}" + (
+        " (over the second half of the intervals faster than any fixed exponential, never "
+        "0 in exact arithmetic: the hyperexponential, not finite-time, decay of "
+        "Proposition 1)."
+        if grows
+        else "."
     )
     zero = iv[iv.zero_at.notna()]
     if len(zero):
@@ -1379,7 +1390,9 @@ def write_report(
         "ellipsoid comes from how V is computed in real time. The paper solver's floor Vmin "
         "caps the HE gain at rho(Vmin) ~ ln(1/Vmin) and the FT gain at 1/Vmin; the floor "
         "tables above give when each controller reaches it and for how much of the run it "
-        "stays there, which is where the two controllers part ways under noise and delay.",
+        "stays there. Where neither reaches it (t_floor = inf in a figure's floor table), a "
+        "difference between the two under Remark 1's solver comes from the bisection itself "
+        "(V_i = b after a fixed number of STEPs per update), not from the floor.",
         "",
     ]
     write_atomic(out / "REPORT.md", "\n".join(L))
