@@ -45,8 +45,10 @@ Timing conventions (the numpy reference ``hyperjax.analysis.reference`` implemen
   design.
 
 Channels at the actuator, plant-input and plant points, and the measurement quantiser, make
-the applied input piecewise constant over each step (``holds_input``): rk4 and the exact
-integrator then see the applied input, never a private copy of the feedback law.
+the applied input piecewise constant over each step (``holds_input``; the lag's output is
+its step mean plus a decaying transient whose response rk4 and exact add in closed form): rk4
+and the exact integrator then see the applied input, never a private copy of the feedback law,
+and the loop is sampled-data at dt (first order in dt against the continuous loop).
 """
 
 from __future__ import annotations
