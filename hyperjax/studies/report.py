@@ -729,6 +729,165 @@ def _implementation_section(results: pd.DataFrame) -> list[str]:
     ]
 
 
+# an estimation error counts toward an exponent fit only this far above its noise-free floor
+FLOOR_FACTOR = 10.0
+
+
+def _noise_std(df: pd.DataFrame) -> pd.Series:
+    """Per-sample standard deviation of the measurement noise: sqrt(power / t_c)."""
+    return np.sqrt(df["noise_power"] / df["noise_sample_time"])
+
+
+def _output_feedback_section(results: pd.DataFrame, cfg) -> list[str]:
+    """Markdown lines: state against output feedback per controller and observer, noise
+    amplification exponents of each observer's estimate, the best pairing per noise level."""
+    if "observer" not in results.columns or results["observer"].nunique() < 2:
+        return []
+    df = results.copy()
+    df["noise_std"] = _noise_std(df)
+    observers = {o.label: o for o in cfg.observers}
+    n = cfg.plant.n
+    nominal = np.ones(len(df), dtype=bool)
+    for axis in ("delay", "sampling_period", "estimate_fraction"):
+        if axis in df.columns:
+            nominal &= df[axis] == df[axis].min()
+    nom = df[nominal]
+    stds = sorted(nom["noise_std"].unique())
+    lines = ["## Output feedback", ""]
+    # 1. what each controller loses going from state to output feedback
+    rows = []
+    for (ctrl, obs), g in nom.groupby(["controller", "observer"], sort=False):
+        med = g.groupby("noise_std")["tail_max_norm"].median()
+        div = int(g["diverged"].astype(bool).sum())
+        rows.append(
+            [CONTROLLER_SHORT.get(ctrl, ctrl), obs, *(_fmt(med.get(e)) for e in stds), f"{div}"]
+        )
+    lines += [
+        "Median tail max |x| per controller and estimator at the nominal delay, sampling period "
+        "and initial estimate (their smallest levels), against the noise std eta = "
+        "sqrt(power / t_c) of the measured output; 'state' is state feedback with noise on every "
+        "state (the output matrix does not apply to it). Diverged runs are counted, not pooled.",
+        "",
+        markdown_table(
+            ["controller", "estimator", *(f"eta = {e:.3g}" for e in stds), "diverged"], rows
+        ),
+        "",
+    ]
+    # 2. noise amplification exponents of the estimate, per component
+    rng = np.random.default_rng(0)
+    rows = []
+    for (ctrl, obs), g in nom.groupby(["controller", "observer"], sort=False):
+        o = observers.get(obs)
+        if o is None or o.kind == "state":
+            continue
+        nu = 0.0 if o.kind == "luenberger" else float(o.nu)
+        for i in range(n):
+            col = f"estimation_tail_max_x{i + 1}"
+            if col not in g.columns:
+                continue
+            live = g[~g["diverged"].astype(bool)]
+            floor = (
+                live[live["noise_std"] == 0][col].median()
+                if (live["noise_std"] == 0).any()
+                else 0.0
+            )
+            levels = []
+            for e, d in sorted(
+                live[live["noise_std"] > 0].groupby("noise_std"), key=lambda kv: kv[0]
+            ):
+                vals = np.asarray(d[col], dtype=float)
+                if np.median(vals) > FLOOR_FACTOR * floor and np.all(vals > 0):
+                    levels.append((e, vals))
+            g_i = 1.0 + i * nu  # chain observed from x1 (the study's plants)
+            bounded, white = g_i, 2.0 * g_i / (2.0 - nu)
+            if len(levels) < 3:
+                fit, local, verdict = "too few levels above the floor", "", "indeterminate"
+            else:
+                eta = np.array([e for e, _ in levels])
+                slope, lo, hi = _slope_fit(eta, [v for _, v in levels], rng)
+                med = np.array([np.median(v) for _, v in levels])
+                loc = np.diff(np.log(med)) / np.diff(np.log(eta))
+                fit, local = f"{slope:.3g} [{lo:.3g}, {hi:.3g}]", ", ".join(f"{v:.2g}" for v in loc)
+                near_b = lo - 0.03 <= bounded <= hi + 0.03
+                near_w = lo - 0.03 <= white <= hi + 0.03
+                if np.ptp(loc) > SLOPE_SPREAD:
+                    verdict = "indeterminate (mixed regimes)"
+                elif near_b and near_w:
+                    verdict = "indeterminate (both within the interval)"
+                elif near_b:
+                    verdict = "bounded-noise regime"
+                elif near_w:
+                    verdict = "white-noise regime"
+                else:
+                    verdict = "neither"
+            rows.append(
+                [
+                    CONTROLLER_SHORT.get(ctrl, ctrl),
+                    obs,
+                    f"x{i + 1}",
+                    _fmt(floor),
+                    fit,
+                    local,
+                    f"{bounded:.3g}",
+                    f"{white:.3g}",
+                    verdict,
+                ]
+            )
+    if rows:
+        lines += [
+            "Noise amplification of the estimate: the slope of ln(median tail max |x_hat_i - "
+            "x_i|) on ln eta with a 95 % bootstrap interval, over the noise levels whose median "
+            f"lies {FLOOR_FACTOR:g}x above the noise-free floor (the discretisation's own "
+            "residual), and the local slopes between them. Predictions for a homogeneous "
+            "observer of degree nu with weights g_i = 1 + (i - 1) nu (y = x1; nu = 0 for the "
+            "linear observer): bounded noise varying on the observer's time scale gives "
+            "|x_hat_i - x_i| ~ eta^(g_i) (Levant's accuracy); noise white relative to it (held "
+            "t_c, intensity eta^2 t_c) gives eta^(2 g_i / (2 - nu)). The verdict names the "
+            "regime whose prediction lies within 0.03 of the interval, 'indeterminate' when "
+            "both do or the local slopes differ by more than 0.5.",
+            "",
+            markdown_table(
+                [
+                    "controller",
+                    "observer",
+                    "component",
+                    "noise-free floor",
+                    "slope [95% CI]",
+                    "local slopes",
+                    "bounded eta^g_i",
+                    "white eta^(2 g_i/(2 - nu))",
+                    "verdict",
+                ],
+                rows,
+            ),
+            "",
+        ]
+    # 3. the best pairing at each noise level
+    rows = []
+    for e in stds:
+        at = nom[nom["noise_std"] == e]
+        med = at.groupby(["controller", "observer"])["tail_max_norm"].median()
+        out = at[at["observer"] != "state"].groupby(["controller", "observer"])
+        med_out = out["tail_max_norm"].median()
+        if med_out.empty:
+            continue
+        (ctrl, obs), best = med_out.idxmin(), med_out.min()
+        rows.append(
+            [f"{e:.3g}", f"{CONTROLLER_SHORT.get(ctrl, ctrl)} + {obs}", _fmt(best), _fmt(med.min())]
+        )
+    if rows:
+        lines += [
+            "Best output-feedback pairing per noise level (smallest median tail max |x| at the "
+            "nominal levels), beside the best of all rows including state feedback:",
+            "",
+            markdown_table(
+                ["eta", "best controller + observer", "its tail max |x|", "best overall"], rows
+            ),
+            "",
+        ]
+    return lines
+
+
 # the first-passage threshold whose time the integral-action section reports as settling time
 SETTLING_EPS = 1e-4
 
@@ -941,6 +1100,7 @@ def write_report(result: SweepResult, overrides: Sequence[str] = ()) -> list[Pat
 
     sections += _implementation_section(result.results)
     sections += _integral_section(result.results)
+    sections += _output_feedback_section(result.results, cfg)
     sections += _floor_section(result.results)
     sections += _divergence_section(result.summary)
     if not result.traces.empty:
