@@ -26,7 +26,13 @@ def scenario_set(paper_gains, mu=0.2):
 
 
 def central(f, params, name, h):
-    """Central differences of f with respect to params[name] (every entry)."""
+    """Central differences of f with respect to params[name] (every entry).
+
+    Every leaf is passed as a float64 array: a weakly typed leaf beside the perturbed (strong)
+    one would make jit compile f once per perturbed name (three programs of about 15 s each per
+    case, measured) instead of once.
+    """
+    params = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params.items()}
     base = np.asarray(params[name], dtype=float)
     out = np.zeros_like(base)
     for idx in np.ndindex(base.shape):
