@@ -175,13 +175,38 @@ def _final_states(sampling, family, h, gains, steps_total=0.5):
     return np.asarray(trace.x[0, -1])
 
 
+def _final_states_per_period(sampling, family, periods, gains, dt=1e-3, total=0.5):
+    """x at t = 0.5 s for each sampling period in ``periods`` (multiples of dt), one program.
+
+    The periods are the batch's sample_steps (a swept leaf), so the three h share one compiled
+    program instead of one each; the exact held-input propagator over dt steps under an input
+    held for h is the exact propagator over h, so x_h(T) is the h = dt run's up to rounding.
+    """
+    steps = round(total / dt)
+    cfg = RolloutConfig(
+        n=3,
+        controller=family,
+        sampling=sampling,
+        integrator="exact",
+        dt=dt,
+        steps=steps,
+        trace_every=steps,
+    )
+    sample_steps = [round(h / dt) for h in periods]
+    sc, _ = grid(x0=[[0.4, -0.3, 0.2]], gains=gains, sample_steps=sample_steps)
+    assert np.asarray(sc.params["sample_steps"]).tolist() == sample_steps  # the grid's order
+    _, trace = simulate(cfg, sc)
+    return np.asarray(trace.x[:, -1])
+
+
 @pytest.mark.parametrize("sampling", ("zoh", *DIGITAL))
 def test_every_implementation_converges_to_the_continuous_law_first_order(sampling, gains):
     """|x_h(T) - x_0(T)| ~ h: the measured slope over h = 4, 2, 1 ms lies within 0.1 of 1."""
     family = "hyperexponential"
     fine = _final_states("lyapunov", family, 1e-4, gains)  # the continuous law, exact frozen loop
     hs = np.array([4e-3, 2e-3, 1e-3])
-    errs = np.array([np.linalg.norm(_final_states(sampling, family, h, gains) - fine) for h in hs])
+    finals = _final_states_per_period(sampling, family, hs, gains)
+    errs = np.linalg.norm(finals - fine, axis=1)
     slope = np.polyfit(np.log(hs), np.log(errs), 1)[0]
     assert abs(slope - 1.0) < 0.1, (errs, slope)
 
@@ -225,9 +250,11 @@ def test_gradient_through_the_implicit_scheme_matches_central_differences(gains)
         return rollout(cfg, one._replace(gains=g))[0].integral_norm2
 
     scale = jnp.asarray(1.0)
-    grad = float(jax.grad(objective)(scale))
+    # jitted: run eagerly, every call traced and compiled the scan again (263 s measured)
+    grad = float(jax.jit(jax.grad(objective))(scale))
     eps = 1e-5
-    fd = (float(objective(scale + eps)) - float(objective(scale - eps))) / (2 * eps)
+    f = jax.jit(objective)  # one compilation for both evaluations
+    fd = (float(f(scale + eps)) - float(f(scale - eps))) / (2 * eps)
     assert grad == pytest.approx(fd, rel=1e-5)
 
 
