@@ -3,6 +3,7 @@ dynamics' homogeneity, the discrete updates against exact / high-accuracy soluti
 reference metric by metric, and the YAML observer axis."""
 
 from dataclasses import replace
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -115,16 +116,19 @@ def _observer_run(obs: Observer, z0, x_of_t, steps: int, dt: float):
     ctx = ch.Context(dt, 3, (), jnp.float64, cfg)
     ts = np.arange(steps) * dt
     ys = np.stack([C1 @ x_of_t(t) for t in ts])
+    return np.asarray(_advance_all(obs, ctx, jnp.asarray(z0), jnp.asarray(ys)))
 
-    @jax.jit
-    def run(z0, ys):
-        def body(z, y):
-            z = obs.advance(z, y, jnp.zeros(()), None, ctx, 0)
-            return z, z
 
-        return jax.lax.scan(body, z0, ys)[1]
+@partial(jax.jit, static_argnums=(0, 1))
+def _advance_all(obs, ctx, z0, ys):
+    """z after each obs.advance over the measurements ys [steps, p]; compiled once per (obs,
+    ctx, shape), so runs of equal length share one program (a jit made per call compiles each)."""
 
-    return np.asarray(run(jnp.asarray(z0), jnp.asarray(ys)))
+    def body(z, y):
+        z = obs.advance(z, y, jnp.zeros(()), None, ctx, 0)
+        return z, z
+
+    return jax.lax.scan(body, z0, ys)[1]
 
 
 def _free_chain(x0):
