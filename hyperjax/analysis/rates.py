@@ -18,6 +18,7 @@ Plain numpy/scipy, no JAX (pandas only for the calibration tables). Three groups
 
 from __future__ import annotations
 
+import functools
 import math
 import zlib
 from collections.abc import Callable, Iterable, Sequence
@@ -1679,6 +1680,13 @@ def classify_cases(cases: Iterable[CalibrationCase] | None = None, **fit_kwargs)
     return pd.DataFrame(rows)
 
 
+@functools.cache
+def _default_confusion_matrix() -> pd.DataFrame:
+    """The matrix of the default calibration set (seeded, so a constant of the code): computed
+    once per process, as the paper report and its tests each ask for it."""
+    return confusion_matrix(classify_cases())
+
+
 def confusion_matrix(
     table: pd.DataFrame | Iterable[CalibrationCase] | None = None, **fit_kwargs
 ) -> pd.DataFrame:
@@ -1701,6 +1709,8 @@ def confusion_matrix(
     """
     import pandas as pd
 
+    if table is None and not fit_kwargs:
+        return _default_confusion_matrix().copy()
     if table is None or not isinstance(table, pd.DataFrame):
         table = classify_cases(table, **fit_kwargs)
     counts = pd.crosstab(table["label"], table["predicted"])
