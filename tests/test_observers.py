@@ -132,8 +132,12 @@ def _advance_all(obs, ctx, z0, ys):
 
 
 def _free_chain(x0):
+    """x(t) = e^(A3 t) x0 of the free 3-chain, in closed form: A3^3 = 0, so the exponential is
+    I + A3 t + A3^2 t^2 / 2 exactly (scipy's expm took about 9 ms a call on the loaded 2 cores,
+    and the tests call it once per step: 24,000 times in the collapse test)."""
     x0 = np.asarray(x0, dtype=np.float64)
-    return lambda t: scipy.linalg.expm(A3 * t) @ x0
+    a2 = A3 @ A3
+    return lambda t: x0 + t * (A3 @ x0) + 0.5 * t * t * (a2 @ x0)
 
 
 def test_exact_linear_update_is_the_closed_form_error(designs):
