@@ -162,7 +162,7 @@ def test_bad_scheduler_exits_2_quickly(config_path, tmp_path, capsys, address, m
     "options, message",
     [
         (["--scheduler", "tcp://h:1"], "need --executor dask"),
-        (["--executor", "dask", "--workers", "0"], "--workers must be >= 1"),
+        (["--executor", "dask", "--workers", "0"], "--workers: must be >= 1"),
         (["--executor", "dask", "--workers", "2", "--scheduler", "tcp://h:1"], "brings its own"),
     ],
 )

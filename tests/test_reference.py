@@ -387,8 +387,13 @@ def test_jittered_sample_mask_statistics():
     assert set(np.unique(gaps)) == set(range(5, 16))
     assert gaps.mean() == pytest.approx(10.0, rel=0.02)
     tiny = jittered_sample_mask(rng, steps=1000, sample_steps=1, jitter=0.9)
-    # round(1 + 0.9 U) is 0, 1 or 2; max(1, .) keeps at least one step between updates
-    assert set(np.unique(np.diff(np.flatnonzero(tiny)))) == {1, 2}
+    # at h = 1 step the cap j' = 1 - 0.5 / h = 0.5 leaves round(1 + 0.5 U) = 1: one-step
+    # sampling cannot jitter without biasing the mean (which clipping at one step did)
+    assert set(np.unique(np.diff(np.flatnonzero(tiny)))) == {1}
+    two = jittered_sample_mask(rng, steps=40000, sample_steps=2, jitter=0.9)
+    gaps2 = np.diff(np.flatnonzero(two))
+    assert set(np.unique(gaps2)) == {1, 2, 3}
+    assert gaps2.mean() == pytest.approx(2.0, rel=0.02)
 
 
 def test_reference_expm_matches_scipy():

@@ -107,6 +107,9 @@ class Channel:
     # plant-input channels: whether the channel adds to the input d or to the state forcing w
     forces_input: bool = False
     forces_state: bool = False
+    # its state carries a transient the plant integrates in closed form beyond the step's
+    # held mean (the actuator lag; ``hyperjax.engine.integrators.lag_response``)
+    has_transient: bool = False
 
     def active(self, config) -> bool:
         return self.name in config.channels
@@ -275,7 +278,7 @@ class ActuatorLag(Channel):
     plant plus lag as one augmented linear system).
     """
 
-    name, point, holds_input = "actuator_lag", ACTUATOR, True
+    name, point, holds_input, has_transient = "actuator_lag", ACTUATOR, True, True
 
     def init(self, sc, ctx):
         zero = jnp.zeros(ctx.u_shape, dtype=ctx.dtype)

@@ -472,8 +472,9 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
     has_floor = solver.has_floor and law.uses_v
     log_v_min = jnp.log(jnp.asarray(scenario.v_min, dtype=f))
     point = {p: ch.active(config, p) for p in ch.POINTS}
-    lag = ch.CHANNEL_BY_NAME["actuator_lag"]
-    lagged = lag in point[ch.ACTUATOR]
+    # a channel whose state holds a transient the plant step integrates (the actuator lag)
+    lag = next((c for c in point[ch.ACTUATOR] if c.has_transient), None)
+    lagged = lag is not None
     sim = integ.simulated_plant(
         config,
         scenario,

@@ -801,8 +801,10 @@ class SweepConfig(_Section):
 
     @property
     def observes(self) -> bool:
-        """Whether the config sets the observer axis (tables then carry an observer column)."""
-        return "observers" in self.model_fields_set
+        """Whether the config has an observer axis (tables then carry an observer column): an
+        observer level, or several levels. Read from the values, not from which keys were
+        given, so that a config rebuilt from its dump (a Dask worker's) plans the same tables."""
+        return len(self.observers) > 1 or any(o.kind != "state" for o in self.observers)
 
     def plant_for(self, observer: ObserverSection) -> LinearPlant:
         """The simulated plant of one observer level: with plant.C for an observer."""
