@@ -35,7 +35,7 @@ from pathlib import Path
 from hyperjax import __version__
 from hyperjax.errors import ConfigError, IncompleteResultsError, OutputInterrupted
 from hyperjax.studies import interrupts
-from hyperjax.studies.arguments import positive_int, positive_seconds
+from hyperjax.studies.arguments import add_override_argument, positive_int, positive_seconds
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -171,8 +171,9 @@ def _configure_sweep(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--out", metavar="DIR", default=None, help="output folder (default: results/<config name>/)"
     )
-    p.add_argument(
-        "--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides", help=_SET_HELP
+    add_override_argument(
+        p,
+        _SET_HELP,
     )
     again = p.add_mutually_exclusive_group()
     again.add_argument(
@@ -296,8 +297,9 @@ def _run_sweep(args: argparse.Namespace) -> int:
 
 def _configure_validate(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", metavar="CONFIG", help=_CONFIG_HELP)
-    p.add_argument(
-        "--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides", help=_SET_HELP
+    add_override_argument(
+        p,
+        _SET_HELP,
     )
     _add_limits(p)
 

@@ -30,4 +30,11 @@ def positive_seconds(text: str) -> float:
     return value
 
 
-__all__ = ["positive_int", "positive_seconds"]
+def add_override_argument(parser: argparse.ArgumentParser, help: str) -> None:
+    """Add ``--set KEY=VALUE`` (repeatable, into ``args.overrides``): a config override."""
+    parser.add_argument(
+        "--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides", help=help
+    )
+
+
+__all__ = ["add_override_argument", "positive_int", "positive_seconds"]

@@ -31,6 +31,7 @@ from hyperjax.design.presets import PAPER_K, PAPER_P  # noqa: E402
 from hyperjax.engine.batch import grid, simulate  # noqa: E402
 from hyperjax.engine.rollout import RolloutConfig  # noqa: E402
 from hyperjax.errors import ConfigError  # noqa: E402
+from hyperjax.studies.arguments import add_override_argument  # noqa: E402
 from hyperjax.studies.config import (  # noqa: E402
     MAX_SEED,
     MAX_STEPS,
@@ -1508,13 +1509,9 @@ def configure_cli(parser: argparse.ArgumentParser) -> None:
         help="horizon scale in (0, 1] for a quick look (default 1: the full runs); REPORT.md "
         "says so at every verdict",
     )
-    parser.add_argument(
-        "--set",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        dest="overrides",
-        help="override a config key, e.g. --set fig8.delay=0.02 (value read as YAML; "
+    add_override_argument(
+        parser,
+        "override a config key, e.g. --set fig8.delay=0.02 (value read as YAML; "
         "repeatable; restated in REPORT.md)",
     )
 

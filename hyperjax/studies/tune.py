@@ -43,6 +43,7 @@ from hyperjax.design.certify import certify  # noqa: E402
 from hyperjax.engine.batch import grid, metrics_frame, simulate  # noqa: E402
 from hyperjax.engine.rollout import RolloutConfig  # noqa: E402
 from hyperjax.errors import ConfigError  # noqa: E402
+from hyperjax.studies.arguments import add_override_argument  # noqa: E402
 from hyperjax.studies.config import (  # noqa: E402
     MAX_SEED,
     MAX_STEPS,
@@ -454,13 +455,9 @@ def configure_cli(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``hyperjax tune``."""
     parser.add_argument("config", help="tuning config (e.g. configs/tune_delay_noise.yaml)")
     parser.add_argument("--out", default=None, help="output folder (default: results/<name>)")
-    parser.add_argument(
-        "--set",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        dest="overrides",
-        help="override a config key, e.g. --set optimizer.iterations=5 (value read as YAML; "
+    add_override_argument(
+        parser,
+        "override a config key, e.g. --set optimizer.iterations=5 (value read as YAML; "
         "repeatable; listed in report.md)",
     )
     again = parser.add_mutually_exclusive_group()

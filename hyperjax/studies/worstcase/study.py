@@ -49,6 +49,7 @@ from hyperjax.core.solvers import make_solver
 from hyperjax.engine.rollout import RolloutConfig, make_scenario
 from hyperjax.engine.simulator import program
 from hyperjax.errors import ConfigError, OutputFolderError
+from hyperjax.studies.arguments import add_override_argument
 from hyperjax.studies.config import (
     KINDS,
     MAX_SEED,
@@ -1086,13 +1087,9 @@ def configure_cli(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--out", metavar="DIR", default=None, help="output folder (default: results/<name>/)"
     )
-    parser.add_argument(
-        "--set",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        dest="overrides",
-        help="override a config key, e.g. --set search.restarts=8 (value read as YAML)",
+    add_override_argument(
+        parser,
+        "override a config key, e.g. --set search.restarts=8 (value read as YAML)",
     )
     again = parser.add_mutually_exclusive_group()
     again.add_argument(
