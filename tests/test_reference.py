@@ -60,7 +60,7 @@ def run_both(cfg_kwargs, gains, x0=X0, **axes):
     for i in range(len(x0)):
         x, g, params = scenario_row(sc, i)
         ref = reference_rollout(cfg, x, g, noise=np.asarray(trace.noise[i]), trace=True, **params)
-        jm = {name: np.asarray(getattr(metrics, name)[i]) for name in Metrics._fields}
+        jm = {name: np.asarray(getattr(metrics, name)[i]) for name in metrics._fields}
         jt = {name: np.asarray(getattr(trace, name)[i]) for name in trace._fields}
         out.append((jm, jt, ref))
     return out
@@ -68,8 +68,8 @@ def run_both(cfg_kwargs, gains, x0=X0, **axes):
 
 def assert_agree(results, *, paper: bool, v_ulps: int = 0, log_v_rtol: float = 1e-12):
     for jm, jt, ref in results:
-        assert set(Metrics._fields) <= set(ref), "reference misses a metric"
-        for name in Metrics._fields:
+        assert set(Metrics._fields) <= set(jm) <= set(ref), "reference misses a metric"
+        for name in jm:
             got, want = np.asarray(ref[name], dtype=float), jm[name].astype(float)
             np.testing.assert_allclose(got, want, rtol=RTOL, atol=0, err_msg=name)
         assert bool(ref["diverged"]) == bool(jm["diverged"])

@@ -59,7 +59,9 @@ Step k (t_k = k dt):
    to the lag's transient beyond that mean (from the same exponential); euler holds the mean;
 8. a non-finite state or |x| > divergence_bound freezes the trajectory and flags it;
    metrics accumulate only while the trajectory is live (see ``hyperjax.engine.metrics``,
-   including the smooth soft_tail_max_norm and time_above_eps).
+   including the smooth soft_tail_max_norm and time_above_eps); the optional metrics
+   ``config.metrics`` names (chattering index, tail amplitude per component, tail max |u|,
+   time to numerical zero) are returned only when asked for, as in the JAX rollout.
 
 The laws (MATH.md, hyperjax/core/controllers.py for the derivation of Corollary 1's exponent):
 
@@ -91,7 +93,12 @@ from hyperjax.core.solvers import PaperSolver
 from hyperjax.engine.axes import AXES_BY_LEAF, leaf_defaults
 from hyperjax.engine.channels import CHANNELS, OPTIONAL_CHANNELS
 from hyperjax.engine.estimators import ERROR_FLOOR
-from hyperjax.engine.metrics import METRIC_NAMES, SMOOTH_PASSAGE_WIDTH, SOFT_MAX_POWER
+from hyperjax.engine.metrics import (
+    METRIC_NAMES,
+    SMOOTH_PASSAGE_WIDTH,
+    SOFT_MAX_POWER,
+    ZERO_THRESHOLD,
+)
 from hyperjax.engine.rollout import RolloutConfig
 
 _LOG_E_MINUS_1 = math.log(math.e - 1.0)
@@ -935,6 +942,10 @@ def reference_rollout(
     final_log_v = min_log_v = math.inf
     divergence_time = math.inf
     floor_time, floor_gain, floor_steps = math.inf, math.nan, 0  # Remark 1's Vmin floor
+    # the optional metrics: tail variation of u, tail |x_i|, tail |u|, time to numerical zero
+    tail_tv_u = tail_max_u = 0.0
+    tail_amp = np.zeros(n)
+    zero_time = 0.0 if norm <= ZERO_THRESHOLD else math.inf
     has_floor = paper and family != Family.LINEAR
     names = ("t", "x", "u_applied", "u_computed", "log_v", "noise", "y", "sample", "d", "w")
     rec = {k: [] for k in names} if trace else {}
@@ -1056,12 +1067,17 @@ def reference_rollout(
                 tail_max = max(tail_max, norm_next)
                 tail_sum2 += norm_next**2
                 tail_pow.append(SOFT_MAX_POWER * _log(norm_next))
+                tail_tv_u += float(np.sum(np.abs(np.asarray(u_applied) - u_prev)))
+                tail_max_u = max(tail_max_u, float(np.max(np.abs(u_applied))))
+                tail_amp = np.maximum(tail_amp, np.abs(x))
                 if observer is not None:
                     est_max = np.maximum(est_max, np.abs(estimate_error))
                     est_sum2 = est_sum2 + estimate_error**2
             for j, e in enumerate(eps):
                 if norm_next <= e and first_hit[j] == math.inf:
                     first_hit[j] = t_next
+            if norm_next <= ZERO_THRESHOLD and zero_time == math.inf:
+                zero_time = t_next
             for j, e in enumerate(eps):
                 above[j] += dt * _sigmoid(_log(norm_next / e) / SMOOTH_PASSAGE_WIDTH)
             integral += 0.5 * dt * (norm_prev**2 + norm_next**2)
@@ -1107,6 +1123,13 @@ def reference_rollout(
         "floor_gain": floor_gain,
         "floor_fraction": floor_steps / steps,
     }
+    optional = {
+        "chattering_index": tail_tv_u / (config.tail_steps * dt),
+        "tail_amplitude": tail_amp,
+        "tail_max_abs_u": tail_max_u,
+        "zero_time": zero_time,
+    }
+    out.update((name, optional[name]) for name in config.metrics)
     if observer is not None:
         out["estimation_tail_max"] = est_max
         out["estimation_tail_rms"] = np.sqrt(est_sum2 / config.tail_steps)

@@ -7,6 +7,10 @@ the report labels, the degradation tables' metric list and the gradient whitelis
 derived from ``METRICS``: adding a metric is one entry here (plus its numpy reference
 counterpart in ``hyperjax.analysis.reference``).
 
+``OPTIONAL_METRICS`` are computed only when a run asks for them by name
+(``RolloutConfig.metrics``, a study's ``metrics.optional`` list): a metric not asked for is
+not in the carry, so the default program and its CSV columns stay what they are without them.
+
 Updates happen only while the trajectory is live (not diverged); ``StepView.live`` is that
 flag, and each update decides with ``jnp.where`` so that the batch stays branch-free.
 """
@@ -21,6 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from hyperjax.errors import InvalidParameterError
+
 # soft max of |x| over the tail: power mean of order 32 (within 2% of the max for a decay
 # of e^-1 over the tail window); smooth first passage: logistic width 0.25 in ln |x|, i.e.
 # sigmoid(4 ln(|x| / eps)) = r^4 / (1 + r^4) with r = |x| / eps
@@ -30,6 +36,9 @@ SMOOTH_PASSAGE_WIDTH = 1.0 / SMOOTH_PASSAGE_POWER
 # r^4 / (1 + r^4) is 1 to the last bit beyond r = 1e4 in float64 (1e2 in float32); capping r
 # at 1e8 keeps r^4 finite in both (no inf / inf) and its derivative 0 there
 _PASSAGE_RATIO_CAP = 1e8
+# |x| at or below this is numerical zero (zero_time): far below any eps a study sets, far above
+# float64's smallest normal (2.2e-308), so only a collapse to the origin passes it
+ZERO_THRESHOLD = 1e-30
 
 
 class InitView(NamedTuple):
@@ -71,13 +80,15 @@ class StepView(NamedTuple):
     at_floor: jnp.ndarray
     log_gain: jnp.ndarray
     estimate_error: jnp.ndarray | None = None
+    x_next: jnp.ndarray | None = None
 
 
 class FinalView(NamedTuple):
-    """What finalisation may use: the tail window's and the run's lengths in steps."""
+    """What finalisation may use: the tail window's and the run's lengths in steps, dt [s]."""
 
     tail_steps: int
     steps: int
+    dt: float
 
 
 @dataclass(frozen=True)
@@ -318,7 +329,69 @@ ESTIMATION_METRICS: tuple[MetricSpec, ...] = (
     ),
 )
 
-METRIC_SPECS: dict[str, MetricSpec] = {s.name: s for s in METRICS + ESTIMATION_METRICS}
+# Computed only when asked for by name (a digital implementation's chattering and residual
+# set); not differentiated (gradient None: the gradient whitelists hold the default metrics).
+OPTIONAL_METRICS: tuple[MetricSpec, ...] = (
+    MetricSpec(
+        "chattering_index",
+        "tail total variation of u per second",
+        "1/s",
+        lambda i: i.zero,
+        # the first tail step counts the jump from the control before the window
+        lambda m, v: jnp.where(_live_tail(v), m + _u_abs_sum(v.u - v.u_prev), m),
+        finalize=lambda m, f: m / (f.tail_steps * f.dt),
+    ),
+    MetricSpec(
+        "tail_amplitude",
+        "tail max |x_i|",
+        "",
+        lambda i: jnp.zeros_like(i.x0),
+        lambda m, v: jnp.where(_live_tail(v), jnp.maximum(m, jnp.abs(v.x_next)), m),
+        per_state=True,
+    ),
+    MetricSpec(
+        "tail_max_abs_u",
+        "tail max |u|",
+        "",
+        lambda i: i.zero,
+        lambda m, v: jnp.where(_live_tail(v), jnp.maximum(m, _u_max_abs(v.u)), m),
+    ),
+    MetricSpec(
+        "zero_time",
+        f"first t with |x| <= {ZERO_THRESHOLD:g}",
+        "s",
+        lambda i: jnp.where(i.norm0 <= ZERO_THRESHOLD, 0.0, jnp.inf).astype(i.zero.dtype),
+        lambda m, v: jnp.where(
+            v.live & (v.norm_next <= ZERO_THRESHOLD) & jnp.isinf(m), v.t_next, m
+        ),
+    ),
+)
+OPTIONAL_METRIC_NAMES = tuple(s.name for s in OPTIONAL_METRICS)
+
+METRIC_SPECS: dict[str, MetricSpec] = {
+    s.name: s for s in METRICS + OPTIONAL_METRICS + ESTIMATION_METRICS
+}
+
+
+def check_optional(names) -> tuple[str, ...]:
+    """Return optional metric names in registry order; refuse unknown ones, naming the valid.
+
+    Example:
+        >>> check_optional(["zero_time", "chattering_index"])
+        ('chattering_index', 'zero_time')
+    """
+    if isinstance(names, str):  # a string would be read letter by letter
+        raise InvalidParameterError(
+            f"metrics must be a tuple of metric names, e.g. ({names!r},), got the string {names!r}"
+        )
+    names = tuple(names)
+    unknown = [n for n in names if n not in OPTIONAL_METRIC_NAMES]
+    if unknown:
+        raise InvalidParameterError(
+            f"unknown optional metrics {unknown}; the optional metrics are: "
+            f"{', '.join(OPTIONAL_METRIC_NAMES)}"
+        )
+    return tuple(n for n in OPTIONAL_METRIC_NAMES if n in names)
 
 
 def _metrics_type(specs: tuple[MetricSpec, ...]):
@@ -337,13 +410,26 @@ ObservedMetrics = _metrics_type(METRICS + ESTIMATION_METRICS)
 ObservedMetrics.__name__ = ObservedMetrics.__qualname__ = "ObservedMetrics"
 
 
-def specs_for(observes: bool) -> tuple[MetricSpec, ...]:
-    """Return the metrics of a run: METRICS, plus ESTIMATION_METRICS when an observer runs."""
-    return METRICS + ESTIMATION_METRICS if observes else METRICS
+# one carry type per set of metrics (the default two named above; others built once)
+_TYPES = {
+    tuple(s.name for s in METRICS): Metrics,
+    tuple(s.name for s in METRICS + ESTIMATION_METRICS): ObservedMetrics,
+}
+
+
+def specs_for(observes: bool, optional: Sequence[str] = ()) -> tuple[MetricSpec, ...]:
+    """Return the metrics of a run: METRICS, the optional ones asked for (registry order),
+    and ESTIMATION_METRICS when an observer runs."""
+    asked = check_optional(optional)
+    extra = tuple(s for s in OPTIONAL_METRICS if s.name in asked)
+    return METRICS + extra + (ESTIMATION_METRICS if observes else ())
 
 
 def _type_for(specs: tuple[MetricSpec, ...]):
-    return ObservedMetrics if len(specs) > len(METRICS) else Metrics
+    names = tuple(s.name for s in specs)
+    if names not in _TYPES:
+        _TYPES[names] = _metrics_type(specs)
+    return _TYPES[names]
 
 
 METRIC_NAMES = tuple(s.name for s in METRICS)
@@ -352,7 +438,7 @@ KINKED_METRICS = tuple(s.name for s in METRICS if s.gradient == "kinked")
 DEGRADATION_METRICS = tuple(
     s.name for s in sorted((s for s in METRICS if s.degradation), key=lambda s: s.degradation)
 )
-METRIC_TITLES = {s.name: s.title for s in METRICS}
+METRIC_TITLES = {s.name: s.title for s in METRIC_SPECS.values()}
 
 
 def initial(view: InitView, specs: tuple[MetricSpec, ...] = METRICS) -> Metrics:
@@ -385,11 +471,18 @@ def _spec_columns(s: MetricSpec, eps: Sequence[float], n: int) -> list[str]:
     return [s.name]
 
 
-def metric_columns(eps: Sequence[float], n: int = 0) -> list[str]:
-    """Return the CSV columns of the metrics, in order (per-eps metrics once per threshold);
-    with n > 0 also an observer's per-state estimation metrics."""
+def metric_columns(
+    eps: Sequence[float],
+    n: int = 0,
+    *,
+    observes: bool | None = None,
+    optional: Sequence[str] = (),
+) -> list[str]:
+    """Return the CSV columns of the metrics, in order (per-eps metrics once per threshold,
+    per-state ones once per component of the n states); ``observes`` (default n > 0) adds an
+    observer's estimation metrics, ``optional`` the optional metrics asked for."""
     cols = []
-    for s in specs_for(n > 0):
+    for s in specs_for(n > 0 if observes is None else observes, optional):
         cols.extend(_spec_columns(s, eps, n))
     return cols
 
@@ -420,6 +513,8 @@ __all__ = [
     "METRIC_NAMES",
     "METRIC_SPECS",
     "METRIC_TITLES",
+    "OPTIONAL_METRICS",
+    "OPTIONAL_METRIC_NAMES",
     "SMOOTH_METRICS",
     "SMOOTH_PASSAGE_POWER",
     "SMOOTH_PASSAGE_WIDTH",
@@ -430,6 +525,8 @@ __all__ = [
     "Metrics",
     "ObservedMetrics",
     "StepView",
+    "ZERO_THRESHOLD",
+    "check_optional",
     "finalize",
     "initial",
     "metric_columns",

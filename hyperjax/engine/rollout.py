@@ -110,6 +110,9 @@ class RolloutConfig:
         integral: integral action (``hyperjax.core.integral``): u = u_P + v, v' = u_i with
             conditional integration under saturation; the applied input is then held over
             each step (v enters like a matched input). False: the proportional law alone.
+        metrics: the optional metrics computed besides the default ones (names from
+            ``hyperjax.engine.metrics.OPTIONAL_METRICS``, kept in registry order); () computes
+            the default set only.
     """
 
     n: int = 3
@@ -131,9 +134,11 @@ class RolloutConfig:
     canonical: CanonicalForm | None = None
     estimator: Estimator = field(default_factory=MeasuredState)
     integral: bool = False
+    metrics: tuple[str, ...] = ()
 
     def __post_init__(self):
         check_order(self.n)
+        object.__setattr__(self, "metrics", mt.check_optional(self.metrics))
         if not isinstance(self.integral, bool):
             raise InvalidParameterError(f"integral must be True or False, got {self.integral!r}")
         if self.plant is None:
@@ -502,7 +507,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         return jax.tree_util.tree_map(lambda a, b: jnp.where(is_sample, a, b), new, old)
 
     C = None if config.plant.measures_state else jnp.asarray(config.plant.C, dtype=f)
-    specs = mt.specs_for(estimator.observes)
+    specs = mt.specs_for(estimator.observes, config.metrics)
 
     def step(carry: _Carry, k):
         states, new = carry.channels, list(carry.channels)
@@ -612,6 +617,7 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
             else jnp.zeros((), bool),
             log_gain=level.s,
             estimate_error=(x_hat - carry.x) if estimator.observes else None,
+            x_next=x_next,
         )
         u_ok = jnp.where(live, u_applied, carry.u_prev)
         new_carry = _Carry(
@@ -677,7 +683,8 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         carry, _ = jax.lax.scan(lambda c, k: (step(c, k)[0], None), carry, ks)
         trace = None
 
-    return mt.finalize(carry.metrics, mt.FinalView(config.tail_steps, config.steps)), trace
+    final = mt.FinalView(config.tail_steps, config.steps, config.dt)
+    return mt.finalize(carry.metrics, final), trace
 
 
 __all__ = [

@@ -12,7 +12,12 @@ import numpy as np
 import pandas as pd
 
 from hyperjax.engine.axes import AXES, axis_column_names, axis_spec, context_axes, perturbation_axes
-from hyperjax.engine.metrics import DEGRADATION_METRICS, ESTIMATION_METRICS, METRICS
+from hyperjax.engine.metrics import (
+    DEGRADATION_METRICS,
+    ESTIMATION_METRICS,
+    METRICS,
+    OPTIONAL_METRICS,
+)
 from hyperjax.studies.io import NULLABLE_INT_COLUMNS
 
 # Static settings of a combination (one compiled program each).
@@ -39,9 +44,10 @@ def _optional_static(table: pd.DataFrame) -> list[str]:
 
 
 def metric_columns(results: pd.DataFrame) -> list[str]:
-    """Return the metric columns of a results table, in registry order."""
+    """Return the metric columns of a results table, in registry order (the optional ones
+    where the table has them)."""
     out = []
-    for s in METRICS + ESTIMATION_METRICS:
+    for s in METRICS + OPTIONAL_METRICS + ESTIMATION_METRICS:
         if s.per_eps or s.per_state:
             out.extend(c for c in results.columns if c.startswith(f"{s.name}_"))
         elif s.name in results.columns:
