@@ -146,6 +146,11 @@ BAD = [
         "simulation.horizon (line 2): the horizon 0.5 s is shorter than the tail window",
     ),
     ("grid: [\n", "YAML syntax error"),
+    (
+        "metrics: {optional: [chattering_index, chatter]}\n",
+        "metrics.optional[1] (line 2): unknown metric 'chatter'; the optional metrics are: "
+        "chattering_index, tail_amplitude, tail_max_abs_u, zero_time",
+    ),
 ]
 
 

@@ -343,3 +343,28 @@ def test_float32_precision_accepted(tmp_path):
     cfg = load_text(tmp_path, BASE, ["simulation.precision=float32"])
     assert cfg.simulation.precision == "float32"
     assert "precision" in rejection(tmp_path, BASE, ["simulation.precision=float16"])
+
+
+def test_optional_metrics_list(tmp_path):
+    """metrics.optional: absent is today's set and hash; names in any order are one set;
+    every change of the set changes the hash; bad names name the valid ones."""
+    cfg = load_text(tmp_path, BASE)
+    assert cfg.metrics.optional == [] and "optional" not in resolved_dict(cfg)["metrics"]
+    empty = load_text(tmp_path, BASE, ["metrics.optional=[]"])
+    assert config_hash(empty) == config_hash(cfg)
+    one = load_text(tmp_path, BASE, ["metrics.optional=zero_time"])
+    two = load_text(tmp_path, BASE, ["metrics.optional=[zero_time, chattering_index]"])
+    owt = load_text(tmp_path, BASE, ["metrics.optional=[chattering_index, zero_time]"])
+    assert len({config_hash(c) for c in (cfg, one, two)}) == 3
+    assert config_hash(two) == config_hash(owt)
+    assert resolved_dict(two)["metrics"]["optional"] == ["chattering_index", "zero_time"]
+    again = validate(parse_yaml(dump_yaml(resolved_dict(two)))[0])
+    assert config_hash(again) == config_hash(two)
+    valid = "the optional metrics are: chattering_index, tail_amplitude, tail_max_abs_u, zero_time"
+    msg = rejection(tmp_path, BASE, ["metrics.optional=[zero_time, chatter, final_norm]"])
+    assert f"metrics.optional[1] (from --set): unknown metric 'chatter'; {valid}" in msg, msg
+    assert "metrics.optional[2] (from --set): 'final_norm' is a default metric" in msg, msg
+    dup = rejection(tmp_path, BASE, ["metrics.optional=[zero_time, zero_time]"])
+    assert "duplicate value 'zero_time'" in dup
+    line = rejection(tmp_path, BASE.replace("{tail_window: 0.05}", "{optional: [foo]}"))
+    assert "metrics.optional[0] (line 15): unknown metric 'foo'" in line, line

@@ -35,7 +35,9 @@ The schema (every section but ``design`` has defaults)::
       noise_sample_time: [0.001]   # its sample time t_c [s] (default dt)
       delay: [0, 0.05]             # input delay [s]
       sampling_period: [0.001, 0.1]  # V (or control) update period [s] (default dt)
-    metrics: {tail_window: 1.0, eps: [1.0e-2, 1.0e-4, 1.0e-6], divergence_bound: 1.0e6}
+    metrics: {tail_window: 1.0, eps: [1.0e-2, 1.0e-4, 1.0e-6], divergence_bound: 1.0e6,
+              optional: [chattering_index, tail_amplitude, tail_max_abs_u, zero_time]}
+              # optional: metrics computed besides the default set (absent: none)
     outputs: {chunk_size: 512, traces: 2, trace_points: 1000}
 
 Scalars are accepted where a list is expected (``integrator: rk4``). Numbers such as ``1e-6``
@@ -81,6 +83,7 @@ from hyperjax.design.observers import DEFAULT_OBSERVER_RATE, OBSERVER_KINDS, des
 from hyperjax.engine.axes import AXES, AXIS_LIST, AxisSpec, UncertaintyModel
 from hyperjax.engine.estimators import OBSERVER_UPDATES, MeasuredState, Observer
 from hyperjax.engine.implementations import IMPLEMENTATIONS
+from hyperjax.engine.metrics import METRIC_NAMES, OPTIONAL_METRIC_NAMES
 from hyperjax.errors import ConfigError, HyperjaxError
 
 CONTROLLERS = tuple(CONTROLLER_REGISTRY)
@@ -697,11 +700,16 @@ GridConfig = create_model(
 
 
 class MetricsConfig(_Section):
-    """metrics: tail window [s], first-passage thresholds, divergence bound."""
+    """metrics: tail window [s], first-passage thresholds, divergence bound, and the optional
+    metrics computed besides the default set (hyperjax.engine.metrics.OPTIONAL_METRICS)."""
 
     tail_window: Positive = 1.0
     eps: _levels(Positive) = [1e-2, 1e-4, 1e-6]
     divergence_bound: Positive = 1e6
+    optional: Annotated[list[str], BeforeValidator(_as_list), AfterValidator(_unique)] = Field(
+        default_factory=list,
+        description="optional metrics to compute (names of OPTIONAL_METRICS; absent: none)",
+    )
 
 
 class OutputsConfig(_Section):
@@ -1028,6 +1036,17 @@ def validate_cross_fields(
     for i, axis in enumerate(cfg.outputs.context_axes):
         if axis not in AXES:
             problems.add(("outputs", "context_axes", i), f"unknown axis {axis!r}")
+    for i, name in enumerate(cfg.metrics.optional):
+        if name not in OPTIONAL_METRIC_NAMES:
+            what = (
+                f"{name!r} is a default metric, always computed"
+                if name in METRIC_NAMES
+                else f"unknown metric {name!r}"
+            )
+            problems.add(
+                ("metrics", "optional", i),
+                f"{what}; the optional metrics are: {', '.join(OPTIONAL_METRIC_NAMES)}",
+            )
     direction = cfg.plant.state_disturbance_direction
     if direction is not None and len(direction) != n:
         problems.add(
@@ -1309,6 +1328,12 @@ def resolved_dict(cfg: SweepConfig) -> dict:
         data["grid"].pop(name, None)
     if not data["outputs"].get("context_axes"):
         data["outputs"].pop("context_axes", None)
+    if not data["metrics"].get("optional"):  # the default set: an old config's hash stays
+        data["metrics"].pop("optional", None)
+    else:  # registry order: the order written does not change what is computed, nor the hash
+        data["metrics"]["optional"] = [
+            n for n in OPTIONAL_METRIC_NAMES if n in data["metrics"]["optional"]
+        ]
     return data
 
 

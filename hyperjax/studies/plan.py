@@ -379,6 +379,7 @@ def plan(cfg: SweepConfig, design=None) -> Plan:
             canonical=cfg.plant.canonical(),
             estimator=estimator,
             integral=integral,
+            metrics=tuple(cfg.metrics.optional),
         )
         combo = Combo(
             len(combos),

@@ -504,7 +504,9 @@ def _setup(result: SweepResult) -> str:
         *_channel_lines(cfg),
         f"- **Metrics**: tail window {m.tail_window:g} s ({cfg.tail_steps} steps); "
         f"first-passage thresholds {levels(m.eps)}; divergence when |x| > {m.divergence_bound:g} "
-        f"or non-finite.",
+        f"or non-finite"
+        + (f"; optional metrics {', '.join(m.optional)}" if m.optional else "")
+        + ".",
         f"- **Size**: {len(p.combos)} static combinations (one compiled program each), "
         f"{p.trajectories} trajectories, {n_div} diverged.",
     ]
