@@ -102,6 +102,42 @@ def test_implementation_section_fits_the_slope_and_says_when_it_matches():
     assert "2: differs" in text
 
 
+def _chattering_results(tail_slope):
+    """FT and HE under zoh at mu = 0.5 with the optional metrics: the chattering index flat in
+    h (the prediction (1 - 2 mu)/mu = 0), tail |u| ~ h (1 - mu)/mu = 1), HE's index twice FT's."""
+    df = _held_results(tail_slope)
+    he = df.assign(controller="hyperexponential")
+    df = pd.concat([df, he], ignore_index=True)
+    h, he_factor = df["sampling_period"], np.where(df["controller"] == "finite_time", 1.0, 2.0)
+    spread = 1 + 1e-3 * (np.arange(len(df)) % 3)  # the seeds within a level
+    df["chattering_index"] = 3.0 * he_factor * spread
+    df["tail_max_abs_u"] = 0.5 * (h / 0.1) * spread
+    for i, p in enumerate((4.0, 3.0, 2.0)):
+        df[f"tail_amplitude_x{i + 1}"] = 0.01 * (h / 0.1) ** p * spread
+    df["zero_time"] = np.where(h == 0.001, 2.5, np.inf)
+    return df
+
+
+def test_chattering_table_fits_the_slopes_beside_the_predictions():
+    from hyperjax.studies.report import _implementation_section
+
+    text = "\n".join(_implementation_section(_chattering_results(2.0)))
+    assert "### Chattering and the input against the sampling period" in text
+    rows = [line for line in text.splitlines() if line.startswith("| FT | exact | zoh")]
+    assert len(rows) == 2  # the tail |x| table's row and the chattering table's
+    cells = [c.strip() for c in rows[1].split("|")[1:-1]]
+    assert cells[6:8] == ["3", "3"] and cells[8].startswith("0 [") and cells[9] == "0: matches"
+    assert cells[10:12] == ["0.005", "0.5"] and cells[12].startswith("1 [")
+    assert cells[13] == "1: matches"
+    assert cells[14] == "4, 3, 2" and cells[15] == "4, 3, 2"
+    assert "chattering index from h = 0.001 s to 0.1 s FT 3 -> 3 (slope 0)" in text
+    assert "HE 6.01 -> 6.01 (slope 0) 1/s (HE/FT 2 and 2)" in text
+    assert "FT zoh 3/9, median 2.5 s; HE zoh 3/9, median 2.5 s" in text
+    # a tail that is not the residual set gets no verdict on its input's scaling
+    text = "\n".join(_implementation_section(_chattering_results(0.5)))
+    assert "n/a: the tail is not the residual set" in text and "0: matches" not in text
+
+
 def test_implementation_section_keeps_other_axes_apart():
     from hyperjax.studies.report import _implementation_section
 

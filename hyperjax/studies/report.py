@@ -27,7 +27,7 @@ from matplotlib.figure import Figure
 from hyperjax.core.canonical import COND_T_WARNING
 from hyperjax.core.controllers import CONTROLLERS
 from hyperjax.engine.axes import AXES, axis_title, perturbation_axes, worst_level
-from hyperjax.engine.metrics import DEGRADATION_METRICS, METRIC_TITLES
+from hyperjax.engine.metrics import DEGRADATION_METRICS, METRIC_TITLES, ZERO_THRESHOLD
 from hyperjax.studies.io import to_csv, write_atomic
 from hyperjax.studies.plan import solver_label
 from hyperjax.studies.stats import curve_context
@@ -692,6 +692,7 @@ def _implementation_section(results: pd.DataFrame) -> list[str]:
         )
     if not rows:
         return []
+    chattering = _chattering_lines(ok, keys, extra) if "chattering_index" in ok.columns else []
     header = [
         "controller",
         "V solver",
@@ -728,7 +729,204 @@ def _implementation_section(results: pd.DataFrame) -> list[str]:
         "",
         markdown_table(header, rows),
         "",
+        *chattering,
     ]
+
+
+def _curve(by_h: list, column: str, rng) -> dict | None:
+    """Medians of one metric against h, the fitted slope, its interval and the local slopes;
+    None where a median is not positive and finite (no log-log slope)."""
+    h = np.array([v for v, _ in by_h])
+    groups = [np.asarray(d[column], dtype=float) for _, d in by_h]
+    if any(np.any(~np.isfinite(g) | (g <= 0)) for g in groups):
+        return None
+    med = np.array([np.median(g) for g in groups])
+    slope, lo, hi = _slope_fit(h, groups, rng)
+    local = np.diff(np.log(med)) / np.diff(np.log(h))
+    return {"med": med, "slope": slope, "lo": lo, "hi": hi, "local": local}
+
+
+def _verdict(c: dict | None, pred: float | None) -> str:
+    """The homogeneity prediction against a fitted slope, as the tail |x| table decides it."""
+    if c is None:
+        return "-"
+    one_regime = np.ptp(c["local"]) <= SLOPE_SPREAD
+    if pred is None:
+        return "none derived" + ("" if one_regime else " (mixed regimes)")
+    if not one_regime:
+        return f"{pred:.3g}: indeterminate"
+    if c["lo"] - 0.05 <= pred <= c["hi"] + 0.05:
+        return f"{pred:.3g}: matches"
+    return f"{pred:.3g}: differs"
+
+
+def _slope(x: float) -> str:
+    """A slope to 3 decimals at most (a flat curve's 1e-16 of rounding reads 0)."""
+    return f"{round(x, 3) + 0.0:.3g}"
+
+
+def _slope_text(c: dict | None) -> str:
+    if c is None:
+        return "-"
+    return f"{_slope(c['slope'])} [{_slope(c['lo'])}, {_slope(c['hi'])}]"
+
+
+def _chattering_lines(ok: pd.DataFrame, keys: list[str], extra: list[str]) -> list[str]:
+    """Markdown lines: chattering index, tail max |u| and tail |x_i| against h per held
+    implementation (the optional metrics chattering_index, tail_max_abs_u, tail_amplitude),
+    with fitted slopes beside the explicit scheme's homogeneity predictions."""
+    rng = np.random.default_rng(1)  # its own stream: the tail |x| table's intervals stay
+    states = [c for c in ok.columns if c.startswith("tail_amplitude_x")]
+    rows, curves = [], {}
+    for key, g in ok.groupby(keys, sort=False, dropna=False):
+        k = dict(zip(keys, key, strict=True))
+        homogeneous = CONTROLLERS[k["controller"]].uses_v
+        if not homogeneous and k["sampling"] != "zoh":
+            continue  # the linear law: one row (zoh), as in the tail |x| table
+        by_h = sorted(g.groupby("sampling_period"), key=lambda kv: kv[0])
+        if len(by_h) < 3:
+            continue
+        h = np.array([v for v, _ in by_h])
+        mu = k["mu"]
+        explicit = k["sampling"] == "zoh" and homogeneous
+        chat = _curve(by_h, "chattering_index", rng)
+        umax = _curve(by_h, "tail_max_abs_u", rng)
+        comps = [_curve(by_h, c, rng) for c in states]
+        n = len(states)
+        # u has weight r_n - mu = 1 - mu; one switch of size |u| per sample: variation / s ~ |u| / h
+        pred_u, pred_c = ((1 - mu) / mu, (1 - 2 * mu) / mu) if explicit else (None, None)
+        # the predictions hold in the residual set only: where tail |x| scales as h^(1/mu)
+        settled = explicit and _verdict(_curve(by_h, "tail_max_norm", rng), 1 / mu).endswith(
+            "matches"
+        )
+        pred_x = [(1 + (n - i) * mu) / mu for i in range(1, n + 1)]
+        curves[tuple(key)] = (k, h, chat, umax)
+
+        def verdict(c, pred, homogeneous=homogeneous, explicit=explicit, settled=settled):
+            if not homogeneous:
+                return "n/a (linear law)"
+            if not explicit:
+                return _verdict(c, None)
+            return _verdict(c, pred) if settled else "n/a: the tail is not the residual set"
+
+        rows.append(
+            [
+                CONTROLLER_SHORT.get(k["controller"], k["controller"]),
+                solver_label(k["solver"], k["steps_per_update"]),
+                k["sampling"],
+                f"{mu:g}",
+                f"{k['noise_power']:g}",
+                f"{k['delay']:g}",
+                *(f"{k[a]:g}" for a in extra),
+                _fmt(chat["med"][0]) if chat else "-",
+                _fmt(chat["med"][-1]) if chat else "-",
+                _slope_text(chat),
+                verdict(chat, pred_c),
+                _fmt(umax["med"][0]) if umax else "-",
+                _fmt(umax["med"][-1]) if umax else "-",
+                _slope_text(umax),
+                verdict(umax, pred_u),
+                ", ".join("-" if c is None else _slope(c["slope"]) for c in comps),
+                ", ".join(f"{p:.2g}" for p in pred_x) if settled else "-",
+            ]
+        )
+    if not rows:
+        return []
+    header = [
+        "controller",
+        "V solver",
+        "implementation",
+        "mu",
+        "noise power",
+        "delay [s]",
+        *(AXES[a].title for a in extra),
+        f"chattering index [1/s] at h = {h[0]:g} s",
+        f"at h = {h[-1]:g} s",
+        "slope in h [95% CI]",
+        "prediction (1 - 2 mu)/mu: verdict",
+        f"tail max |u| at h = {h[0]:g} s",
+        f"at h = {h[-1]:g} s",
+        "slope in h [95% CI]",
+        "prediction (1 - mu)/mu: verdict",
+        "slopes of tail max |x_i| (i = 1..n)",
+        "prediction r_i / mu",
+    ]
+    return [
+        "### Chattering and the input against the sampling period",
+        "",
+        "The chattering index is the total variation of the applied u per second over the tail "
+        "window (`chattering_index`), beside the tail max |u| (`tail_max_abs_u`) and the slopes "
+        "of the tail max of each state component (`tail_amplitude_x<i>`); medians over the "
+        "trajectories, slopes fitted as in the table above (bootstrap intervals, verdicts by "
+        "the same rule). For the explicit scheme the residual set scales with the dilation: u "
+        "has the weight r_n - mu = 1 - mu, so tail |u| ~ h^((1 - mu)/mu), and a limit cycle "
+        "that switches u by about |u| at every sample varies it by |u| / h per second, so the "
+        "index ~ h^((1 - 2 mu)/mu) (0 at mu = 0.5, 3 at mu = 0.2); tail |x_i| ~ h^(r_i / mu). "
+        "They hold where the tail is that residual set (no noise or delay dominating it, the "
+        "transient settled within the horizon).",
+        "",
+        markdown_table(header, rows),
+        "",
+        *_chattering_sentences(curves, keys),
+        *_zero_lines(ok),
+    ]
+
+
+def _zero_lines(ok: pd.DataFrame) -> list[str]:
+    """One line: how many noise-free, undelayed trajectories reach numerical zero (zero_time)
+    per controller and implementation, and their median time."""
+    if "zero_time" not in ok.columns:
+        return []
+    clean = ok[(ok["noise_power"] == 0) & (ok["delay"] == 0)]
+    parts = []
+    for (ctrl, impl), g in clean.groupby(["controller", "sampling"], sort=False):
+        hit = g["zero_time"][np.isfinite(g["zero_time"])]
+        when = f", median {_fmt(float(np.median(hit)))} s" if len(hit) else ""
+        parts.append(f"{CONTROLLER_SHORT.get(ctrl, ctrl)} {impl} {len(hit)}/{len(g)}{when}")
+    if not parts:
+        return []
+    return [
+        f"Numerical zero (|x| <= {ZERO_THRESHOLD:g}, `zero_time`) without noise or delay, "
+        "trajectories that reach it over every h and mu: " + "; ".join(parts) + ".",
+        "",
+    ]
+
+
+def _chattering_sentences(curves: dict, keys: list[str]) -> list[str]:
+    """One line per mu, noise level and implementation (no delay, the first solver): FT
+    against HE, the chattering index and tail max |u| at the smallest and largest h."""
+    lines = []
+    pairs = {}
+    for key, (k, h, chat, umax) in curves.items():
+        if k["delay"] != 0 or k["controller"] not in ("finite_time", "hyperexponential"):
+            continue
+        # NaN (steps_per_update of exact V) is not equal to itself: None pairs the keys
+        rest = tuple(
+            None if pd.isna(v) else v
+            for name, v in zip(keys, key, strict=True)
+            if name != "controller"
+        )
+        pairs.setdefault(rest, {})[k["controller"]] = (k, h, chat, umax)
+    for pair in pairs.values():
+        if len(pair) < 2:
+            continue
+        (k, h, ft_c, ft_u), (_, _, he_c, he_u) = pair["finite_time"], pair["hyperexponential"]
+        if None in (ft_c, he_c, ft_u, he_u):
+            continue
+
+        def ends(c):
+            return f"{_fmt(c['med'][0])} -> {_fmt(c['med'][-1])} (slope {_slope(c['slope'])})"
+
+        lines.append(
+            f"- mu = {k['mu']:g}, noise power {k['noise_power']:g}, {k['sampling']}: chattering "
+            f"index from h = {h[0]:g} s to {h[-1]:g} s FT {ends(ft_c)}, HE {ends(he_c)} 1/s "
+            f"(HE/FT {he_c['med'][0] / ft_c['med'][0]:.3g} and "
+            f"{he_c['med'][-1] / ft_c['med'][-1]:.3g}); tail max |u| FT {ends(ft_u)}, "
+            f"HE {ends(he_u)}."
+        )
+    if not lines:
+        return []
+    return ["FT against HE without delay (medians; the first -> last tested h):", "", *lines, ""]
 
 
 # an estimation error counts toward an exponent fit only this far above its noise-free floor
