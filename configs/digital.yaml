@@ -10,7 +10,7 @@ description: >-
   hyperexponential and linear feedback, implemented explicitly (zoh), semi-implicitly and
   implicitly, sampling period h from 1 ms to 0.1 s (7 levels), without and with measurement
   noise (2 levels) and with a 5 ms input delay; exact V, exact integration of the plant under
-  the held input.
+  the held input; the chattering index, tail |u|, tail |x_i| and time to numerical zero.
 plant: {n: 3}
 design:
   - {preset: paper, mu: [0.2, 0.5]}
@@ -29,5 +29,11 @@ grid:
   noise_sample_time: 0.001
   delay: [0, 0.005]
   sampling_period: [0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1]
-metrics: {tail_window: 2.0, eps: [1.0e-2, 1.0e-4, 1.0e-6], divergence_bound: 1.0e6}
+metrics:
+  tail_window: 2.0
+  eps: [1.0e-2, 1.0e-4, 1.0e-6]
+  divergence_bound: 1.0e6
+  # the chattering index (variation of u per second over the tail), tail |u|, tail |x_i|,
+  # and the time to numerical zero |x| <= 1e-30
+  optional: [chattering_index, tail_amplitude, tail_max_abs_u, zero_time]
 outputs: {chunk_size: 336, traces: 2, trace_points: 500}

@@ -2,7 +2,8 @@ name: digital
 description: 'Digital implementation: the paper''s P, K at mu = 0.2 and 0.5 under finite-time, hyperexponential
   and linear feedback, implemented explicitly (zoh), semi-implicitly and implicitly, sampling period h
   from 1 ms to 0.1 s (7 levels), without and with measurement noise (2 levels) and with a 5 ms input delay;
-  exact V, exact integration of the plant under the held input.'
+  exact V, exact integration of the plant under the held input; the chattering index, tail |u|, tail |x_i|
+  and time to numerical zero.'
 plant:
   n: 3
   uncertainty: {}
@@ -12,11 +13,14 @@ design:
 controllers: [linear, finite_time, hyperexponential]
 solvers:
 - {kind: exact, method: newton, iterations: 4}
+observers:
+- {kind: state, rate: 2.0, update: explicit}
 simulation:
   dt: 0.001
   horizon: 10.0
   integrator: [exact]
   sampling: [zoh, semi_implicit, implicit]
+  integral: [false]
   precision: float64
 grid:
   x0:
@@ -32,6 +36,7 @@ metrics:
   tail_window: 2.0
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
+  optional: [chattering_index, tail_amplitude, tail_max_abs_u, zero_time]
 outputs: {chunk_size: 336, traces: 2, trace_points: 500}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 709b7ec058ca4a9a,
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 04e91cd484822c2f,
   source: configs/digital.yaml}
