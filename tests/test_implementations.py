@@ -117,6 +117,31 @@ def test_implicit_level_equation_holds_over_30_decades(family, gains, rng):
     assert worst <= 1e-12
 
 
+@partial(jax.jit, static_argnums=(0, 4))
+def implicit_s(family, x, g, model, iterations):
+    """The implicit scheme's s = ln l at x after a static number of Newton steps."""
+    impl = im.Implicit(iterations=iterations)
+    return impl.control(level_at(family, x, g), x, g, model, CONTROLLERS[family])[0].s
+
+
+@pytest.mark.parametrize(
+    "family", ["finite_time", "hyperexponential", "hyperexponential_fixed_time"]
+)
+def test_the_implicit_iteration_count_reaches_the_converged_root(family, gains, rng):
+    """IMPLICIT_ITERATIONS Newton steps give s within 1e-12 of a 60-step root, over 36 decades
+    of |x|, skewed directions and h from 0.1 ms to 1 s (measured while choosing the count: 4
+    steps leave 4.4e-15, 3 leave 1.5e-7; the count keeps two steps of margin)."""
+    count, worst = im.IMPLICIT_ITERATIONS, 0.0
+    for exponent in np.linspace(-18, 18, 13):
+        for h in (1e-4, 1e-2, 1.0):
+            x = rng.standard_normal(3) * 10.0 ** rng.uniform(-6, 6, size=3)
+            x = jnp.asarray(x / np.linalg.norm(x) * 10.0**exponent)
+            s_ref = float(implicit_s(family, x, gains, model(h), 60))
+            s = float(implicit_s(family, x, gains, model(h), count))
+            worst = max(worst, abs(s - s_ref))
+    assert worst <= 1e-12, worst
+
+
 @pytest.mark.parametrize("h", [1e-3, 0.02, 0.1])
 def test_implicit_level_equation_has_one_root_on_the_tested_states(h, gains, rng):
     """g(s) = ln y(s)'Py(s) changes sign once on a fine grid around the root (uniqueness)."""

@@ -54,10 +54,11 @@ from hyperjax.core.ilf import Gains, dilate, fold_max, fold_sum, outer_region
 from hyperjax.core.ilf import log_v_of_log_l as _log_v_of_log_l
 from hyperjax.core.plant import matvec
 
-# Safeguarded Newton steps of the implicit scheme's level equation, from the explicit root:
-# with 24, |y'Py - 1| < 1e-13 on every state of the tests (|x| over 30 decades, h up to 0.1 s,
-# FT and HE+FxT), bracket expansions included.
-IMPLICIT_ITERATIONS = 24
+# Safeguarded Newton steps of the implicit scheme's level equation, from the explicit root.
+# Measured against a 60-step root on 2460 states (|x| from 1e-20 to 1e20, skewed directions,
+# h from 0.1 ms to 1 s, FT, HE, HE+FxT): 3 steps leave 1.5e-7, 4 leave 4.4e-15, 6 leave
+# 1.7e-16 (rounding); 6 keep two steps of margin (tests/test_implementations.py checks 1e-12).
+IMPLICIT_ITERATIONS = 6
 
 
 class ControllerModel(NamedTuple):
