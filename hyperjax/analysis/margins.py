@@ -8,12 +8,30 @@ where the verdict changes (a monotone verdict is assumed, as in any bisection).
 
 Accuracy exponents: tail max |x_i| ~ c eps^p_i fitted per state component by least squares in
 log-log over the levels of a perturbation (noise amplitude, delay, sampling period), with a
-pairs-bootstrap percentile interval. For a homogeneous finite-time loop of degree -mu with
-weights r_i (here r_i = q_i = 1 + (n - i) mu, MATH.md), the homogeneity argument of Levant
-(2005) and Bernuau, Efimov, Perruquetti and Polyakov (2014) predicts p_i = r_i / r_1 for a
-measurement noise of amplitude eps in every component (the dilation that maps the noise into a
-unit ball is set by the largest weight r_1) and p_i = r_i / mu for a delay or a sampling period
-(time scales by l^mu under the dilation).
+pairs-bootstrap percentile interval widened to the local slopes between neighbouring levels.
+
+What homogeneity predicts depends on the perturbation's class, not only on its size (MATH.md
+point 11). The FT loop is homogeneous of degree -mu with weights r_i = 1 + (n - i) mu: if x(t)
+is a solution, so is D(l) x(l^mu t), so at amplitude l^-r_i its time scale is l^-mu that of the
+unit level (here the frozen loop l^mu (A + BK) gives the time constants). Map a perturbation by
+the dilation and ask for which l it becomes a unit-size one; the residual then is |x_i| ~ l^-r_i:
+
+- **bounded noise** of amplitude eps in every component that may vary on the loop's own time
+  scale (Levant 2005; Bernuau, Efimov, Perruquetti and Polyakov 2014): component i maps to
+  l^r_i eps, the largest weight r_1 sets l^-r_1 = eps, so p_i = r_i / r_1. **Slow noise** (held
+  for t_c much longer than the loop's slowest time constant) is a sequence of steps, each
+  followed by a settled step response of amplitude eps: the same p_i = r_i / r_1, on the max.
+- **white noise** (held for t_c much shorter than the loop's fastest time constant), standard
+  deviation eps, intensity q = eps^2 t_c: time-scaling a white noise by l^mu multiplies its
+  intensity by l^-mu, so component i maps to intensity l^(2 r_i + mu) q: the weight becomes
+  r_i + mu / 2, l^-(r_1 + mu / 2) = eps sqrt(t_c) and p_i = 2 r_i / (2 r_1 + mu). The scaling
+  holds in law, exactly for a stationary statistic (the tail RMS); the tail max over a fixed
+  window also sees the number of loop time constants in the window change with eps (a
+  sqrt(ln) factor, about -0.02 on p here).
+- **delay tau, or the input held over h** (zoh): time maps by l^mu, p_i = r_i / mu.
+- **V sampled only** (Proposition 1, Corollary 2) converges to the origin: no residual set to
+  scale, no prediction. A loop whose gain is capped by Remark 1's floor (level l_f) is linear
+  near the origin: noise gives p_i = 1, and a delay or sampling below its margin converges.
 """
 
 from __future__ import annotations
@@ -210,13 +228,25 @@ def floor_level(family: str, v_min: float) -> float:
 
 @dataclass(frozen=True)
 class Exponent:
-    """A fitted power law value ~ c level^p: p, ln c and a bootstrap interval of p."""
+    """A fitted power law value ~ c level^p: p, ln c, a bootstrap interval of p (low, high)
+    and the local slopes between neighbouring levels (seeds averaged in log), low to high."""
 
     p: float
     log_c: float
     low: float
     high: float
     points: int
+    local: tuple[float, ...] = ()
+
+    @property
+    def spread_low(self) -> float:
+        """The bootstrap interval widened to the smallest local slope."""
+        return float(min(self.low, *self.local)) if self.local else self.low
+
+    @property
+    def spread_high(self) -> float:
+        """The bootstrap interval widened to the largest local slope."""
+        return float(max(self.high, *self.local)) if self.local else self.high
 
 
 def fit_power_law(
@@ -236,7 +266,8 @@ def fit_power_law(
         confidence: interval level (percentile interval).
         seed: numpy seed of the resampling.
     Returns:
-        Exponent (NaN p when fewer than two distinct levels remain).
+        Exponent (NaN p when fewer than two distinct levels remain); ``local`` holds the
+        slopes between neighbouring levels of the mean ln value at each level.
     """
     x = np.asarray(levels, dtype=float)
     y = np.asarray(values, dtype=float)
@@ -254,7 +285,10 @@ def fit_power_law(
         slopes.append(np.polyfit(lx[idx], ly[idx], 1)[0])
     alpha = (1.0 - confidence) / 2.0
     low, high = np.quantile(slopes, [alpha, 1.0 - alpha]) if slopes else (math.nan, math.nan)
-    return Exponent(float(p), float(c), float(low), float(high), int(lx.size))
+    levels_in = np.unique(lx)
+    means = np.array([ly[lx == v].mean() for v in levels_in])
+    local = tuple(float(v) for v in np.diff(means) / np.diff(levels_in))
+    return Exponent(float(p), float(c), float(low), float(high), int(lx.size), local)
 
 
 def homogeneous_weights(n: int, mu: float) -> np.ndarray:
@@ -262,29 +296,99 @@ def homogeneous_weights(n: int, mu: float) -> np.ndarray:
     return 1.0 + (n - np.arange(1, n + 1)) * mu
 
 
-def predicted_exponents(axis: str, n: int, mu: float) -> np.ndarray:
-    """Homogeneity prediction of the accuracy exponents p_i for the FT design, [n].
+# the perturbation classes predicted_exponents knows ('noise' is the bounded one)
+PREDICTION_KINDS = ("bounded_noise", "slow_noise", "white_noise", "delay", "held_input", "linear")
 
-    axis 'noise': p_i = r_i / r_1 (noise amplitude in every component); 'delay' and
-    'sampling_period': p_i = r_i / mu (time scales by l^mu under the dilation).
+
+def predicted_exponents(kind: str, n: int, mu: float) -> np.ndarray:
+    """Homogeneity prediction of the accuracy exponents p_i of the FT design, [n].
+
+    kind 'bounded_noise' (alias 'noise') and 'slow_noise': p_i = r_i / r_1; 'white_noise':
+    p_i = 2 r_i / (2 r_1 + mu); 'delay' and 'held_input' (zoh over h): p_i = r_i / mu;
+    'linear' (a floored, linear loop under noise): p_i = 1. Derivations in the module docstring.
+
+    Example:
+        >>> predicted_exponents("white_noise", 3, 0.2).round(3)
+        array([0.933, 0.8  , 0.667])
     """
     r = homogeneous_weights(n, mu)
-    if axis == "noise":
+    if kind in ("noise", "bounded_noise", "slow_noise"):
         return r / r[0]
-    if axis in ("delay", "sampling_period"):
+    if kind == "white_noise":
+        return 2.0 * r / (2.0 * r[0] + mu)
+    if kind in ("delay", "held_input"):
         return r / mu
-    raise InvalidParameterError(f"no prediction for axis {axis!r}")
+    if kind == "linear":
+        return np.ones(n)
+    raise InvalidParameterError(f"no prediction for {kind!r}; known: {PREDICTION_KINDS}")
+
+
+@dataclass(frozen=True)
+class LoopTimes:
+    """Time constants of the frozen loop l^mu (A + BK) at the level of each residual [k].
+
+    level: l at the residual (capped at the floor's level where there is one); fast / slow
+    [s]: 1 / (l^mu max|eig(A + BK)|) and 1 / (l^mu min|Re eig(A + BK)|).
+    """
+
+    level: np.ndarray
+    fast: np.ndarray
+    slow: np.ndarray
+
+
+def loop_times(P, A_cl, weights, mu: float, residuals, floor: float = math.inf) -> LoopTimes:
+    """Time constants of the homogeneous loop at each residual.
+
+    Args:
+        P: [n, n] ILF matrix; A_cl: [n, n] nominal closed loop A + BK; weights: [n] r_i.
+        residuals: [k, n] a typical |x_i| at each level (e.g. the tail max, seeds averaged
+            in log); floor: the level Remark 1's floor caps the gain at (inf: none).
+    Returns:
+        LoopTimes with [k] arrays.
+    """
+    eig = np.abs(np.linalg.eigvals(np.asarray(A_cl, dtype=float)))
+    re = np.abs(np.linalg.eigvals(np.asarray(A_cl, dtype=float)).real)
+    level = np.array([min(level_at(P, weights, x), floor) for x in np.atleast_2d(residuals)])
+    scale = level**mu
+    return LoopTimes(level, 1.0 / (scale * eig.max()), 1.0 / (scale * re.min()))
+
+
+# a hold counts as white below WHITE_BELOW x the fastest time constant, as slow above
+# SLOW_ABOVE x the slowest (five time constants: the step response has settled to e^-5)
+WHITE_BELOW, SLOW_ABOVE = 0.2, 5.0
+
+
+def noise_regime(hold: float, times: LoopTimes) -> str:
+    """'white', 'slow' or 'indeterminate': a noise held for ``hold`` [s] against the loop.
+
+    White where hold <= WHITE_BELOW x the fastest time constant at every level, slow where
+    hold >= SLOW_ABOVE x the slowest at every level; in between neither limit applies.
+
+    Example:
+        >>> t = LoopTimes(np.ones(2), np.array([0.05, 0.1]), np.array([0.2, 0.5]))
+        >>> noise_regime(0.004, t), noise_regime(5.0, t), noise_regime(0.1, t)
+        ('white', 'slow', 'indeterminate')
+    """
+    if np.all(hold <= WHITE_BELOW * times.fast):
+        return "white"
+    if np.all(hold >= SLOW_ABOVE * times.slow):
+        return "slow"
+    return "indeterminate"
 
 
 __all__ = [
     "Bracket",
     "Exponent",
     "LinearDelayMargin",
+    "LoopTimes",
     "bisect",
     "fit_power_law",
     "homogeneous_weights",
     "floor_level",
     "level_at",
     "linear_delay_margin",
+    "loop_times",
+    "noise_regime",
+    "PREDICTION_KINDS",
     "predicted_exponents",
 ]
