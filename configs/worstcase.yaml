@@ -48,15 +48,19 @@ margins:
   restarts: 4
   iterations: 6
 exponents:
-  noise: [1.0e-6, 1.0e-5, 1.0e-4, 1.0e-3]
-  noise_sample_time: 0.008
-  delay: [0.004, 0.008, 0.016, 0.032]
-  sampling_period: [0.004, 0.008, 0.016, 0.032]
-  seeds: 3
+  # white noise: held for one step (4 ms), under 0.2x the loop's fastest time constant at every
+  # residual down to eps = 1e-8 (the regime is decided from the run and printed in the report)
+  noise: [1.0e-8, 1.0e-7, 1.0e-6, 1.0e-5, 1.0e-4, 1.0e-3]
+  noise_sample_time: 0.004
+  delay: [0.004, 0.008, 0.012, 0.016, 0.024, 0.032, 0.048, 0.064]
+  sampling_period: [0.004, 0.008, 0.012, 0.016, 0.024, 0.032, 0.048, 0.064]
+  sampling_modes: [lyapunov, zoh]   # V sampled only (converges), control held (r_i / mu)
+  seeds: 8
+  horizon: 24.0          # longer than the search: a 12 s tail still holds the end of the transient at 1e-8
   bootstrap: 1000
   trace_every: 5
   worst_noise:           # the worst L-inf noise found at each amplitude (a search per level)
-    levels: [1.0e-5, 1.0e-4, 1.0e-3]
+    levels: [1.0e-6, 1.0e-5, 1.0e-4, 1.0e-3]
     sample_time: 0.1
     restarts: 8
     iterations: 10

@@ -1097,10 +1097,10 @@ def worstcase_with(section: str, key: str, value: str) -> str:
 
 # (id, config text, expected substring): refused by worstcase and validate before any work
 WORSTCASE_CASES = [
-    ("exponent delay past the horizon", worstcase_with("exponents", "delay", "[0.004, 20.0]"),
+    ("exponent delay past the horizon", worstcase_with("exponents", "delay", "[0.004, 30.0]"),
      "exponents.delay.1"),
     ("sampling period past the horizon",
-     worstcase_with("exponents", "sampling_period", "[0.004, 20.0]"), "not shorter than"),
+     worstcase_with("exponents", "sampling_period", "[0.004, 30.0]"), "not shorter than"),
     ("trace_every beyond the run", worstcase_with("exponents", "trace_every", "1000000"),
      "exponents.trace_every"),
     ("v_min 5", worstcase_with("loop", "v_min", "5.0"), "loop.v_min"),

@@ -3,13 +3,116 @@ regime (white, slow, floored), the regime decision on known cases, and the local
 
 from __future__ import annotations
 
+import textwrap
+
 import numpy as np
 import pytest
 
 from hyperjax.analysis import margins as mg
 from hyperjax.core.plant import chain_matrices
-from hyperjax.studies.config import DesignConfig
+from hyperjax.studies.config import DesignConfig, SolverSpec
 from hyperjax.studies.plan import design_of
+from hyperjax.studies.worstcase import study
+
+# the paper's design at mu = 0.2 from near the origin: the transient from x0 is over in about
+# a second, so short runs reach the stationary residual (the study itself starts from 0.5)
+CONFIG = """
+name: exponents
+kind: worstcase
+loop:
+  design: {{preset: paper, mu: 0.2}}
+  controllers: [finite_time]
+  dt: 0.004
+  horizon: {horizon}
+  tail_window: {tail}
+  integrator: rk4
+  x0: [{x0}, 0.0, 0.0]
+search:
+  studies:
+    - name: x0
+      x0: {{radius: 0.5}}
+exponents:
+  noise: {levels}
+  noise_sample_time: {hold}
+  seeds: {seeds}
+  bootstrap: 50
+"""
+
+
+def _exponents(tmp_path, solver=None, **fields):
+    path = tmp_path / "wc.yaml"
+    path.write_text(textwrap.dedent(CONFIG.format(**fields)))
+    cfg = study.load_worstcase_config(path)
+    spec = solver or SolverSpec(kind="exact")
+    controller = fields.get("controller", "finite_time")
+    rows = study.run_exponents(study._Loop(cfg, controller, spec), log=lambda *_: None)["rows"]
+    fits = {(r["fit"], r["component"]): r for r in rows if "_raw" not in r}
+    (regime,) = [r["regime"] for r in rows if "_raw" in r]
+    return fits, regime
+
+
+def test_white_noise_exponents_are_2_r_i_over_2_r_1_plus_mu(tmp_path):
+    """Held for one 4 ms step, the noise is white against the loop at every level: the tail
+    RMS exponents are 2 r_i / (2 r_1 + mu) = (0.933, 0.800, 0.667), not r_i / r_1."""
+    fits, regime = _exponents(
+        tmp_path,
+        horizon=6.0,
+        tail=4.0,
+        x0=1e-6,
+        levels="[1.0e-7, 1.0e-6, 1.0e-5, 1.0e-4]",
+        hold=0.004,
+        seeds=8,
+    )
+    assert regime["regime"] == "white"
+    want = mg.predicted_exponents("white_noise", 3, 0.2)
+    np.testing.assert_allclose(want, [2.8 / 3.0, 2.4 / 3.0, 2.0 / 3.0])
+    for i, w in enumerate(want):
+        row = fits[("tail rms vs eps", f"x{i + 1}")]
+        assert row["predicted"] == pytest.approx(w) and row["inside"] == "yes"
+        assert row["p"] == pytest.approx(w, abs=0.03)
+        # the bounded-noise exponent r_i / r_1 is not what this noise gives (x2, x3)
+        assert i == 0 or abs(row["p"] - mg.predicted_exponents("noise", 3, 0.2)[i]) > 0.03
+        # the prediction sits on the statistic it is exact for, not on the tail max
+        assert np.isnan(fits[("tail max vs eps", f"x{i + 1}")]["predicted"])
+
+
+def test_slow_noise_exponents_are_r_i_over_r_1(tmp_path):
+    """Held for 1 s, more than 5x the loop's slowest time constant at these small residuals:
+    each switch is a settled step response and the tail max exponents are r_i / r_1."""
+    fits, regime = _exponents(
+        tmp_path,
+        horizon=26.0,
+        tail=24.0,
+        x0=1e-9,
+        levels="[1.0e-11, 1.0e-10, 1.0e-9, 1.0e-8]",
+        hold=1.0,
+        seeds=4,
+    )
+    assert regime["regime"] == "slow"
+    for i, w in enumerate(mg.predicted_exponents("slow_noise", 3, 0.2)):
+        row = fits[("tail max vs eps", f"x{i + 1}")]
+        assert row["predicted"] == pytest.approx(w)
+        assert row["p"] == pytest.approx(w, abs=0.03)
+
+
+def test_a_floored_loop_is_linear_under_noise(tmp_path):
+    """HE with Remark 1's floor (rho(1e-6) = 14.4) at residuals that need a higher level: the
+    loop there is linear, every exponent is 1 (here to the last digits: same seeds, scaled)."""
+    fits, regime = _exponents(
+        tmp_path,
+        solver=SolverSpec(kind="paper", steps_per_update=[1]),
+        controller="hyperexponential",
+        horizon=8.0,
+        tail=2.0,
+        x0=1e-9,
+        levels="[1.0e-7, 1.0e-6, 1.0e-5]",
+        hold=0.004,
+        seeds=2,
+    )
+    assert regime["regime"] == "floored: linear"
+    for i in range(3):
+        row = fits[("tail max vs eps", f"x{i + 1}")]
+        assert row["predicted"] == 1.0 and row["p"] == pytest.approx(1.0, abs=1e-3)
 
 
 def test_regime_decision_on_known_cases():
@@ -33,6 +136,33 @@ def test_regime_decision_on_known_cases():
     # the floor caps the level, so the time constants stop shrinking there
     floored = mg.loop_times(P, a_cl, [1.4, 1.2, 1.0], 0.2, (x * 1e-4)[None], floor=2.0)
     assert floored.level[0] == 2.0
+
+
+def test_sampling_v_only_has_no_prediction_delay_and_zoh_have_r_i_over_mu(tmp_path):
+    text = CONFIG.format(
+        horizon=24.0, tail=2.0, x0=0.5, levels="[1.0e-4, 1.0e-3]", hold=0.004, seeds=1
+    )
+    text += "  delay: [0.008, 0.016, 0.032]\n  sampling_period: [0.008, 0.016, 0.032]\n"
+    text += "  sampling_modes: [lyapunov, zoh]\n"
+    path = tmp_path / "wc.yaml"
+    path.write_text(textwrap.dedent(text))
+    cfg = study.load_worstcase_config(path)
+    rows = study.run_exponents(
+        study._Loop(cfg, "finite_time", SolverSpec(kind="exact")), log=lambda *_: None
+    )["rows"]
+    regimes = {r["regime"]["axis"]: r["regime"] for r in rows if "_raw" in r}
+    assert regimes["sampling_period"]["regime"] == "not applicable"
+    assert "Corollary 2" in regimes["sampling_period"]["why"]
+    fits = [r for r in rows if "_raw" not in r]
+    assert all(np.isnan(r["predicted"]) for r in fits if r["axis"] == "sampling_period")
+    lag = [r for r in fits if r["fit"] == "tail max vs tau + dt/2"]
+    np.testing.assert_allclose([r["predicted"] for r in lag], [7.0, 6.0, 5.0])
+    np.testing.assert_allclose([r["p"] for r in lag], [7.0, 6.0, 5.0], atol=0.05)
+    # the control held over h (zoh): the same r_i / mu, on h itself
+    zoh = [r for r in fits if r["axis"] == "sampling_period_zoh"]
+    assert regimes["sampling_period_zoh"]["regime"] == "homogeneous"
+    np.testing.assert_allclose([r["predicted"] for r in zoh], [7.0, 6.0, 5.0])
+    np.testing.assert_allclose([r["p"] for r in zoh], [7.0, 6.0, 5.0], atol=1e-3)
 
 
 def test_local_slopes_widen_the_interval():

@@ -9,9 +9,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from hyperjax.analysis import margins as mg
 from hyperjax.studies.figures import frame_markdown
 from hyperjax.studies.io import write_atomic
 from hyperjax.studies.report import _save, subplots
+from hyperjax.studies.worstcase.study import ABOVE_UNPERTURBED
 
 _STYLE = {"gradient": "C0-", "random": "C1--", "cma": "C2-.", "typical": "C7:"}
 
@@ -108,6 +110,113 @@ def _plot_exponents(out: Path, raw: list[dict]) -> str:
     name = "plots/exponents.png"
     _save(fig, out / name)
     return name
+
+
+def _exponents_section(cfg, exps: pd.DataFrame, raw: list[dict]) -> list[str]:
+    """The accuracy-exponent text: how the fits are made, what each regime predicts (the
+    derivations are in hyperjax.analysis.margins), the table and why each axis is in its
+    regime."""
+    e, dt = cfg.exponents, cfg.loop.dt
+    hold = e.noise_sample_time or dt
+    view = exps.drop(columns=["levels", "log_c"])
+    # no number where no prediction applies (the regime column says why)
+    view["predicted"] = ["" if math.isnan(v) else f"{v:.3g}" for v in view.predicted]
+    lines = [
+        "## Accuracy exponents",
+        "",
+        "Fit of ln s_i = ln c + p_i ln(level) by least squares over every level and seed, "
+        "s_i a tail statistic of |x_i| over the last "
+        f"{cfg.loop.tail_window:g} s (`fit`: which statistic, against which level). "
+        "`p_low`, `p_high`: the 95% pairs-bootstrap interval widened to the smallest and "
+        "largest of `local_slopes`, the slopes between neighbouring levels (smallest levels "
+        "first) of the mean ln s_i over seeds: where the local slopes drift, the fit is not "
+        "in its asymptotic regime and the interval says so. "
+        + (
+            f"Noise: Gaussian measurement noise in every component, standard deviation eps "
+            f"(the level), held for t_c = {hold:g} s, {e.seeds} seeds per level. "
+            if e.noise is not None
+            else ""
+        )
+        + "Delay and sampling period: no random input, one run per level"
+        + (
+            "; sampling "
+            + " and ".join(
+                {
+                    "lyapunov": "`lyapunov` (V only, axis `sampling_period`)",
+                    "zoh": "`zoh` (control held, axis `sampling_period_zoh`)",
+                }[m]
+                for m in e.sampling_modes
+            )
+            if e.sampling_period is not None
+            else ""
+        )
+        + ". "
+        + (
+            f"Runs of {e.horizon:g} s for these axes (the search's are {cfg.loop.horizon:g} s). "
+            if e.horizon
+            else ""
+        )
+        + (
+            "`worst_noise`: the worst noise bounded by eps in L-inf, piecewise constant on "
+            f"{e.worst_noise.sample_time:g} s, found at each level by the search of this "
+            "loop's solver (gradient for exact V, random search for Remark 1's); it is a "
+            "lower bound on the worst case of that class, not the homogeneity worst case "
+            "(its hold does not follow the dilation). "
+            if e.worst_noise is not None
+            else ""
+        ),
+        "",
+        "What homogeneity predicts depends on the class of the perturbation (MATH.md point "
+        "11; derivations in `hyperjax.analysis.margins`). The FT loop is homogeneous of "
+        "degree -mu with weights r_i = 1 + (n - i) mu, its time scale at amplitude l^-r_i is "
+        "l^-mu that of the unit level; with exact V the HE feedback is the same function "
+        "inside x'Px < 1 (MATH.md point 1), so the same predictions apply to it there:",
+        "",
+        "- bounded noise that may vary on the loop's time scale (A. Levant, Automatica 41(5), "
+        "2005; E. Bernuau, D. Efimov, W. Perruquetti, A. Polyakov, J. Franklin Inst. 351(4), "
+        "2014), and slow noise (held for more than "
+        f"{mg.SLOW_ABOVE:g}x the loop's slowest time constant: a sequence of settled step "
+        "responses): "
+        "p_i = r_i / r_1, on the tail max;",
+        f"- white noise (held for less than {mg.WHITE_BELOW:g}x the loop's fastest time "
+        "constant), intensity "
+        "eps^2 t_c: time-scaling a white noise by l^mu multiplies its intensity by l^-mu, the "
+        "weight becomes r_i + mu / 2 and p_i = 2 r_i / (2 r_1 + mu), exact in law for the "
+        "tail RMS (the tail max also sees the number of loop time constants in its fixed "
+        "window change with eps);",
+        "- a delay tau, or a control held over h (zoh): p_i = r_i / mu; the delay is fitted "
+        "against the lag tau + dt / 2 as well (the applied input is also held over each "
+        "integration step);",
+        "- V sampled only (`lyapunov`, Proposition 1 / Corollary 2): the loop converges, no "
+        "residual set to scale, no prediction; Remark 1's floor caps the gain at a level l_f: "
+        "where the residuals need more, the loop there is linear (noise: p_i = 1; a delay "
+        "below its margin converges).",
+        "",
+        "The regime is decided from the simulation: the loop's time constants at the "
+        "measured residual of each level (tail max, seeds averaged in log; l^mu (A + BK) "
+        "with l the ILF level there, capped at the floor), against t_c. `predicted` is "
+        "printed only on the fit it is about and only where its regime holds at every level; "
+        "a component whose tail at the smallest level is within "
+        f"{ABOVE_UNPERTURBED:g}x of the unperturbed loop's is `not applicable (unperturbed "
+        "tail)`. `inside`: the prediction lies in "
+        "[`p_low`, `p_high`].",
+        "",
+        frame_markdown(view, ".3g"),
+        "",
+        "Regimes (unperturbed tail max |x_i| of each loop in brackets):",
+        "",
+    ]
+    for r in raw:
+        reg = r.get("regime")
+        if reg is None:
+            continue
+        tails = ", ".join(f"{v:.2g}" for v in reg["unperturbed"])
+        lines.append(
+            f"- {reg['controller']} / {reg['solver']} / {reg['axis']} ({tails}): "
+            f"**{reg['regime']}**: {reg['why']}."
+        )
+    lines.append("")
+    return lines
 
 
 def _fmt_cost(v) -> str:
@@ -262,34 +371,8 @@ def write_outputs(
         ]
     exps = tables["exponents"]
     if not exps.empty:
-        text += [
-            "## Accuracy exponents",
-            "",
-            "Fit of ln tail max |x_i| = ln c + p_i ln(level) by least squares, 95% pairs-"
-            "bootstrap interval (`p_low`, `p_high`). Noise: band-limited white measurement "
-            "noise whose every component has standard deviation eps (the level), several seeds "
-            "per level. `worst_noise`: the worst noise bounded by eps in L-inf (piecewise "
-            "constant on its sample time) found at each level by the search of this loop's "
-            "solver (gradient for exact V, random search for Remark 1's): the case the "
-            "homogeneity bound is about. "
-            "`predicted_ft`: what homogeneity predicts for the finite-time design, "
-            "homogeneous of degree -mu with weights r_i = 1 + (n - i) mu (MATH.md): "
-            "p_i = r_i / r_1 for noise and p_i = r_i / mu for a delay or a sampling period "
-            "(A. Levant, Homogeneity approach to high-order sliding mode design, Automatica "
-            "41(5), 2005; E. Bernuau, D. Efimov, W. Perruquetti, A. Polyakov, On homogeneity "
-            "and its application in sliding mode control, J. Franklin Inst. 351(4), 2014). "
-            "With exact V the HE feedback equals the FT one inside x'Px < 1 (MATH.md point 1), "
-            "so the same prediction applies to it there; with Remark 1's solver the floor Vmin "
-            "caps the gain near the origin and the loop is no longer homogeneous there.",
-            "",
-            "`p_vs_lag`: the delay fit against the lag tau + dt / 2 (the applied input is held "
-            "over each integration step, which adds dt / 2 to the delay on average).",
-            "",
-            frame_markdown(exps.drop(columns=["levels", "log_c"]), ".3g"),
-            "",
-            f"![exponents]({_plot_exponents(out, raw)})",
-            "",
-        ]
+        text += _exponents_section(cfg, exps, raw)
+        text += [f"![exponents]({_plot_exponents(out, raw)})", ""]
     text += [
         "Files: search.csv, curves.csv (worst value so far against cost), margins.csv, "
         "exponents.csv, config.resolved.yaml; parts/ holds one file per unit of work "

@@ -11,8 +11,10 @@ spaces: x0 on a
    CMA-ES at that same budget, never a gradient. Every number says which search produced it.
 2. **margins** (``hyperjax.analysis.margins``): delay, saturation (smallest u_max) and uncertainty
    (largest box scale whose worst case found still converges), by batched bisection.
-3. **exponents**: tail max |x_i| ~ c eps^p_i over noise amplitudes, delays and sampling
-   periods, with bootstrap intervals, beside the homogeneity prediction for the FT design.
+3. **exponents**: tail max (and, for noise, tail RMS) |x_i| ~ c eps^p_i over noise amplitudes,
+   delays and sampling periods (V sampled, or the control held), with bootstrap intervals
+   widened to the local slopes, beside the prediction of the regime simulated (white or slow
+   noise, delay, held input, floored linear loop), or why none applies.
 
 Writes search.csv, curves.csv, margins.csv, exponents.csv, plots/*.png, report.md and
 config.resolved.yaml. Each unit of work (one study x controller x solver, the margins and the
@@ -26,13 +28,14 @@ was.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import math
 import shutil
 import time
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -239,9 +242,15 @@ class ExponentsSection(_Model):
     noise_sample_time: Positive | None = None
     delay: Annotated[list[Positive], Field(min_length=2)] | None = None
     sampling_period: Annotated[list[Positive], Field(min_length=2)] | None = None
+    # lyapunov: only V sampled (axis sampling_period, converges: no prediction); zoh: the
+    # control computed and held over h (axis sampling_period_zoh, p_i = r_i / mu)
+    sampling_modes: Annotated[list[Literal["lyapunov", "zoh"]], Field(min_length=1)] = ["lyapunov"]
     seeds: int = Field(4, ge=1, le=1000)
     bootstrap: int = Field(1000, ge=10, le=100_000)
     trace_every: int = Field(5, ge=1, description="steps between trace samples (tail max)")
+    # the noise, delay and sampling runs may need longer than the search to leave the
+    # transient from x0 behind at their smallest levels; default: loop.horizon
+    horizon: Positive | None = None
     worst_noise: WorstNoise | None = None
 
 
@@ -316,22 +325,32 @@ def _cross_check(cfg: WorstcaseConfig, source: str, lines: dict) -> None:
                 add(("margins", "delay", 1), "the delay range must end before the horizon")
     e = cfg.exponents
     if e is not None:
+        horizon = e.horizon or loop.horizon
+        if e.horizon is not None:
+            if not is_close_multiple(e.horizon, dt):
+                add(("exponents", "horizon"), f"{e.horizon} s is not a multiple of loop.dt")
+            elif e.horizon < loop.tail_window or e.horizon / dt > MAX_STEPS:
+                add(
+                    ("exponents", "horizon"),
+                    f"{e.horizon} s must be at least loop.tail_window and at most "
+                    f"{MAX_STEPS} steps",
+                )
         for key in ("delay", "sampling_period"):
             for j, t in enumerate(getattr(e, key) or []):
                 if not is_close_multiple(t, dt):
                     add(("exponents", key, j), f"{t} s is not a multiple of loop.dt = {dt} s")
-                elif t >= loop.horizon:
+                elif t >= horizon:
                     add(
                         ("exponents", key, j),
-                        f"{t} s is not shorter than loop.horizon = {loop.horizon} s; give levels "
-                        "well inside the run (the fit reads the tail window)",
+                        f"{t} s is not shorter than the exponents' horizon {horizon} s; give "
+                        "levels well inside the run (the fit reads the tail window)",
                     )
         if e.noise_sample_time is not None and not is_close_multiple(e.noise_sample_time, dt):
             add(("exponents", "noise_sample_time"), "must be a multiple of loop.dt")
-        elif e.noise_sample_time is not None and e.noise_sample_time >= loop.horizon:
+        elif e.noise_sample_time is not None and e.noise_sample_time >= horizon:
             add(
                 ("exponents", "noise_sample_time"),
-                f"{e.noise_sample_time} s is not shorter than loop.horizon = {loop.horizon} s",
+                f"{e.noise_sample_time} s is not shorter than the exponents' horizon {horizon} s",
             )
         tail_steps = steps_of(loop.tail_window, dt)
         if e.trace_every > tail_steps:
@@ -415,14 +434,14 @@ class _Loop:
             .replace("=", "")
         )
 
-    def rollout_config(self, **kw) -> RolloutConfig:
+    def rollout_config(self, steps: int | None = None, **kw) -> RolloutConfig:
         loop = self.cfg.loop
         return RolloutConfig(
             n=self.n,
             controller=self.controller,
             solver=self.solver,
             dt=loop.dt,
-            steps=self.steps,
+            steps=steps or self.steps,
             integrator=loop.integrator,
             eps=(self.cfg.search.eps,),
             tail_steps=self.tail,
@@ -611,9 +630,12 @@ def run_study(loop: _Loop, st: Study, budgets: dict, log=print) -> dict:
 # ---------------------------------------------------------------- margins and exponents
 
 
-def _robust_config(loop: _Loop, max_delay: int, trace_every: int = 0) -> RolloutConfig:
+def _robust_config(
+    loop: _Loop, max_delay: int, trace_every: int = 0, steps: int | None = None
+) -> RolloutConfig:
     """One program for margins and exponents: delay line, saturation, noise (leaves neutral)."""
     return loop.rollout_config(
+        steps=steps,
         noise=True,
         max_delay_steps=max_delay,
         channels=("saturation",),
@@ -853,16 +875,30 @@ def level_warnings(cfg: WorstcaseConfig) -> list[str]:
     return out
 
 
-def _tail_max(cfg: WorstcaseConfig, trace) -> np.ndarray:
-    """Per-component tail max |x_i| [b, n] from a decimated trace."""
+def _tail_stats(cfg: WorstcaseConfig, trace, horizon: float | None = None) -> dict:
+    """Per-component tail max and tail RMS of |x_i|, {'max': [b, n], 'rms': [b, n]}, over the
+    last loop.tail_window of a run of ``horizon`` [s] (default loop.horizon)."""
     x = np.abs(np.asarray(trace.x))  # [b, m, n]
     t = np.asarray(trace.t)[0]
-    tail = t > cfg.loop.horizon - cfg.loop.tail_window + 1e-12
-    return x[:, tail, :].max(axis=1)
+    tail = x[:, t > (horizon or cfg.loop.horizon) - cfg.loop.tail_window + 1e-12, :]
+    return {"max": tail.max(axis=1), "rms": np.sqrt((tail**2).mean(axis=1))}
 
 
-def _worst_noise_tail_max(loop: _Loop):
-    """Search the worst L-inf noise at each amplitude; tail max |x_i| of each worst case."""
+class _Observed(NamedTuple):
+    """One exponent axis as simulated: levels [k] (repeated per seed), tail statistics
+    {'max', 'rms'} [k, n], not diverged [k], the noise hold time [s] (None: no noise) and
+    the unperturbed loop's tail max [n] in the same runs (None: the exponents' own)."""
+
+    axis: str
+    levels: np.ndarray
+    stats: dict
+    ok: np.ndarray
+    hold: float | None = None
+    unperturbed: np.ndarray | None = None
+
+
+def _worst_noise_observed(loop: _Loop) -> _Observed:
+    """Search the worst L-inf noise at each amplitude; tail statistics of each worst case."""
     cfg, wn = loop.cfg, loop.cfg.exponents.worst_noise
     st = Study(
         name="worst_noise", noise=SignalSpace(bound="linf", level=1.0, sample_time=wn.sample_time)
@@ -875,8 +911,10 @@ def _worst_noise_tail_max(loop: _Loop):
             params={**base.params, srch.SIGNAL_SCALE: jnp.asarray(eps, base.x0.dtype)}
         )
         best.append(_worst_of(problem, b, wn.restarts, wn.iterations, cfg.search.seed).best_u)
+    # the last row: the worst case of the last level at scale 0, the unperturbed loop
+    best.append(best[-1])
     u = {k: jnp.stack([jnp.asarray(p[k]) for p in best]) for k in best[0]}
-    scale = jnp.asarray(wn.levels, base.x0.dtype)
+    scale = jnp.asarray([*wn.levels, 0.0], base.x0.dtype)
     sc = jax.vmap(
         lambda uu, s: traced.scenario(
             base._replace(params={**base.params, srch.SIGNAL_SCALE: s}), uu
@@ -884,57 +922,275 @@ def _worst_noise_tail_max(loop: _Loop):
     )(u, scale)
     metrics, trace = program(traced.config)(sc)
     axis = "worst_noise" + ("" if problem.differentiable else " (random search)")
-    return axis, np.asarray(wn.levels), _tail_max(cfg, trace), ~np.asarray(metrics.diverged)
-
-
-def _fit_rows(loop: _Loop, axis: str, lv, tail_max, ok) -> list[dict]:
-    """One row per component: the fitted exponent, its interval and the FT prediction."""
-    e, dt = loop.cfg.exponents, loop.cfg.loop.dt
-    kind = "noise" if axis.startswith("worst_noise") else axis
-    predicted = (
-        mg.predicted_exponents(kind, loop.n, loop.mu)
-        if loop.controller != "linear"
-        else np.full(loop.n, np.nan)
+    tail_max = _tail_stats(cfg, trace)["max"]  # the search's objective is a tail max
+    ok = ~np.asarray(metrics.diverged)
+    return _Observed(
+        axis,
+        np.asarray(wn.levels),
+        {"max": tail_max[:-1]},
+        ok[:-1],
+        wn.sample_time,
+        tail_max[-1],
     )
-    # the applied input is held over each step: a delay tau acts as a lag tau + dt / 2
-    lag = lv + 0.5 * dt if axis == "delay" else None
+
+
+# the exponent axis of each sampling mode
+SAMPLING_AXES = {"lyapunov": "sampling_period", "zoh": "sampling_period_zoh"}
+
+# a level counts in a prediction's test only when its tail is this far above the unperturbed
+# loop's (below it the fit reads the unperturbed transient or its numerical floor)
+ABOVE_UNPERTURBED = 10.0
+
+
+class _Regime(NamedTuple):
+    """What applies to one axis of one loop: a label, the prediction's kind
+    (mg.predicted_exponents; None: none applies), the fit it is about and why."""
+
+    label: str
+    kind: str | None
+    fit: str
+    why: str
+
+
+def _ms(v) -> str:
+    v = np.atleast_1d(v)
+    lo, hi = 1e3 * float(np.min(v)), 1e3 * float(np.max(v))
+    return f"{lo:.3g} ms" if math.isclose(lo, hi, rel_tol=1e-3) else f"{lo:.3g}-{hi:.3g} ms"
+
+
+def _regime(loop: _Loop, obs: _Observed) -> _Regime:
+    """Decide which prediction, if any, applies to one simulated axis (MATH.md point 11).
+
+    The loop's time constants are taken at the measured residual of each level (tail max,
+    seeds averaged in log): l^mu (A + BK) there, with l the ILF level, capped at Remark 1's
+    floor. Sampling V only has no residual set (Corollary 2); a floored loop is linear there.
+    """
+    cfg, mu = loop.cfg, loop.mu
+    if obs.axis == SAMPLING_AXES["lyapunov"]:
+        tails = obs.stats["max"][obs.ok]
+        return _Regime(
+            "not applicable",
+            None,
+            "",
+            "only V is sampled (`lyapunov`: u(V_i, x(t)) with x(t) continuous), and that loop "
+            "converges to the origin for any sampling instants (Proposition 1, Corollary 2): "
+            "there is no residual set for the period to scale. The tails here "
+            f"({tails.min():.2g} to {tails.max():.2g}) are numerical: this program holds the "
+            f"input over each step (dt = {cfg.loop.dt:g} s) for its delay line and saturation, "
+            "which the frozen segments l_i^mu (A + BK) do not resolve once the level l_i held "
+            "over a period is high (MATH.md point 6). r_i / mu is the prediction for a control "
+            "held over h (zoh, axis sampling_period_zoh)",
+        )
+    noise = obs.axis == "noise" or obs.axis.startswith("worst_noise")
+    if loop.controller == "linear":
+        if noise:
+            return _Regime("linear", "linear", "tail max vs eps", "a linear loop: p_i = 1")
+        return _Regime(
+            "not applicable", None, "", "a linear loop converges below its margin: no residual"
+        )
+    lv = np.unique(obs.levels[obs.ok])
+    if lv.size == 0:
+        return _Regime("not applicable", None, "", "every run diverged")
+    resid = np.exp(
+        np.stack([np.log(obs.stats["max"][(obs.levels == v) & obs.ok]).mean(axis=0) for v in lv])
+    )  # [levels, n]
+    A, B = chain_matrices(loop.n)
+    a_cl = A + B @ np.asarray(loop.gains.K).reshape(1, -1)
+    free = mg.loop_times(np.asarray(loop.gains.P), a_cl, weights(loop.n, mu), mu, resid)
+    floor = math.inf
+    if loop.spec.kind != "exact":
+        floor = mg.floor_level(loop.controller, cfg.loop.v_min)
+    if np.all(free.level > floor):
+        if noise:
+            return _Regime(
+                "floored: linear",
+                "linear",
+                "tail max vs eps",
+                f"the ILF level at the residuals ({free.level.min():.3g}-"
+                f"{free.level.max():.3g}) is above the floor's ({floor:.4g}): the loop there "
+                "is the linear loop of the floor, p_i = 1",
+            )
+        return _Regime(
+            "not applicable",
+            None,
+            "",
+            f"the ILF level at the residuals ({free.level.min():.3g}-{free.level.max():.3g}) "
+            f"is above the floor's ({floor:.4g}): the loop there is linear and converges "
+            "below its margin, no residual set to scale",
+        )
+    if np.any(free.level > floor):
+        floored = ", ".join(f"{v:g}" for v in lv[free.level > floor])
+        return _Regime(
+            "not applicable",
+            None,
+            "",
+            f"the ILF level at the residuals ({free.level.min():.3g}-{free.level.max():.3g}) "
+            f"exceeds the floor's ({floor:.4g}) at the levels {floored} only: the loop is "
+            "linear there and homogeneous at the others, neither prediction holds over the "
+            "range (the local slopes show each part)",
+        )
+    solver_note = (
+        "" if loop.spec.kind == "exact" else "; Remark 1's one-step bisection is taken to track V"
+    )
+    if obs.axis == "delay":
+        return _Regime(
+            "homogeneous",
+            "delay",
+            "tail max vs tau + dt/2",
+            "a delay maps like time under the dilation: p_i = r_i / mu, on the lag tau + dt / 2 "
+            "(the applied input is also held over each step)" + solver_note,
+        )
+    if obs.axis == SAMPLING_AXES["zoh"]:
+        return _Regime(
+            "homogeneous",
+            "held_input",
+            "tail max vs h",
+            "the control is computed at each sampling instant and held over h (zoh), and h "
+            "maps like time under the dilation: p_i = r_i / mu" + solver_note,
+        )
+    times = f"fastest {_ms(free.fast)}, slowest {_ms(free.slow)}"
+    regime = mg.noise_regime(obs.hold, free)
+    hold = f"held {_ms(obs.hold)}"
+    if obs.axis.startswith("worst_noise"):
+        # the class is piecewise constant on a fixed hold: it follows no dilation
+        if regime == "indeterminate":
+            return _Regime(
+                "indeterminate",
+                None,
+                "",
+                f"the searched noise is {hold}, against the loop's time constants at the "
+                f"residuals ({times}): neither short enough to hold every signal of the "
+                "loop's time scale (Levant's bounded worst case) nor slow; a class on a fixed "
+                "hold does not scale with the dilation, so these exponents are not the "
+                "homogeneity worst case (and the objective, a tail max of |x|, is set by its "
+                "largest component)",
+            )
+        return _Regime(
+            f"{regime} hold",
+            "bounded_noise" if regime == "white" else "slow_noise",
+            "tail max vs eps",
+            f"the searched noise is {hold}, {regime} against the loop's time constants at "
+            f"the residuals ({times}): the worst case of this class is bounded by r_i / r_1 "
+            "(a search finds a lower bound; the objective, a tail max of |x|, is set by its "
+            "largest component)" + solver_note,
+        )
+    if regime == "white":
+        return _Regime(
+            "white",
+            "white_noise",
+            "tail rms vs eps",
+            f"the noise is {hold}, below {mg.WHITE_BELOW:g} x the loop's fastest time "
+            f"constant at every level ({times}): white, p_i = 2 r_i / (2 r_1 + mu), exact in "
+            "law for the tail RMS (the tail max adds a slowly varying window factor)" + solver_note,
+        )
+    if regime == "slow":
+        return _Regime(
+            "slow",
+            "slow_noise",
+            "tail max vs eps",
+            f"the noise is {hold}, above {mg.SLOW_ABOVE:g} x the loop's slowest time "
+            f"constant at every level ({times}): slow, p_i = r_i / r_1 on the tail max"
+            + solver_note,
+        )
+    return _Regime(
+        "indeterminate",
+        None,
+        "",
+        f"the noise is {hold}, against the loop's time constants at the residuals ({times}): "
+        f"neither below {mg.WHITE_BELOW:g} x the fastest (white) nor above {mg.SLOW_ABOVE:g} x "
+        "the slowest (slow) at every level",
+    )
+
+
+def _fits(obs: _Observed, dt: float) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """(fit label, abscissa [k], values [k, n]) of each fit of one axis."""
+    var = "tau" if obs.axis == "delay" else "h" if obs.axis in SAMPLING_AXES.values() else "eps"
+    fits = [(f"tail {s} vs {var}", obs.levels, v) for s, v in obs.stats.items()]
+    if obs.axis == "delay":
+        # the applied input is held over each step: a delay tau acts as a lag tau + dt / 2
+        fits.append(("tail max vs tau + dt/2", obs.levels + 0.5 * dt, obs.stats["max"]))
+    return fits
+
+
+def _fit_rows(loop: _Loop, obs: _Observed, unperturbed) -> tuple[list[dict], dict]:
+    """One row per fit and component, with the prediction where it applies; and the axis's
+    regime (for the report)."""
+    e, dt = loop.cfg.exponents, loop.cfg.loop.dt
+    if obs.unperturbed is not None:
+        unperturbed = obs.unperturbed
+    reg = _regime(loop, obs)
+    predicted = (
+        mg.predicted_exponents(reg.kind, loop.n, loop.mu) if reg.kind else np.full(loop.n, np.nan)
+    )
+    if obs.ok.any():
+        smallest = obs.ok & (obs.levels == obs.levels[obs.ok].min())
+        tail = np.exp(np.log(obs.stats["max"][smallest]).mean(axis=0))  # [n]
+    else:
+        tail = np.full(loop.n, np.inf)  # every run diverged: the fits are NaN anyway
+    # the fit reads the unperturbed transient (or its numerical floor), not the perturbation
+    masked = (tail < ABOVE_UNPERTURBED * np.asarray(unperturbed)) & (reg.kind is not None)
     rows = []
-    for i in range(loop.n):
-        fit = mg.fit_power_law(lv[ok], tail_max[ok, i], bootstrap=e.bootstrap, seed=i)
-        fit_lag = (
-            mg.fit_power_law(lag[ok], tail_max[ok, i], bootstrap=e.bootstrap, seed=i)
-            if lag is not None
-            else None
-        )
-        rows.append(
-            {
-                "controller": loop.controller,
-                "solver": loop.solver_label,
-                "axis": axis,
-                "component": f"x{i + 1}",
-                "p": fit.p,
-                "p_low": fit.low,
-                "p_high": fit.high,
-                "log_c": fit.log_c,
-                "points": fit.points,
-                "p_vs_lag": fit_lag.p if fit_lag else math.nan,
-                "p_vs_lag_low": fit_lag.low if fit_lag else math.nan,
-                "p_vs_lag_high": fit_lag.high if fit_lag else math.nan,
-                "predicted_ft": float(predicted[i]),
-                "levels": ";".join(f"{v:g}" for v in sorted(set(lv))),
-            }
-        )
-    return rows
+    for label, x, values in _fits(obs, dt):
+        for i in range(loop.n):
+            fit = mg.fit_power_law(x[obs.ok], values[obs.ok, i], bootstrap=e.bootstrap, seed=i)
+            applies = label == reg.fit
+            regime = reg.label if applies or reg.kind is None else f"{reg.label} (see {reg.fit})"
+            if masked[i]:
+                regime, applies = "not applicable (unperturbed tail)", False
+            pred = float(predicted[i]) if applies else math.nan
+            inside = (
+                ""
+                if math.isnan(pred)
+                else ("yes" if fit.spread_low <= pred <= fit.spread_high else "no")
+            )
+            rows.append(
+                {
+                    "controller": loop.controller,
+                    "solver": loop.solver_label,
+                    "axis": obs.axis,
+                    "fit": label,
+                    "component": f"x{i + 1}",
+                    "p": fit.p,
+                    "p_low": fit.spread_low,
+                    "p_high": fit.spread_high,
+                    "local_slopes": " ".join(f"{v:.3g}" for v in fit.local),
+                    "log_c": fit.log_c,
+                    "points": fit.points,
+                    "regime": regime,
+                    "predicted": pred,
+                    "inside": inside,
+                    "levels": ";".join(f"{v:g}" for v in sorted(set(obs.levels))),
+                }
+            )
+    return rows, {
+        "controller": loop.controller,
+        "solver": loop.solver_label,
+        "axis": obs.axis,
+        "regime": reg.label,
+        "why": reg.why
+        + (
+            f"; {', '.join(f'x{i + 1}' for i in np.flatnonzero(masked))}: not applicable, the "
+            f"tail at the smallest level is within {ABOVE_UNPERTURBED:g}x of the unperturbed "
+            "loop's"
+            if masked.any()
+            else ""
+        ),
+        "unperturbed": [float(v) for v in unperturbed],
+    }
 
 
 def run_exponents(loop: _Loop, log=print) -> dict:
-    """Fit tail max |x_i| ~ c level^p_i over each configured axis, bootstrap intervals."""
+    """Fit tail max |x_i| ~ c level^p_i over each configured axis, bootstrap intervals widened
+    to the local slopes, and the prediction of the regime simulated where one applies."""
     cfg, e = loop.cfg, loop.cfg.exponents
-    dt = cfg.loop.dt
-    rc = _robust_config(loop, _max_delay_steps(cfg), trace_every=e.trace_every)
+    dt, horizon = cfg.loop.dt, e.horizon or cfg.loop.horizon
+    rc = _robust_config(
+        loop, _max_delay_steps(cfg), trace_every=e.trace_every, steps=steps_of(horizon, dt)
+    )
+    rc_zoh = dataclasses.replace(rc, sampling="zoh")
     t0 = time.perf_counter()
     hold = steps_of(e.noise_sample_time or dt, dt)
-    axes = []
+    axes = [("unperturbed", [({}, 1.0, 0)], None)]
     if e.noise is not None:
         # amplitude eps = the std of each component: power = eps^2 t_c (hyperjax.engine.channels)
         axes.append(
@@ -945,39 +1201,52 @@ def run_exponents(loop: _Loop, log=print) -> dict:
                     for eps in e.noise
                     for s in range(e.seeds)
                 ],
+                hold * dt,
             )
         )
+    # no random input on these axes: one run per level (seeds would repeat it)
     if e.delay is not None:
-        axes.append(("delay", [({"delay_steps": steps_of(d, dt)}, d, 0) for d in e.delay]))
-    if e.sampling_period is not None:
+        axes.append(("delay", [({"delay_steps": steps_of(d, dt)}, d, 0) for d in e.delay], None))
+    for mode in e.sampling_modes if e.sampling_period is not None else ():
         axes.append(
             (
-                "sampling_period",
+                SAMPLING_AXES[mode],
                 [({"sample_steps": steps_of(h, dt)}, h, 0) for h in e.sampling_period],
+                None,
             )
         )
-    size = max((len(lv) for _, lv in axes), default=1)
-    observed = []  # (axis, levels [k], tail max [k, n], not diverged [k])
-    for axis, levels in axes:
+    size = max(len(lv) for _, lv, _ in axes)
+    observed = []
+    for axis, levels, noise_hold in axes:
+        program_of = rc_zoh if axis == SAMPLING_AXES["zoh"] else rc
         params = [dict(p) for p, _, _ in levels]
         scs = [loop.scenario(seed=s, **p) for p, (_, _, s) in zip(params, levels, strict=True)]
         scs = scs + [scs[-1]] * (size - len(scs))
         batch = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *scs)
-        metrics, trace = _simulate(rc, batch)
+        metrics, trace = _simulate(program_of, batch)
         ok = ~np.asarray(metrics.diverged)[: len(levels)]
         lv = np.array([v for _, v, _ in levels])
-        observed.append((axis, lv, _tail_max(cfg, trace)[: len(levels)], ok))
+        stats = {k: v[: len(levels)] for k, v in _tail_stats(cfg, trace, horizon).items()}
+        if axis != "noise":
+            stats = {"max": stats["max"]}
+        # the unperturbed program holds the input over each step: it is the zoh loop at
+        # h = dt, not a floor under it
+        own = np.zeros(loop.n) if axis == SAMPLING_AXES["zoh"] else None
+        observed.append(_Observed(axis, lv, stats, ok, noise_hold, own))
+    unperturbed = observed.pop(0).stats["max"][0]
     if e.worst_noise is not None:
-        observed.append(_worst_noise_tail_max(loop))
+        observed.append(_worst_noise_observed(loop))
     rows = []
-    for axis, lv, tail_max, ok in observed:
-        rows.extend(_fit_rows(loop, axis, lv, tail_max, ok))
+    for obs in observed:
+        fit_rows, regime = _fit_rows(loop, obs, unperturbed)
+        rows.extend(fit_rows)
         rows.append(
             {
-                "_raw": axis,
-                "levels": lv.tolist(),
-                "tail_max": tail_max.tolist(),
-                "diverged": (~ok).tolist(),
+                "_raw": obs.axis,
+                "levels": obs.levels.tolist(),
+                "tail_max": obs.stats["max"].tolist(),
+                "diverged": (~obs.ok).tolist(),
+                "regime": regime,
             }
         )
     log(f"  exponents / {loop.controller} / {loop.solver_label} ({time.perf_counter() - t0:.1f} s)")
