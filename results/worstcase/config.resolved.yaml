@@ -50,15 +50,17 @@ margins:
   restarts: 4
   iterations: 6
 exponents:
-  noise: [1.0e-06, 1.0e-05, 0.0001, 0.001]
-  noise_sample_time: 0.008
-  delay: [0.004, 0.008, 0.016, 0.032]
-  sampling_period: [0.004, 0.008, 0.016, 0.032]
-  seeds: 3
+  noise: [1.0e-08, 1.0e-07, 1.0e-06, 1.0e-05, 0.0001, 0.001]
+  noise_sample_time: 0.004
+  delay: [0.004, 0.008, 0.012, 0.016, 0.024, 0.032, 0.048, 0.064]
+  sampling_period: [0.004, 0.008, 0.012, 0.016, 0.024, 0.032, 0.048, 0.064]
+  sampling_modes: [lyapunov, zoh]
+  seeds: 8
   bootstrap: 1000
   trace_every: 5
+  horizon: 24.0
   worst_noise:
-    levels: [1.0e-05, 0.0001, 0.001]
+    levels: [1.0e-06, 1.0e-05, 0.0001, 0.001]
     sample_time: 0.1
     restarts: 8
     iterations: 10
