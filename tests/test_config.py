@@ -368,3 +368,39 @@ def test_optional_metrics_list(tmp_path):
     assert "duplicate value 'zero_time'" in dup
     line = rejection(tmp_path, BASE.replace("{tail_window: 0.05}", "{optional: [foo]}"))
     assert "metrics.optional[0] (line 15): unknown metric 'foo'" in line, line
+
+
+def test_keys_at_their_neutral_values_leave_the_hash_of_configs_without_them(tmp_path):
+    """observers: the state and simulation.integral: false are what a config without those keys
+    runs, so writing them out changes neither the resolved file nor the hash; another value
+    does (the hash of a study written before the keys existed stays valid for --resume)."""
+    cfg = load_text(tmp_path, BASE)
+    neutral = load_text(tmp_path, BASE, ["simulation.integral=false", "observers=[{kind: state}]"])
+    assert resolved_dict(neutral) == resolved_dict(cfg)
+    assert (
+        "observers" not in resolved_dict(cfg) and "integral" not in resolved_dict(cfg)["simulation"]
+    )
+    assert config_hash(neutral) == config_hash(cfg)
+    both = load_text(tmp_path, BASE, ["simulation.integral=[false, true]"])
+    assert config_hash(both) != config_hash(cfg)
+
+
+def test_committed_results_carry_the_hash_of_their_config_today():
+    """Every committed sweep's config.resolved.yaml has the hash today's code computes from the
+    config it names: a schema change that moves the hash of a shipped study must regenerate it."""
+    from pathlib import Path
+
+    import yaml
+
+    from hyperjax.studies.config import load_config
+
+    root = Path(__file__).resolve().parents[1]
+    checked = 0
+    for resolved in sorted(root.glob("results/*/config.resolved.yaml")):
+        provenance = yaml.safe_load(resolved.read_text()).get("provenance", {})
+        if "config_hash" not in provenance:  # not a sweep (the worst-case study)
+            continue
+        cfg = load_config(root / provenance["source"])
+        assert config_hash(cfg) == provenance["config_hash"], resolved
+        checked += 1
+    assert checked >= 15

@@ -1320,7 +1320,9 @@ def resolved_dict(cfg: SweepConfig) -> dict:
     """Return the config with defaults filled, as plain YAML-ready data (no provenance).
 
     Grid axes that the config leaves at their neutral default are omitted (so that a new axis
-    in a later version neither changes an old config's hash nor clutters its resolved file).
+    in a later version neither changes an old config's hash nor clutters its resolved file);
+    so are the keys added since at their neutral values (observers: the state; no integral
+    action; no optional metrics). Loading the result gives those defaults back.
     """
     unset = {a.name for a in AXIS_LIST} - set(cfg.given_axes)
     data = cfg.model_dump(mode="json", exclude_none=True, exclude={"provenance"})
@@ -1328,6 +1330,11 @@ def resolved_dict(cfg: SweepConfig) -> dict:
         data["grid"].pop(name, None)
     if not data["outputs"].get("context_axes"):
         data["outputs"].pop("context_axes", None)
+    # the measured state and no integral action are what configs before these keys ran
+    if data.get("observers") == [ObserverSection().model_dump(mode="json", exclude_none=True)]:
+        data.pop("observers")
+    if data["simulation"].get("integral") == [False]:
+        data["simulation"].pop("integral")
     if not data["metrics"].get("optional"):  # the default set: an old config's hash stays
         data["metrics"].pop("optional", None)
     else:  # registry order: the order written does not change what is computed, nor the hash
