@@ -13,14 +13,11 @@ design:
 controllers: [linear, finite_time, hyperexponential]
 solvers:
 - {kind: exact, method: newton, iterations: 4}
-observers:
-- {kind: state, rate: 2.0, update: explicit}
 simulation:
   dt: 0.001
   horizon: 10.0
   integrator: [exact]
   sampling: [zoh, semi_implicit, implicit]
-  integral: [false]
   precision: float64
 grid:
   x0:
@@ -38,5 +35,5 @@ metrics:
   divergence_bound: 1000000.0
   optional: [chattering_index, tail_amplitude, tail_max_abs_u, zero_time]
 outputs: {chunk_size: 336, traces: 2, trace_points: 500}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 04e91cd484822c2f,
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 035ec4016576cf8e,
   source: configs/digital.yaml}

@@ -26,7 +26,6 @@ simulation:
   horizon: 10.0
   integrator: [exact]
   sampling: [zoh]
-  integral: [false]
   precision: float64
 grid:
   x0:
@@ -42,5 +41,5 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 60, traces: 2, trace_points: 250}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: efca8ccb193b1da2,
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 63e6617e1b105ec9,
   source: configs/output_feedback.yaml}

@@ -35,7 +35,6 @@ simulation:
   horizon: 5.0
   integrator: [exact]
   sampling: [zoh]
-  integral: [false]
   precision: float64
 grid:
   x0:
@@ -51,5 +50,14 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 60, traces: 2, trace_points: 250}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 7237d7981fde5dfa,
-  source: configs/output_feedback_servo.yaml}
+provenance:
+  hyperjax_version: 0.1.0
+  jax_version: 0.10.2
+  device: 'cpu: cpu'
+  x64: true
+  config_hash: d42ba99ac90006d8
+  source: configs/output_feedback_servo.yaml
+  canonical_form:
+    indices: [3]
+    input_order: [1]
+    cond_T: 101.99
