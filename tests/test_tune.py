@@ -88,3 +88,37 @@ def test_interrupted_tune_resumes_to_the_same_history(tmp_path, capsys, monkeypa
     assert "resume: continuing after iteration 1" in capsys.readouterr().out
     for name in ("history.csv", "before_after.csv"):
         assert (cut / name).read_bytes() == (whole / name).read_bytes(), name
+
+
+def test_tune_with_integral_action_rejects_the_constant_disturbance_it_is_given(tmp_path):
+    """integral: true and scenarios.input_disturbance reach the rollouts: under a constant
+    d = 0.3 the PI loop's tail is the proportional loop's offset divided by more than 100 (the
+    proportional loop settles where u_P = -d; the PI loop at the origin), and the tuner's
+    gradient through the integrator state gives a certified, lower objective."""
+    from hyperjax.engine.batch import simulate
+    from hyperjax.studies.tune import build_problem
+
+    scenarios = {
+        "x0": [[0.5, 0.0, 0.0]],
+        "seeds": [0],
+        "noise_power": [0.0],
+        "delay": [0.0],
+        "input_disturbance": [0.3],
+        "dt": 0.01,
+        "horizon": 20.0,
+        "tail_window": 2.0,
+    }
+    tails = {}
+    for on in (False, True):
+        cfg = load_tune_config(tiny(tmp_path, integral=on, scenarios=scenarios))
+        rc, sc, table = build_problem(cfg)
+        assert rc.integral is on and "input_disturbance" in rc.channels
+        assert list(table.input_disturbance) == [0.3]
+        tails[on] = float(simulate(rc, sc)[0].tail_max_norm[0])
+    assert tails[True] < tails[False] / 100, tails
+    short = {**scenarios, "horizon": 2.0, "tail_window": 0.5}
+    path = tiny(tmp_path, integral=True, scenarios=short, optimizer={"iterations": 1, "step": 0.1})
+    history = run_tune(path, tmp_path / "out", log=lambda *_: None)
+    assert history.objective.iloc[-1] < history.objective.iloc[0]
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "with integral action" in report and "constant input disturbance [0.3]" in report
