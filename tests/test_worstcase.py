@@ -271,6 +271,8 @@ def test_cross_field_errors_name_the_key(tmp_path, capsys):
         ("search.studies.1.x0.radius=0.25", {"y0"}),
         ("margins.threshold=0.2", {"margins"}),
         ("exponents.seeds=2", {"exponents"}),
+        ("loop.integral=true", {"x0", "y0", "margins", "exponents"}),
+        ("loop.integral=false", set()),  # the default: a config without the key keeps its parts
         ("name=renamed", set()),
     ],
 )
@@ -364,3 +366,40 @@ def test_margins_say_what_they_measure_with_the_linear_check_beside():
         assert rows[key]["kind"] == "amplitude threshold" and math.isnan(
             rows[key]["linear_check_s"]
         )
+
+
+def test_integral_action_reaches_every_worst_case_loop(tmp_path):
+    """loop.integral: true gives every study, margin and exponent program the PI law: the
+    loop's rollouts equal a direct PI rollout of the same settings bit for bit, differ from the
+    proportional ones, and the report names it."""
+    from hyperjax.engine.batch import simulate
+    from hyperjax.studies.worstcase.study import _Loop, _robust_config, load_worstcase_config
+
+    path = _write(tmp_path, CONFIG.replace("controllers: [linear]", "controllers: [finite_time]"))
+    loops = {}
+    for on in (False, True):
+        cfg = load_worstcase_config(path, [f"loop.integral={str(on).lower()}"])
+        loops[on] = _Loop(cfg, "finite_time", cfg.loop.solvers[0])
+    rc = _robust_config(loops[True], max_delay=1)
+    assert rc.integral and not _robust_config(loops[False], max_delay=1).integral
+    batch = jax.tree_util.tree_map(lambda a: a[None], loops[True].scenario(input_disturbance=0.2))
+    direct = RolloutConfig(
+        n=3,
+        controller="finite_time",
+        solver=loops[True].solver,
+        dt=0.01,
+        steps=20,
+        integrator="rk4",
+        eps=rc.eps,
+        tail_steps=10,
+        integral=True,
+        channels=("input_disturbance",),
+    )
+    via_loop = loops[True].rollout_config(channels=("input_disturbance",))
+    a, b = simulate(direct, batch)[0], simulate(via_loop, batch)[0]
+    assert float(a.integral_norm2[0]) == float(b.integral_norm2[0])
+    p_loop = loops[False].rollout_config(channels=("input_disturbance",))
+    assert float(simulate(p_loop, batch)[0].integral_norm2[0]) != float(a.integral_norm2[0])
+    out = tmp_path / "out"
+    assert main(["worstcase", path, "--out", str(out), "--set", "loop.integral=true"]) == 0
+    assert "finite_time with integral action" in (out / "report.md").read_text()

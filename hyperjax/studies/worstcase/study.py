@@ -109,6 +109,8 @@ class LoopSection(_Model):
     integrator: Literal["euler", "rk4", "exact"] = "rk4"
     x0: Annotated[list[Finite], Field(min_length=2)] = [0.5, 0.0, 0.0]
     divergence_bound: Positive = 1e6
+    # integral action (hyperjax.core.integral) in every loop: the worst cases of the PI law
+    integral: bool = False
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -374,8 +376,12 @@ def _cross_check(cfg: WorstcaseConfig, source: str, lines: dict) -> None:
 
 
 def resolved_dict(cfg: WorstcaseConfig) -> dict:
-    """Return the config with defaults filled, as YAML-ready data."""
-    return {"kind": "worstcase", **cfg.model_dump(mode="json", exclude_none=True)}
+    """Return the config with defaults filled, as YAML-ready data (loop.integral only when on,
+    so a config written before that key keeps its hash and its parts for --resume)."""
+    data = {"kind": "worstcase", **cfg.model_dump(mode="json", exclude_none=True)}
+    if not data["loop"].get("integral"):
+        data["loop"].pop("integral", None)
+    return data
 
 
 def config_hash(cfg: WorstcaseConfig, unit: tuple = ()) -> str:
@@ -446,6 +452,7 @@ class _Loop:
             eps=(self.cfg.search.eps,),
             tail_steps=self.tail,
             divergence_bound=loop.divergence_bound,
+            integral=loop.integral,
             **kw,
         )
 
