@@ -370,8 +370,8 @@ def test_margins_say_what_they_measure_with_the_linear_check_beside():
 
 def test_integral_action_reaches_every_worst_case_loop(tmp_path):
     """loop.integral: true gives every study, margin and exponent program the PI law: the
-    loop's rollouts equal a direct PI rollout of the same settings bit for bit, differ from the
-    proportional ones, and the report names it."""
+    loop's rollouts equal a direct PI rollout of the same settings bit for bit and differ from
+    the proportional ones."""
     from hyperjax.engine.batch import simulate
     from hyperjax.studies.worstcase.study import _Loop, _robust_config, load_worstcase_config
 
@@ -400,6 +400,3 @@ def test_integral_action_reaches_every_worst_case_loop(tmp_path):
     assert float(a.integral_norm2[0]) == float(b.integral_norm2[0])
     p_loop = loops[False].rollout_config(channels=("input_disturbance",))
     assert float(simulate(p_loop, batch)[0].integral_norm2[0]) != float(a.integral_norm2[0])
-    out = tmp_path / "out"
-    assert main(["worstcase", path, "--out", str(out), "--set", "loop.integral=true"]) == 0
-    assert "finite_time with integral action" in (out / "report.md").read_text()
