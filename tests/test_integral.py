@@ -283,6 +283,8 @@ NOISE = {"noise_power": 1e-8}
             {"noise_power": 1e-8},
         ),
         ("linear", {"integrator": "exact"}, {}),
+        # a ramp on top of the constant: the slope leaf in both implementations
+        ("hyperexponential", {}, {"input_disturbance_slope": 0.5}),
     ],
 )
 def test_reference_agrees_with_integral_action(family, extra, axes):
@@ -294,3 +296,36 @@ def test_reference_agrees_with_integral_action(family, extra, axes):
     assert_agree(results, paper=False)
     if "u_max" in axes:  # the run saturates, so the rule was exercised
         assert any(np.max(np.abs(jt["u_applied"])) >= axes["u_max"] for _, jt, _ in results)
+
+
+def test_linear_pi_under_a_ramp_settles_at_the_closed_form_offset():
+    """d = s t: a PI loop is type 1, so a ramp leaves a constant state. Its closed form:
+    (A + BK) x + B c = 0 with c = v + d constant, and v' = Ki x = -s; Euler's fixed point is the
+    same point. The P loop instead drifts with the ramp."""
+    s, T, dt = 0.01, 80.0, 0.01
+    K, P = np.asarray(PAPER_K, dtype=float), np.asarray(PAPER_P, dtype=float)
+    F = np.zeros((4, 4))
+    F[:3, :3], F[:3, 3], F[3, :3] = A3 + np.outer(B3, K), B3, -B3 @ P
+    x_ss = np.linalg.solve(F, [0.0, 0.0, 0.0, -s])[:3]
+    sc, _ = grid(x0=[[0.5, 0.0, 0.0]], gains=gains(0.2), input_disturbance_slope=[s])
+    finals = {}
+    for on in (False, True):
+        cfg = RolloutConfig(
+            n=3,
+            controller="linear",
+            dt=dt,
+            steps=round(T / dt),
+            tail_steps=10,
+            channels=("input_disturbance",),
+            integral=on,
+            trace_every=round(T / dt),
+        )
+        finals[on] = np.asarray(simulate(cfg, sc)[1].x[0, -1])
+    # measured 1.2e-7 relative at 80 s: the slowest mode (-0.23 per s) has not quite died out
+    np.testing.assert_allclose(finals[True], x_ss, rtol=0, atol=1e-6 * abs(x_ss[0]))
+    # x' = M x + B s t has the particular solution a t + b, a = -M^-1 B s, b = M^-1 a (measured
+    # 6.4e-5 relative off at T: Euler's O(dt) offset of b)
+    M = A3 + np.outer(B3, K)
+    a = -np.linalg.solve(M, B3) * s
+    drift = a * T + np.linalg.solve(M, a)
+    assert finals[False][0] == pytest.approx(drift[0], rel=1e-3)

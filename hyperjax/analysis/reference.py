@@ -40,8 +40,8 @@ Step k (t_k = k dt):
    ``u + (u_a - u) e^(-dt / tau_a)`` (tau_a = 0: u itself). u_applied is the applied
    control of the metrics (max_abs_u, total_variation_u) and of the trace; the plant sees
    u_a(t) itself (step 7);
-5. plant input: input disturbance ``d = c + a sin(2 pi f t_mid + phase) + noise_d`` and state
-   disturbance w of the same form (own leaves), at t_mid = (k + 0.5) dt, held over the step;
+5. plant input: input disturbance ``d = c + s t_mid + a sin(2 pi f t_mid + phase) + noise_d``,
+   state disturbance w of the same form (own leaves), at t_mid = (k + 0.5) dt, held over the step;
    their noises are given by the caller like the measurement noise;
 6. plant: ``x' = (A + delta_A) x + input_gain B (u_applied + d) + direction w``, (A, B) the
    config's plant (default the chain), delta_A / input_gain from the uncertainty leaves (the
@@ -768,11 +768,11 @@ def _sample_instants(config: RolloutConfig, p: dict, sample_mask) -> np.ndarray:
 
 
 def _signal(p: dict, prefix: str, t: float, noise) -> Any:
-    """c + a sin(2 pi f t + phase) + noise of the disturbance ``prefix`` at time t."""
+    """c + s t + a sin(2 pi f t + phase) + noise of the disturbance ``prefix`` at time t."""
     wave = p[f"{prefix}_amplitude"] * math.sin(
         2.0 * math.pi * p[f"{prefix}_frequency"] * t + p[f"{prefix}_phase"]
     )
-    return p[prefix] + wave + noise
+    return p[prefix] + p[f"{prefix}_slope"] * t + wave + noise
 
 
 def reference_rollout(
@@ -808,8 +808,9 @@ def reference_rollout(
             ``hyperjax.engine.axes.leaf_defaults(n)``): delay_steps, sample_steps, v_min (paper
             solver
             floor), sampling_jitter, quantization_y, quantization_u, u_max, actuator_lag [s],
-            input_disturbance (constant), input_disturbance_amplitude, _frequency [Hz],
-            _phase [rad], the same for state_disturbance, state_disturbance_direction [n],
+            input_disturbance (constant), input_disturbance_slope [per s], _amplitude,
+            _frequency [Hz], _phase [rad], the same for state_disturbance,
+            state_disturbance_direction [n],
             input_gain, delta_A [n, n]; the noise powers and hold steps are only checked
             (the samples are passed in). A leaf away from neutral needs its channel on.
     Returns:

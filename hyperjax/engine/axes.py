@@ -119,7 +119,7 @@ def _isnan(v) -> bool:
 
 
 def _signal_axes(prefix: str, what: str, channel: str, unit: str) -> list[AxisSpec]:
-    """The three signal kinds of a disturbance: constant, sinusoid, band-limited noise."""
+    """The signal kinds of a disturbance: constant, ramp, sinusoid, band-limited noise."""
     return [
         AxisSpec(
             prefix,
@@ -128,6 +128,14 @@ def _signal_axes(prefix: str, what: str, channel: str, unit: str) -> list[AxisSp
             unit,
             channel=channel,
             description=f"constant part of the {what} [{unit or '-'}]",
+        ),
+        AxisSpec(
+            f"{prefix}_slope",
+            f"{prefix}_slope",
+            f"{what} ramp slope",
+            f"{unit}/s" if unit else "1/s",
+            channel=channel,
+            description=f"slope of the {what}'s ramp, s t from t = 0 [{unit or '-'} per s]",
         ),
         AxisSpec(
             f"{prefix}_amplitude",

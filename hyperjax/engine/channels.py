@@ -37,7 +37,7 @@ Timing conventions (the numpy reference ``hyperjax.analysis.reference`` implemen
   add the closed-form response of x to e beyond the mean (plant plus lag as one augmented
   linear system, ``hyperjax.engine.integrators.lag_response``; exact to round-off, and for rk4
   on the chain), euler holds the step mean (first order, like every euler step);
-* disturbances: ``c + a sin(2 pi f t + phase) + noise`` evaluated at the middle of the step
+* disturbances: ``c + s t + a sin(2 pi f t + phase) + noise`` evaluated at the middle of the step
   and held over it; the input disturbance d is added to the applied control (matched:
   B (u + d)), the state disturbance w enters as ``direction * w`` in x';
 * uncertainty: the simulated plant is ``(A + dA, B * input_gain)``, dA a leaf [n, n] sampled
@@ -301,7 +301,7 @@ class ActuatorLag(Channel):
 
 
 class _Disturbance(Channel):
-    """c + a sin(2 pi f t + phase) + band-limited noise, at the middle of the step."""
+    """c + s t + a sin(2 pi f t + phase) + band-limited noise, at the middle of the step."""
 
     point, holds_input, salt = PLANT_INPUT, True, 0
 
@@ -319,7 +319,7 @@ class _Disturbance(Channel):
             2.0 * jnp.pi * p[f"{name}_frequency"] * t + p[f"{name}_phase"]
         )
         noise = std * block_normal(key, k, p[f"{name}_noise_hold_steps"], shape, ctx.dtype)
-        return p[name] + wave + noise
+        return p[name] + p[f"{name}_slope"] * t + wave + noise
 
 
 class InputDisturbance(_Disturbance):
