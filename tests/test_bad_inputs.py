@@ -207,6 +207,63 @@ SWEEP_CASES = [
     ),
     ("input gain 0", replaced("grid", "{input_gain: [0.0]}"), [], "grid.input_gain[0]"),
     ("gain scale negative", replaced("grid", "{gain_scale: [-1.0]}"), [], "grid.gain_scale[0]"),
+    # a design given as P, K or read from a stored file is certified against the plant first
+    (
+        "given P of the wrong order",
+        replaced("design", "{P: [[1.0, 0.0], [0.0, 1.0]], K: [-1.0, -2.0], mu: 0.2}"),
+        [],
+        "design.P (line 3): the given P, K are refused: P is [2, 2], but the plant needs [3, 3]",
+    ),
+    (
+        "given K of the wrong length",
+        replaced(
+            "design",
+            "{P: [[3.3119, 3.2943, 0.8806], [3.2943, 5.2366, 1.4426], "
+            "[0.8806, 1.4426, 0.9682]], K: [-4.2618, -7.7818], mu: 0.2}",
+        ),
+        [],
+        "K must have shape [3] or [1, 3] to match P [3, 3]",
+    ),
+    (
+        "given K that does not stabilise",
+        replaced(
+            "design",
+            "{P: [[3.3119, 3.2943, 0.8806], [3.2943, 5.2366, 1.4426], "
+            "[0.8806, 1.4426, 0.9682]], K: [4.2618, 7.7818, 3.2635], mu: 0.2}",
+        ),
+        [],
+        "the given P, K are refused: certificate fails: P A_cl + A_cl' P + a P <= 0 holds for no",
+    ),
+    (
+        "given P without K",
+        replaced("design", "{P: [[1.0, 0.0], [0.0, 1.0]], mu: 0.2}"),
+        [],
+        "a given design needs both 'P' and 'K'",
+    ),
+    (
+        "given design without mu",
+        replaced("design", "{P: [[1.0, 0.0], [0.0, 1.0]], K: [-1.0, -2.0]}"),
+        [],
+        "'mu' is missing",
+    ),
+    (
+        "stored designs file missing",
+        replaced("design", "{stored: /nonexistent/designs.yaml}"),
+        [],
+        "design (line 2): /nonexistent/designs.yaml: cannot read the stored designs",
+    ),
+    (
+        "stored designs file is a config",
+        replaced("design", f"{{stored: {ROOT / 'configs' / 'default.yaml'}}}"),
+        [],
+        "default.yaml: not a designs file",
+    ),
+    (
+        "entry without stored",
+        replaced("design", "{preset: paper, mu: 0.2, entry: x}"),
+        [],
+        "'entry' picks a design of a stored file",
+    ),
     (
         "disturbance amplitude negative",
         replaced("grid", "{input_disturbance_amplitude: [-1]}"),
@@ -704,7 +761,8 @@ def test_results_or_chunks_in_the_way(tmp_path, capsys, finished):
     (odd / "results.csv").unlink()
     (odd / "results.csv").mkdir()
     code, err = run_cli(["sweep", config, "--out", odd, "--no-report"], capsys)
-    assert code == 2 and "results.csv/" in err and "--overwrite" in err, err
+    # the listing names the first 4 entries (designs.yaml now sorts before results.csv/)
+    assert code == 2 and "already holds output" in err and "--overwrite" in err, err
     assert cli.main(["sweep", str(config), "--out", str(odd), "--overwrite", "--no-report"]) == 0
     assert (odd / "results.csv").read_bytes() == before["results.csv"]
 

@@ -269,7 +269,7 @@ def test_mu_out_of_range(tmp_path, mu):
     [
         (
             "{mu: 0.2}",
-            "design (line 1): give exactly one of 'preset: paper', 'lmi: <kind>' or 'upgrade: ",
+            "design (line 1): give exactly one of 'preset: paper', 'lmi: <kind>', 'upgrade: ",
         ),
         ("{preset: paper, lmi: finite_time, mu: 0.2}", "give exactly one of"),
         ("{preset: paper, mu: 0.2, rate: 1.0}", "rate applies only to an LMI design"),

@@ -254,7 +254,9 @@ def test_sweep_outputs_resume_and_determinism(tiny, tmp_path, monkeypatch):
         assert col in res.columns, col
     header = (tmp_path / "full" / "chunks" / "c000-00000.csv").read_text().split("\n")[0]
     assert re.fullmatch(
-        r"# hyperjax-chunk hash=[0-9a-f]{16} combo=0 chunk=0 rows=16 sha256=[0-9a-f]{16}", header
+        r"# hyperjax-chunk hash=[0-9a-f]{16} designs=[0-9a-f]{16} combo=0 chunk=0 rows=16 "
+        r"sha256=[0-9a-f]{16}",
+        header,
     )
 
     # interrupted run: simulate raises on its 4th call; the 3 finished chunks are kept

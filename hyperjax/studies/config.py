@@ -453,8 +453,9 @@ class UpgradeSection(_Section):
 
 
 class DesignConfig(_Section):
-    """design: the gains, from a preset, an LMI design or the upgrade of a linear gain (exactly
-    one of ``preset``, ``lmi``, ``upgrade``)."""
+    """design: the gains, from a preset, an LMI design, the upgrade of a linear gain, a stored
+    designs file or P, K given (exactly one of ``preset``, ``lmi``, ``upgrade``, ``stored``,
+    ``P`` with ``K``). A stored or given design is certified against the plant before use."""
 
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.=+ -]{1,60}$")] | None = Field(
         None, description="label in the tables (default: the source and mu)"
@@ -464,8 +465,22 @@ class DesignConfig(_Section):
     upgrade: UpgradeSection | None = Field(
         None, description="upgrade of a linear gain u = K x (its admissible mu range applies)"
     )
-    mu: _levels(Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]) = Field(
-        description="homogeneity degree in (0, 1]; a list is a sweep axis (one design per level)"
+    stored: Annotated[str, Field(min_length=1)] | None = Field(
+        None,
+        description="a designs.yaml written by a study (path from the working directory): its "
+        "designs, certified again (hyperjax.studies.designs)",
+    )
+    entry: str | None = Field(
+        None, description="with stored: the label of the one design to use (default: every one)"
+    )
+    P: Matrix | None = Field(None, description="a given Lyapunov matrix [n, n] (with K)")
+    K: Annotated[Matrix, BeforeValidator(_as_rows)] | None = Field(
+        None, description="with P: its gain [m, n] (canonical coordinates), certified before use"
+    )
+    mu: _levels(Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]) | None = Field(
+        None,
+        description="homogeneity degree in (0, 1]; a list is a sweep axis (one design per level);"
+        " required except with stored (the file holds it)",
     )
     nu: Positive | None = Field(
         None, description="Corollary 1's nu (fixed-time weights); default 1"
@@ -474,13 +489,21 @@ class DesignConfig(_Section):
     max_rate: Positive | None = None
     gain_bound: Positive | None = Field(None, description="LMI bound on |K|_2")
     cond_bound: Annotated[float, Field(gt=1, allow_inf_nan=False)] | None = None
+    _entries: tuple = PrivateAttr(default=())
 
     @model_validator(mode="after")
     def _one_source(self):
-        if sum(v is not None for v in (self.preset, self.lmi, self.upgrade)) != 1:
+        given = self.P is not None or self.K is not None
+        sources = (self.preset, self.lmi, self.upgrade, self.stored, True if given else None)
+        if sum(v is not None for v in sources) != 1:
             raise ValueError(
-                "give exactly one of 'preset: paper', 'lmi: <kind>' or 'upgrade: {K: [[...]]}'"
+                "give exactly one of 'preset: paper', 'lmi: <kind>', 'upgrade: {K: [[...]]}', "
+                "'stored: <designs.yaml>' or 'P: [[...]]' with 'K: [[...]]'"
             )
+        if given and (self.P is None or self.K is None):
+            raise ValueError("a given design needs both 'P' and 'K'")
+        if self.entry is not None and self.stored is None:
+            raise ValueError("'entry' picks a design of a stored file: give 'stored' too")
         lmi_only = [
             k
             for k in ("rate", "max_rate", "gain_bound", "cond_bound")
@@ -488,7 +511,9 @@ class DesignConfig(_Section):
         ]
         if self.lmi is None and lmi_only:
             verb = "apply" if len(lmi_only) > 1 else "applies"
-            what = "a preset" if self.preset is not None else "an upgrade"
+            what = {"paper": "a preset", "upgrade": "an upgrade"}.get(
+                self.source, "a stored design" if self.stored else "a given design"
+            )
             raise ValueError(f"{', '.join(lmi_only)} {verb} only to an LMI design, not to {what}")
         if (
             self.lmi is not None
@@ -506,27 +531,67 @@ class DesignConfig(_Section):
             )
         if self.lmi == "hyperexponential_fixed_time" and self.nu is None:
             raise ValueError("lmi: hyperexponential_fixed_time needs 'nu' (Corollary 1)")
+        if self.stored is not None:
+            self._read_stored()
+        elif self.mu is None:
+            raise ValueError("'mu' is missing: give the homogeneity degree in (0, 1]")
         return self
+
+    def _read_stored(self) -> None:
+        """Read the stored file's entries; mu follows them (a given mu must agree)."""
+        from hyperjax.studies.designs import read_designs
+
+        try:
+            entries = read_designs(self.stored).pick(self.entry)
+        except HyperjaxError as exc:
+            raise ValueError(str(exc)) from None
+        mus = [e.mu for e in entries]
+        if self.mu is not None and self.mu != mus:
+            raise ValueError(f"mu = {self.mu} but the stored designs have mu = {mus}: drop mu")
+        if self.name is not None and len(entries) > 1:
+            raise ValueError(
+                f"'name' labels one design, but {self.stored} holds {len(entries)}: pick one "
+                "with 'entry'"
+            )
+        self.mu = mus
+        self._entries = entries
 
     @property
     def source(self) -> str:
-        """'paper', the LMI kind, or 'upgrade'."""
-        return self.preset or self.lmi or "upgrade"
+        """'paper', the LMI kind, 'upgrade', 'stored' or 'given'."""
+        if self.stored is not None:
+            return "stored"
+        return self.preset or self.lmi or ("upgrade" if self.upgrade is not None else "given")
+
+    @property
+    def entries(self) -> tuple:
+        """The stored designs (hyperjax.studies.designs.StoredDesign) of a stored source."""
+        return self._entries
 
     def choices(self) -> list[DesignChoice]:
-        """One DesignChoice per level of mu, labelled ``name`` or by its source and mu."""
+        """One DesignChoice per level of mu, labelled ``name`` or by its source and mu (a
+        stored design: by its stored label)."""
+        if self.stored is not None:
+            if self.name is not None:
+                return [DesignChoice(self.name, self, self.mu[0], 0)]
+            return [DesignChoice(e.label, self, e.mu, i) for i, e in enumerate(self._entries)]
         base = self.name if self.name is not None else self.source
         several = len(self.mu) > 1 or self.name is None
-        return [DesignChoice(f"{base} mu={mu:g}" if several else base, self, mu) for mu in self.mu]
+        return [
+            DesignChoice(f"{base} mu={mu:g}" if several else base, self, mu, i)
+            for i, mu in enumerate(self.mu)
+        ]
 
 
 @dataclass(frozen=True)
 class DesignChoice:
-    """One level of the design axis: its label, its ``design:`` entry and its mu."""
+    """One level of the design axis: its label, its ``design:`` entry, its mu and its position
+    among that entry's levels (a stored file's entry)."""
 
     label: str
     section: DesignConfig
     mu: float
+    index: int = 0
 
 
 class SolverSpec(_Section):
@@ -952,6 +1017,20 @@ def _check_upgrade(cfg: SweepConfig, d: DesignConfig, where: Path_, problems: _P
             )
 
 
+def _check_given_design(
+    cfg: SweepConfig, d: DesignConfig, where: Path_, problems: _Problems
+) -> None:
+    """Certify a stored or given design against the plant (its shapes and its certificate)."""
+    from hyperjax.studies.plan import design_of
+
+    blocks, key = cfg.plant.blocks, "stored" if d.stored is not None else "P"
+    for choice in d.choices():
+        try:
+            design_of(d, cfg.plant.n, choice.mu, blocks, entry=choice.index)
+        except ConfigError as exc:
+            problems.add((*where, key), str(exc).removeprefix("design: "))
+
+
 def _check_observers(cfg: SweepConfig, problems: _Problems) -> None:
     """Check the observer levels: plant.C given, distinct labels, and each design solvable."""
     labels: dict[str, int] = {}
@@ -1008,6 +1087,8 @@ def validate_cross_fields(
             labels[choice.label] = i
         if d.upgrade is not None:
             _check_upgrade(cfg, d, where, problems)
+        if d.stored is not None or d.P is not None:
+            _check_given_design(cfg, d, where, problems)
     if grid.x0 is None:
         grid.x0 = [[1.0] + [0.0] * (n - 1)]
     for i, x0 in enumerate(grid.x0):
@@ -1326,6 +1407,7 @@ def resolved_dict(cfg: SweepConfig) -> dict:
     """
     unset = {a.name for a in AXIS_LIST} - set(cfg.given_axes)
     data = cfg.model_dump(mode="json", exclude_none=True, exclude={"provenance"})
+    data["design"] = [e for d in cfg.design for e in _resolved_design(d)]
     for name in unset:
         data["grid"].pop(name, None)
     if not data["outputs"].get("context_axes"):
@@ -1342,6 +1424,28 @@ def resolved_dict(cfg: SweepConfig) -> dict:
             n for n in OPTIONAL_METRIC_NAMES if n in data["metrics"]["optional"]
         ]
     return data
+
+
+def _resolved_design(d: DesignConfig) -> list[dict]:
+    """A design section as resolved data; a stored one as its P, K given explicitly, so that
+    the resolved config (and its hash, and a Dask worker) does not depend on the file."""
+    data = d.model_dump(mode="json", exclude_none=True)
+    if d.stored is None:
+        return [data]
+    out = []
+    for choice in d.choices():
+        e = d.entries[choice.index]
+        nu = d.nu if d.nu is not None else e.nu
+        out.append(
+            {
+                "name": choice.label,
+                "P": e.P.tolist(),
+                "K": [e.K.tolist()] if e.K.ndim == 1 else e.K.tolist(),
+                "mu": [e.mu],
+                **({} if nu is None else {"nu": nu}),
+            }
+        )
+    return out
 
 
 def config_hash(cfg: SweepConfig) -> str:

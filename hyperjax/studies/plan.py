@@ -116,6 +116,15 @@ class Plan:
         return sum(len(t) for t in self.tables)
 
     @property
+    def design_digest(self) -> str:
+        """Digest of the gains the chunks are computed with (every chunk file names it, so a
+        resumed run never reuses a chunk of other gains)."""
+        from hyperjax.studies.designs import gains_digest
+
+        pairs = zip(self.designs, self.gains, strict=True)
+        return gains_digest([(label, g.P, g.K, g.mu, g.nu) for (label, _), g in pairs])
+
+    @property
     def design_objects(self) -> list:
         """The Designs alone (what a worker needs to rebuild this plan)."""
         return [d for _, d in self.designs]
@@ -125,7 +134,7 @@ def build_designs(cfg: SweepConfig) -> list[tuple[str, object]]:
     """Return (label, Design) per level of the design axis; errors become ConfigError."""
     blocks, plant = cfg.plant.blocks, cfg.plant.linear_plant()
     return [
-        (c.label, design_of(c.section, cfg.plant.n, c.mu, blocks, plant=plant))
+        (c.label, design_of(c.section, cfg.plant.n, c.mu, blocks, plant=plant, entry=c.index))
         for c in cfg.designs()
     ]
 
@@ -137,12 +146,15 @@ def design_of(
     blocks: tuple[int, ...] | None = None,
     *,
     plant: LinearPlant | None = None,
+    entry: int = 0,
 ):
     """Return the Design of a ``design:`` section (DesignConfig) for plant order n.
 
-    The paper's preset, a certified LMI design or the certified upgrade of a linear gain
-    (``hyperjax.design.upgrade``); every ``hyperjax`` front door that needs gains (sweep, tune)
-    builds them here. ``mu`` picks one level of the section's mu (default: its only one).
+    The paper's preset, a certified LMI design, the certified upgrade of a linear gain
+    (``hyperjax.design.upgrade``), or a stored or given P, K certified again
+    (``hyperjax.studies.designs``); every ``hyperjax`` front door that needs gains (sweep, tune,
+    worstcase) builds them here. ``mu`` picks one level of the section's mu (default: its only
+    one); ``entry``: which of a stored section's designs.
     ``blocks``: the controllability indices of a plant of several inputs (the LMIs of its
     canonical form, K [m, n]); None: one chain of n (the chain, or any controllable
     single-input plant in canonical coordinates). ``plant``: the plant an upgrade's K acts on
@@ -159,6 +171,15 @@ def design_of(
             f"design: the paper's P, K are for one chain of 3, but the plant's canonical form "
             f"has blocks {blocks}; use an LMI design (design: {{lmi: hyperexponential, ...}})"
         )
+    if d.stored is not None or d.P is not None:
+        from hyperjax.studies.designs import certified_design, stored_design
+
+        if d.stored is not None:
+            return stored_design(d.entries[entry], blocks=blocks, n=n, source=d.stored, nu=d.nu)
+        try:
+            return certified_design(d.P, d.K, mu, d.nu, blocks=blocks, n=n)
+        except HyperjaxError as exc:
+            raise ConfigError(f"design: the given P, K are refused: {exc}") from None
     try:
         if d.preset == "paper":
             from hyperjax.design.presets import paper_design

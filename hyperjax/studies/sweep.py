@@ -6,11 +6,15 @@ Pipeline of one sweep (``run_sweep``):
 2. chunks: each grid is cut into chunks of ``outputs.chunk_size`` trajectories (the last one
    padded, so no chunk recompiles); an executor (hyperjax.studies.executors: this process, or Dask
    workers) computes them, and each finished chunk is written here, atomically, to
-   ``DIR/chunks/cCCC-KKKKK.csv`` with the config hash on its first line. ``resume=True``
-   reuses every chunk file whose hash matches and recomputes the rest.
+   ``DIR/chunks/cCCC-KKKKK.csv`` with the config hash and the digest of the designs' gains on
+   its first line. ``resume=True`` reuses every chunk file whose hashes match and recomputes
+   the rest, with the designs stored in ``DIR/chunks/designs.yaml`` (certified again, never
+   solved anew: a resumed study does not mix designs);
 3. assembly: ``results.csv`` (one row per trajectory) is read back from the chunk files, so a
    resumed run and an uninterrupted one give the same bytes; ``summary.csv`` and
-   ``degradation.csv`` are computed from it (``hyperjax.studies.stats``), in the config's order.
+   ``degradation.csv`` are computed from it (``hyperjax.studies.stats``), in the config's order;
+   ``designs.yaml`` (``hyperjax.studies.designs``) records the P, K, mu of every design used,
+   exactly, for a later config's ``design: {stored: DIR/designs.yaml}``.
 
 Diverged trajectories (|x| above the bound or non-finite) are counted in every table and
 excluded from the medians, percentiles and maxima.
@@ -40,6 +44,7 @@ from hyperjax.engine.axes import AXES, perturbation_axes, worst_level
 from hyperjax.engine.batch import grid, simulate
 from hyperjax.errors import IncompleteResultsError, OutputFolderError
 from hyperjax.studies.config import SweepConfig, config_hash, dump_yaml, resolved_dict
+from hyperjax.studies.designs import DESIGNS_FILE, designs_text, reused_designs
 from hyperjax.studies.interrupts import raise_if_interrupted
 from hyperjax.studies.io import (
     FolderLock,
@@ -70,7 +75,10 @@ def chunk_path(out_dir: Path, combo: int, chunk: int) -> Path:
 
 
 def _chunk_header(p: Plan, combo: int, chunk: int, rows: int) -> str:
-    return f"{_CHUNK_TAG} hash={p.hash} combo={combo} chunk={chunk} rows={rows}\n"
+    return (
+        f"{_CHUNK_TAG} hash={p.hash} designs={p.design_digest} combo={combo} chunk={chunk} "
+        f"rows={rows}\n"
+    )
 
 
 def _read_chunk(path: Path, header: str) -> pd.DataFrame | None:
@@ -353,8 +361,28 @@ def _existing_chunks(out: Path, p: Plan) -> tuple[list[Path], int]:
     return files, valid
 
 
+def _stored_designs(out: Path, cfg: SweepConfig, log: Callable[[str], None]):
+    """The designs of the run being resumed (DIR/chunks/designs.yaml), certified again."""
+    choices = cfg.designs()
+    return reused_designs(
+        out / "chunks" / DESIGNS_FILE,
+        config_hash(cfg),
+        [c.label for c in choices],
+        blocks=cfg.plant.blocks,
+        n=cfg.plant.n,
+        nus=[c.section.nu for c in choices],
+        log=log,
+    )
+
+
 def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, executor):
-    p = plan(cfg, design)
+    stored = _stored_designs(out, cfg, log) if resume and design is None else None
+    p = plan(cfg, design if stored is None else stored[0])
+    designs_file = (
+        stored[1]
+        if stored is not None
+        else designs_text(p.designs, blocks=cfg.plant.blocks, config_hash=p.hash)
+    )
     chunk_dir = out / "chunks"
     files, valid = _existing_chunks(out, p)
     if files and not resume and not overwrite:
@@ -385,6 +413,8 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
     # the config of the run in progress; config.resolved.yaml is replaced only at the end
     write_atomic(chunk_dir / "config.resolved.yaml", resolved_text)
     write_atomic(chunk_dir / "environment.yaml", dump_yaml(run_environment()))
+    # the designs every chunk is computed with: --resume reuses them instead of solving again
+    write_atomic(chunk_dir / DESIGNS_FILE, designs_file)
     log(
         f"{cfg.name}: {len(p.combos)} static combinations, {p.trajectories} trajectories of "
         f"{cfg.steps} steps, {len(p.chunks)} chunks -> {out}"
@@ -438,6 +468,7 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
     write_atomic(out / "summary.csv", to_csv(summary))
     write_atomic(out / "degradation.csv", to_csv(degr))
     write_atomic(out / "config.resolved.yaml", resolved_text)
+    write_atomic(out / DESIGNS_FILE, designs_file)
     if not traces.empty:
         write_atomic(out / "traces.csv", to_csv(traces, float_format="%.7g"))
     else:

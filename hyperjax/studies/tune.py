@@ -60,6 +60,12 @@ from hyperjax.studies.config import (  # noqa: E402
     steps_of,
     validate_model,
 )
+from hyperjax.studies.designs import (  # noqa: E402
+    DESIGNS_FILE,
+    designs_text,
+    gains_digest,
+    reused_designs,
+)
 from hyperjax.studies.figures import frame_markdown  # noqa: E402
 from hyperjax.studies.io import write_atomic  # noqa: E402
 from hyperjax.studies.outputs import Units, staged_output  # noqa: E402
@@ -286,11 +292,11 @@ def _checkpoint_key(cfg: TuneConfig) -> str:
     return hashlib.sha256(cfg.model_dump_json().encode()).hexdigest()[:16]
 
 
-def _last_checkpoint(folder: Path | None, cfg: TuneConfig):
-    """The latest checkpoint of this very config in ``folder/steps`` (None: start afresh)."""
+def _last_checkpoint(folder: Path | None, key: str):
+    """The latest checkpoint of this very config and design in ``folder/steps`` (None: start
+    afresh)."""
     if folder is None or not (folder / STEPS.folder).is_dir():
         return None
-    key = _checkpoint_key(cfg)
     for path in sorted((folder / STEPS.folder).glob(STEPS.pattern), reverse=True):
         try:
             data = json.loads(path.read_text())
@@ -302,14 +308,16 @@ def _last_checkpoint(folder: Path | None, cfg: TuneConfig):
 
 
 def tune(
-    cfg: TuneConfig, log=print, checkpoints: Path | None = None
+    cfg: TuneConfig, log=print, checkpoints: Path | None = None, key: str | None = None
 ) -> tuple[pd.DataFrame, dict, dict]:
     """Run the optimisation; return (history, initial params, final params), all certified.
 
     With ``checkpoints`` (a folder), the state after each accepted step is written to
     ``checkpoints/steps/NNNN.json``, and a run given the same folder continues from the last
-    one of the same config: the history is the same as that of an uninterrupted run.
+    one of the same ``key`` (default: the config's hash; ``run_tune`` adds the design's
+    digest): the history is the same as that of an uninterrupted run.
     """
+    key = _checkpoint_key(cfg) if key is None else key
     rc, sc, _ = build_problem(cfg)
     d = _design(cfg)
     params = {"gain_scale": jnp.asarray(1.0), "mu": jnp.asarray(d.mu), "K": jnp.asarray(d.K)}
@@ -343,7 +351,7 @@ def tune(
 
     record(0, value, params, True, step)
     first = 1
-    state = _last_checkpoint(checkpoints, cfg)
+    state = _last_checkpoint(checkpoints, key)
     if state is not None:
         params = {k: jnp.asarray(v) for k, v in state["params"].items()}
         rows[:], step, first = state["rows"], state["step"], state["iteration"] + 1
@@ -376,7 +384,7 @@ def tune(
         step = min(step * 1.5, cfg.optimizer.step)
         if checkpoints is not None:
             state = {
-                "hash": _checkpoint_key(cfg),
+                "hash": key,
                 "iteration": it,
                 "step": step,
                 "params": {k: np.asarray(v).tolist() for k, v in params.items()},
@@ -397,6 +405,33 @@ def _before_after(cfg: TuneConfig, initial: dict, final: dict) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
+def _stored_design(cfg: TuneConfig, out: Path, log) -> tuple[TuneConfig, str, str]:
+    """The starting design: the one stored in ``out/steps`` by the run being resumed (certified
+    again: its checkpoints were computed with it), else designed here and stored there.
+
+    Returns (the config, with a stored design given as its P and K; the designs file; the
+    checkpoint key: the config's hash and the design's digest, so that no checkpoint of other
+    gains is continued).
+    """
+    original, n = _checkpoint_key(cfg), len(cfg.scenarios.x0[0])
+    path = out / STEPS.folder / DESIGNS_FILE
+    stored = reused_designs(
+        path, original, ["design"], blocks=None, n=n, nus=[cfg.design.nu], log=log
+    )
+    if stored is None:
+        d = _design(cfg)
+        text = designs_text([("design", d)], blocks=None, config_hash=original)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(path, text)
+    else:
+        (d,), text = stored
+        given = DesignConfig(
+            P=np.asarray(d.P).tolist(), K=[np.asarray(d.K).tolist()], mu=[d.mu], nu=cfg.design.nu
+        )
+        cfg = cfg.model_copy(update={"design": given})
+    return cfg, text, f"{original}-{gains_digest([('design', d.P, d.K, d.mu, d.nu or 0.0)])}"
+
+
 def run_tune(
     config_path: str | Path, out: str | Path, log=print, *, overrides: Sequence[str] = ()
 ) -> pd.DataFrame:
@@ -409,7 +444,9 @@ def run_tune(
     cfg = load_tune_config(config_path, overrides)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    history, initial, final = tune(cfg, log=log, checkpoints=out)
+    cfg, designs_file, key = _stored_design(cfg, out, log)
+    history, initial, final = tune(cfg, log=log, checkpoints=out, key=key)
+    write_atomic(out / DESIGNS_FILE, designs_file)
     write_atomic(out / "history.csv", history.to_csv(index=False, float_format="%.8g"))
     table = _before_after(cfg, initial, final)
     write_atomic(out / "before_after.csv", table.to_csv(index=False, float_format="%.6g"))

@@ -69,6 +69,7 @@ from hyperjax.studies.config import (
     steps_of,
     validate_model,
 )
+from hyperjax.studies.designs import DESIGNS_FILE, designs_text, gains_digest, reused_designs
 from hyperjax.studies.io import to_csv, write_atomic
 from hyperjax.studies.outputs import Units, staged_output
 from hyperjax.studies.plan import design_of
@@ -414,7 +415,7 @@ def config_hash(cfg: WorstcaseConfig, unit: tuple = ()) -> str:
 class _Loop:
     """One controller x solver: its label, RolloutConfig factory and base scenario."""
 
-    def __init__(self, cfg: WorstcaseConfig, controller: str, spec: SolverSpec):
+    def __init__(self, cfg: WorstcaseConfig, controller: str, spec: SolverSpec, design=None):
         loop = cfg.loop
         self.cfg, self.controller, self.spec = cfg, controller, spec
         self.solver_label = (
@@ -426,7 +427,8 @@ class _Loop:
             else make_solver("paper", steps_per_update=spec.steps_per_update[0])
         )
         self.n = len(loop.x0)
-        d = design_of(loop.design, self.n)
+        d = design_of(loop.design, self.n) if design is None else design
+        self.design = d
         self.mu = float(d.mu)
         self.gains = make_gains(d.P, d.K, d.mu, nu=loop.design.nu or d.nu or 1.0)
         self.steps = steps_of(loop.horizon, loop.dt)
@@ -1277,8 +1279,11 @@ def run_worstcase(
     ``overrides`` (the ``--set`` values the config was loaded with) are listed in report.md.
     """
     parts = _Parts(out, resume, overwrite)
+    design, designs_file = _study_design(cfg, parts.dir, resume, log)
+    # every part names the gains it was computed with: a resumed run never mixes designs
+    gains = "-" + gains_digest([("design", design.P, design.K, design.mu, design.nu or 0.0)])
     loops = [
-        _Loop(cfg, c, spec)
+        _Loop(cfg, c, spec, design)
         for c in cfg.loop.controllers
         for spec in sorted(cfg.loop.solvers, key=lambda s: s.kind != "exact")
     ]
@@ -1290,7 +1295,8 @@ def run_worstcase(
     budgets: dict = {}
     for st in cfg.search.studies:
         for loop in loops:
-            key, digest = f"search-{st.name}-{loop.key}", config_hash(cfg, ("study", st.name))
+            key = f"search-{st.name}-{loop.key}"
+            digest = config_hash(cfg, ("study", st.name)) + gains
             payload = parts.get(key, digest)
             if payload is None:
                 payload = run_study(loop, st, budgets, log)
@@ -1324,7 +1330,7 @@ def run_worstcase(
         ):
             if getattr(cfg, what) is None:
                 continue
-            key, digest = f"{what}-{loop.key}", config_hash(cfg, (what,))
+            key, digest = f"{what}-{loop.key}", config_hash(cfg, (what,)) + gains
             payload = parts.get(key, digest)
             if payload is None:
                 payload = fn(loop, log)
@@ -1352,7 +1358,28 @@ def run_worstcase(
         out / "config.resolved.yaml",
         yaml.safe_dump(resolved_dict(cfg), sort_keys=False, default_flow_style=None),
     )
+    write_atomic(out / DESIGNS_FILE, designs_file)
     return tables
+
+
+def _study_design(cfg: WorstcaseConfig, parts: Path, resume: bool, log):
+    """The loop's design and its designs file: on --resume the one stored in DIR/parts (so a
+    resumed search uses the gains of its finished parts), else designed here and stored."""
+    label = "design"  # one design per worst-case study
+    n, nu = len(cfg.loop.x0), cfg.loop.design.nu
+    stored = (
+        reused_designs(
+            parts / DESIGNS_FILE, config_hash(cfg), [label], blocks=None, n=n, nus=[nu], log=log
+        )
+        if resume
+        else None
+    )
+    if stored is not None:
+        return stored[0][0], stored[1]
+    d = design_of(cfg.loop.design, n)
+    text = designs_text([(label, d)], blocks=None, config_hash=config_hash(cfg))
+    write_atomic(parts / DESIGNS_FILE, text)
+    return d, text
 
 
 def configure_cli(parser: argparse.ArgumentParser) -> None:
