@@ -310,10 +310,13 @@ def _run_validate(args: argparse.Namespace) -> int:
     kind = config_kind(read_config(args.config)[0])
     if kind in ("worstcase", "tune", "figures"):
         return _validate_other(kind, args)
+    from hyperjax.studies.config import level_warnings
     from hyperjax.studies.sweep import plan
 
     cfg = _load(args)
     p = plan(cfg)
+    for w in level_warnings(cfg):
+        print(f"hyperjax: warning: {w}", file=sys.stderr)
     steps = p.trajectories * cfg.steps
     print(
         f"{args.config}: valid. {cfg.name}: {len(p.combos)} static combinations, "

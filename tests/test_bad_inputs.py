@@ -207,6 +207,26 @@ SWEEP_CASES = [
     ),
     ("input gain 0", replaced("grid", "{input_gain: [0.0]}"), [], "grid.input_gain[0]"),
     ("gain scale negative", replaced("grid", "{gain_scale: [-1.0]}"), [], "grid.gain_scale[0]"),
+    # levels no study can mean (they overflow the rollout's floats): refused with the reason
+    *[
+        (f"{axis} 1e300", replaced("grid", f"{{{axis}: [1.0e+300]}}"), [], expected)
+        for axis, expected in [
+            ("gain_scale", "1e+300 is above 1e+06, the largest gain scale a study can mean"),
+            ("input_gain", "1e+300 is above 1e+06, the largest input gain"),
+            ("noise_power", "1e+300 is above 1e+100, the largest noise power"),
+            ("input_disturbance", "1e+300 is above 1e+100, the largest input disturbance const"),
+            ("state_disturbance_noise_power", "above 1e+100, the largest state disturbance noise"),
+            ("uncertainty_scale", "1e+300 is above 1e+100, the largest model uncertainty scale"),
+            ("quantization_y", "1e+300 is above 1e+100, the largest measurement quantum"),
+            ("actuator_lag", "1e+300 is above 1e+100, the largest actuator time constant"),
+        ]
+    ],
+    (
+        "input disturbance -1e300",
+        replaced("grid", "{input_disturbance: [-1.0e+300]}"),
+        [],
+        "-1e+300 is below -1e+100, the most negative input disturbance constant a study can mean",
+    ),
     # a design given as P, K or read from a stored file is certified against the plant first
     (
         "given P of the wrong order",
@@ -461,6 +481,66 @@ def test_bad_sweep_input(name, text, extra, expected, tmp_path, capsys, finished
         assert expected in err, (name, command[0], err)
         assert "Traceback" not in err
     assert snapshot(out) == before  # the earlier result folder is untouched
+
+
+# Legal levels far outside a physically meaningful range (each axis's ``typical`` rule in
+# hyperjax.engine.axes): accepted, with a warning. (id, grid levels, expected warning or None)
+WARNING_CASES = [
+    ("gain scale 1000", "{gain_scale: [1.0, 1000.0]}", "grid.gain_scale = 1000 is outside"),
+    ("gain scale 1e-3", "{gain_scale: [0.001]}", "grid.gain_scale = 0.001 is outside the range"),
+    (
+        "input gain 500",
+        "{input_gain: [500.0]}",
+        "grid.input_gain = 500 is outside the range [0.01, 100]",
+    ),
+    (
+        "noise above the state scale",
+        "{noise_power: [0, 1.0]}",
+        "grid.noise_power = 1 gives a noise standard deviation sqrt(P / t_c) = 10 above the "
+        "state scale max |x0| = 0.5",
+    ),
+    (
+        "delay into the tail window",
+        "{delay: [0, 0.16]}",
+        "grid.delay = 0.16 s reaches the tail window (it starts at 0.15 s)",
+    ),
+    (
+        "sampling period beyond the tail",
+        "{sampling_period: [0.01, 0.1]}",
+        "grid.sampling_period = 0.1 s is longer than the tail window 0.05 s",
+    ),
+    (
+        "actuator lag beyond the horizon",
+        "{actuator_lag: [0.05]}",
+        "grid.actuator_lag = 0.05 s does not settle within the horizon 0.2 s",
+    ),
+    ("quantum above the state", "{quantization_y: [1.0]}", "grid.quantization_y = 1 is above"),
+    ("sensible levels", "{gain_scale: [0.5, 2.0], noise_power: [0, 1.0e-6]}", None),
+    ("neutral delay in a tail-only run", "{delay: [0]}", None),
+]
+
+
+@pytest.mark.parametrize("name,grid,expected", WARNING_CASES, ids=[c[0] for c in WARNING_CASES])
+def test_far_out_levels_warn(name, grid, expected, tmp_path, capsys):
+    text = replaced("grid", grid)
+    if name == "neutral delay in a tail-only run":
+        text = text.replace("tail_window: 0.05", "tail_window: 0.2")
+    code, err = run_cli(["validate", write(tmp_path, text)], capsys)
+    assert code == 0, err
+    if expected is None:
+        assert "warning" not in err, err
+    else:
+        assert f"hyperjax: warning: {expected}" in err, err
+
+
+def test_a_far_out_level_heads_the_report(tmp_path, capsys):
+    config = write(tmp_path, replaced("grid", "{gain_scale: [1.0, 1000.0]}"))
+    code, err = run_cli(["sweep", config, "--out", tmp_path / "out"], capsys)
+    assert code == 0, err
+    assert "warning: grid.gain_scale = 1000 is outside" in err
+    report = (tmp_path / "out" / "report.md").read_text()
+    title, _, rest = report.partition("## Setup")
+    assert "**Warning: grid.gain_scale = 1000 is outside the range [0.01, 100]" in title
 
 
 # ---------------------------------------------------------------- output folders

@@ -20,11 +20,90 @@ Example:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 INF = math.inf
+# Hard bounds: no study means a level beyond these, and the floats of its rollout overflow.
+MAX_GAIN_FACTOR = 1e6  # gain_scale, input_gain: K or B times a million
+MAX_SIGNAL = 1e100  # a noise power, disturbance or quantum (|x|^2 overflows near 1e154)
+
+
+@dataclass(frozen=True)
+class Scales:
+    """What a level is compared with to judge whether it is physically meaningful.
+
+    Attributes:
+        state: the largest |x0| of the grid (the state scale).
+        horizon: simulation horizon [s].
+        tail_window: the metrics' tail window [s].
+        noise_sample_time: the shortest noise sample time t_c [s] (the largest variance P/t_c).
+    """
+
+    state: float
+    horizon: float
+    tail_window: float
+    noise_sample_time: float
+
+
+# a typical-range rule: (level, scales) -> why the level is far outside it, or None
+Rule = Callable[[float, Scales], "str | None"]
+
+
+def within(lo: float, hi: float) -> Rule:
+    """A level far outside [lo, hi] (an absolute range) is to be distrusted."""
+
+    def rule(level: float, scales: Scales) -> str | None:
+        if lo <= level <= hi:
+            return None
+        return f"is outside the range [{lo:g}, {hi:g}] in which the design is meaningful"
+
+    return rule
+
+
+def noise_below_state(level: float, scales: Scales) -> str | None:
+    """Measurement noise whose standard deviation sqrt(P / t_c) exceeds the state scale."""
+    std = math.sqrt(level / scales.noise_sample_time)
+    if std <= scales.state or scales.state <= 0:  # x0 = 0: no state scale to compare with
+        return None
+    return (
+        f"gives a noise standard deviation sqrt(P / t_c) = {std:.3g} above the state scale "
+        f"max |x0| = {scales.state:g}: the measurement is mostly noise"
+    )
+
+
+def quantum_below_state(level: float, scales: Scales) -> str | None:
+    """A measurement quantum above the state scale reads every initial state as zero."""
+    if level <= scales.state or scales.state <= 0:
+        return None
+    return f"is above the state scale max |x0| = {scales.state:g}: the measurement reads 0"
+
+
+def before_tail(level: float, scales: Scales) -> str | None:
+    """A delay that reaches into the tail window: the tail metrics see the open loop."""
+    start = scales.horizon - scales.tail_window
+    if level < start:
+        return None
+    return (
+        f"reaches the tail window (it starts at {start:g} s): no delayed control acts before "
+        "the tail metrics are taken"
+    )
+
+
+def within_tail(level: float, scales: Scales) -> str | None:
+    """A period longer than the tail window: the tail metrics see at most one update."""
+    if level <= scales.tail_window:
+        return None
+    return f"is longer than the tail window {scales.tail_window:g} s: the tail sees one update"
+
+
+def settles(level: float, scales: Scales) -> str | None:
+    """An actuator lag whose 5 time constants exceed the horizon has not settled in the run."""
+    if 5 * level <= scales.horizon:
+        return None
+    return f"does not settle within the horizon {scales.horizon:g} s (5 tau > horizon)"
 
 
 @dataclass(frozen=True)
@@ -39,7 +118,10 @@ class AxisSpec:
         time: seconds in YAML, a multiple of ``simulation.dt``; the leaf is an int32 step count.
         integer: the leaf is an int32 (every time axis is).
         neutral: leaf value of "no perturbation" (for times: in seconds; None means dt).
-        ge, gt, le, lt: bounds on the YAML values (None: no bound).
+        ge, gt, le, lt: bounds on the YAML values (None: no bound); a level beyond them is
+            refused (exit status 2): it makes no sense or overflows.
+        typical: a level that is legal but far outside a physically meaningful range is
+            flagged by this rule (a warning, also written in the report); None: no such range.
         allow_inf: +inf is a valid level (u_max = inf: no saturation).
         at_least_dt: a time that must be at least one step.
         baseline: the unperturbed level in degradation tables: 'min', 'max' or 'neutral'.
@@ -64,6 +146,7 @@ class AxisSpec:
     le: float | None = None
     lt: float | None = None
     allow_inf: bool = False
+    typical: Rule | None = None
     at_least_dt: bool = False
     baseline: str = "min"
     perturbation: bool = True
@@ -110,6 +193,14 @@ class AxisSpec:
     def label(self) -> str:
         return f"{self.title} [{self.unit}]" if self.unit else self.title
 
+    def warning(self, level: float, scales: Scales) -> str | None:
+        """Why ``level`` is far outside the axis's meaningful range, or None."""
+        if self.typical is None:
+            return None
+        why = self.typical(float(level), scales)
+        unit = f" {self.unit}" if self.unit else ""
+        return None if why is None else f"grid.{self.name} = {level:g}{unit} {why}"
+
 
 def _isnan(v) -> bool:
     try:
@@ -126,6 +217,8 @@ def _signal_axes(prefix: str, what: str, channel: str, unit: str) -> list[AxisSp
             prefix,
             f"{what} constant",
             unit,
+            ge=-MAX_SIGNAL,
+            le=MAX_SIGNAL,
             channel=channel,
             description=f"constant part of the {what} [{unit or '-'}]",
         ),
@@ -143,6 +236,7 @@ def _signal_axes(prefix: str, what: str, channel: str, unit: str) -> list[AxisSp
             f"{what} sinusoid amplitude",
             unit,
             ge=0,
+            le=MAX_SIGNAL,
             channel=channel,
             description=f"amplitude of the {what}'s sinusoid",
         ),
@@ -170,6 +264,7 @@ def _signal_axes(prefix: str, what: str, channel: str, unit: str) -> list[AxisSp
             f"{prefix}_noise_power",
             f"{what} noise power",
             ge=0,
+            le=MAX_SIGNAL,
             channel=channel,
             description=f"band-limited white noise power of the {what}",
         ),
@@ -196,6 +291,8 @@ AXIS_LIST: tuple[AxisSpec, ...] = (
         "noise_power",
         "noise power",
         ge=0,
+        le=MAX_SIGNAL,
+        typical=noise_below_state,
         channel="noise",
         always_column=True,
         description="measurement noise power (Simulink band-limited white noise)",
@@ -223,6 +320,7 @@ AXIS_LIST: tuple[AxisSpec, ...] = (
         time=True,
         integer=True,
         ge=0,
+        typical=before_tail,
         channel="delay",
         always_column=True,
         steps_column="delay_steps",
@@ -237,6 +335,7 @@ AXIS_LIST: tuple[AxisSpec, ...] = (
         integer=True,
         neutral=None,
         gt=0,
+        typical=within_tail,
         at_least_dt=True,
         always_column=True,
         steps_column="sample_steps",
@@ -268,6 +367,8 @@ AXIS_LIST: tuple[AxisSpec, ...] = (
         "gain scale",
         neutral=1.0,
         gt=0,
+        le=MAX_GAIN_FACTOR,
+        typical=within(1e-2, 1e2),
         baseline="neutral",
         description="scalar multiplying the designed K",
     ),
@@ -278,6 +379,7 @@ AXIS_LIST: tuple[AxisSpec, ...] = (
         "delta_A",
         "model uncertainty scale",
         ge=0,
+        le=MAX_SIGNAL,
         channel="uncertainty",
         description="scale of plant.uncertainty (delta_A and the sampled box) in A + dA",
     ),
@@ -287,6 +389,8 @@ AXIS_LIST: tuple[AxisSpec, ...] = (
         "input gain",
         neutral=1.0,
         gt=0,
+        le=MAX_GAIN_FACTOR,
+        typical=within(1e-2, 1e2),
         baseline="neutral",
         channel="uncertainty",
         description="input-gain uncertainty: the plant's B is multiplied by this",
@@ -307,6 +411,8 @@ AXIS_LIST: tuple[AxisSpec, ...] = (
         "quantization_y",
         "measurement quantum q_y",
         ge=0,
+        le=MAX_SIGNAL,
+        typical=quantum_below_state,
         channel="quantization_y",
         description="uniform quantiser step of the measurement (0: none)",
     ),
@@ -315,6 +421,7 @@ AXIS_LIST: tuple[AxisSpec, ...] = (
         "quantization_u",
         "control quantum q_u",
         ge=0,
+        le=MAX_SIGNAL,
         channel="quantization_u",
         description="uniform quantiser step of the control (0: none)",
     ),
@@ -324,6 +431,8 @@ AXIS_LIST: tuple[AxisSpec, ...] = (
         "actuator time constant",
         "s",
         ge=0,
+        le=MAX_SIGNAL,
+        typical=settles,
         channel="actuator_lag",
         description="first-order actuator tau_a u_a' = u - u_a [s] (0: none)",
     ),
@@ -333,6 +442,7 @@ AXIS_LIST: tuple[AxisSpec, ...] = (
         "initial estimate z0 / x0",
         ge=-1e3,
         le=1e3,
+        typical=within(-1e1, 1e1),
         perturbation=False,
         description="an observer's initial estimate z0 = estimate_fraction * x0 (0: zero)",
     ),
@@ -450,6 +560,9 @@ def axis_column_names(names) -> list[str]:
 
 
 __all__ = [
+    "MAX_GAIN_FACTOR",
+    "MAX_SIGNAL",
+    "Scales",
     "AXES",
     "AXES_BY_LEAF",
     "AXIS_LIST",

@@ -87,8 +87,8 @@ def _validate(config: RolloutConfig, scenarios: Scenario) -> None:
             (spec.le, lambda v, b_: v <= b_),
             (spec.lt, lambda v, b_: v < b_),
         ):
-            if bound is not None and not spec.time:
-                bad = bad | ~ok(vals, bound)
+            if bound is not None and not spec.time:  # in float64: 1e100 overflows a float32
+                bad = bad | ~ok(vals.astype(np.float64), bound)
         if np.any(bad):
             i = _first(bad.reshape(b, -1).any(axis=1))
             raise InvalidParameterError(

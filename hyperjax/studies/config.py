@@ -80,7 +80,7 @@ from hyperjax.core.controllers import CONTROLLERS as CONTROLLER_REGISTRY
 from hyperjax.core.plant import LinearPlant, chain
 from hyperjax.core.solvers import DEFAULT_NEWTON_ITERATIONS
 from hyperjax.design.observers import DEFAULT_OBSERVER_RATE, OBSERVER_KINDS, design_observer
-from hyperjax.engine.axes import AXES, AXIS_LIST, AxisSpec, UncertaintyModel
+from hyperjax.engine.axes import AXES, AXIS_LIST, AxisSpec, Scales, UncertaintyModel
 from hyperjax.engine.estimators import OBSERVER_UPDATES, MeasuredState, Observer
 from hyperjax.engine.implementations import IMPLEMENTATIONS
 from hyperjax.engine.metrics import METRIC_NAMES, OPTIONAL_METRIC_NAMES
@@ -716,11 +716,36 @@ class SimulationConfig(_Section):
 
 def _axis_level_type(spec: AxisSpec):
     """The pydantic type of one level of an axis, with the spec's bounds."""
-    bounds = {k: getattr(spec, k) for k in ("ge", "gt", "le", "lt") if getattr(spec, k) is not None}
+    # a lower bound of 0 reads well in pydantic's words; the hard limits of magnitude (an
+    # upper bound, a negative lower one) get their reason
+    hard = {"le": spec.le, "ge": spec.ge if spec.ge is not None and spec.ge < 0 else None}
+    bounds = {
+        k: getattr(spec, k)
+        for k in ("ge", "gt", "lt")
+        if getattr(spec, k) is not None and hard.get(k) is None
+    }
     level = Annotated[float, Field(allow_inf_nan=spec.allow_inf, **bounds)]
     if spec.allow_inf:
         level = Annotated[level, AfterValidator(_not_nan)]
+    for key, limit in hard.items():
+        if limit is not None:
+            level = Annotated[level, AfterValidator(_hard_bound(limit, key == "le", spec.title))]
     return level
+
+
+def _hard_bound(limit: float, upper: bool, title: str):
+    """An axis's hard limit of magnitude, with the reason in the message."""
+
+    def check(v: float) -> float:
+        if v > limit if upper else v < limit:
+            raise ValueError(
+                f"{v!r} is {'above' if upper else 'below'} {limit:g}, the "
+                f"{'largest' if upper else 'most negative'} {title} a study can mean (beyond "
+                "it the rollout's floats overflow or the level makes no sense)"
+            )
+        return v
+
+    return check
 
 
 def _not_nan(v: float) -> float:
@@ -1461,6 +1486,29 @@ def config_hash(cfg: SweepConfig) -> str:
 def dump_yaml(data: Any) -> str:
     """Return data as block-style YAML in the key order given."""
     return yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
+
+
+def level_warnings(cfg: SweepConfig) -> list[str]:
+    """Say which grid levels are legal but far outside a physically meaningful range (each
+    axis's ``typical`` rule, ``hyperjax.engine.axes``): results there are not to be trusted.
+
+    The sweep logs them and heads its report with them; ``validate`` prints them.
+    """
+    scales = Scales(
+        state=max((math.hypot(*x) for x in cfg.grid.x0), default=0.0),
+        horizon=cfg.simulation.horizon,
+        tail_window=cfg.metrics.tail_window,
+        noise_sample_time=min(cfg.levels("noise_sample_time")),
+    )
+    out = []
+    for spec in AXIS_LIST:
+        if spec.name not in cfg.given_axes:
+            continue  # left at its neutral default
+        for v in cfg.levels(spec.name):
+            why = None if spec.is_neutral(v, cfg.simulation.dt) else spec.warning(v, scales)
+            if why is not None:
+                out.append(why)
+    return out
 
 
 def divergence_bound_problem(bound: float, x0_norm: float) -> str | None:

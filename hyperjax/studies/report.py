@@ -1247,6 +1247,8 @@ def write_report(result: SweepResult, overrides: Sequence[str] = ()) -> list[Pat
         sections += [cfg.description.strip(), ""]
     if overrides:
         sections += [f"Config overrides (--set): {', '.join(f'`{o}`' for o in overrides)}.", ""]
+    # levels far outside a meaningful range (hyperjax.engine.axes): results not to be trusted
+    sections += [line for w in result.warnings for line in (f"**Warning: {w}.**", "")]
     sections += ["## Setup", "", _setup(result), "", _READING, ""]
 
     if axes:

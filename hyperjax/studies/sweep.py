@@ -30,7 +30,7 @@ import shutil
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -43,7 +43,13 @@ from hyperjax import __version__
 from hyperjax.engine.axes import AXES, perturbation_axes, worst_level
 from hyperjax.engine.batch import grid, simulate
 from hyperjax.errors import IncompleteResultsError, OutputFolderError
-from hyperjax.studies.config import SweepConfig, config_hash, dump_yaml, resolved_dict
+from hyperjax.studies.config import (
+    SweepConfig,
+    config_hash,
+    dump_yaml,
+    level_warnings,
+    resolved_dict,
+)
 from hyperjax.studies.designs import DESIGNS_FILE, designs_text, reused_designs
 from hyperjax.studies.interrupts import raise_if_interrupted
 from hyperjax.studies.io import (
@@ -248,6 +254,7 @@ class SweepResult:
     computed_chunks: int
     reused_chunks: int
     wall_s: float
+    warnings: list[str] = field(default_factory=list)  # levels not to be trusted (the report)
 
 
 def provenance(cfg: SweepConfig, source: str | None = None) -> dict:
@@ -408,6 +415,9 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
             + ("; the config changed, so nothing can be reused" if valid == 0 else "")
         )
     chunk_dir.mkdir(exist_ok=True)
+    warnings = level_warnings(cfg)
+    for w in warnings:
+        log(f"warning: {w}")
     resolved = {**resolved_dict(cfg), "provenance": provenance(cfg, source)}
     resolved_text = dump_yaml(resolved)
     # the config of the run in progress; config.resolved.yaml is replaced only at the end
@@ -479,7 +489,7 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
         f"{cfg.name}: {p.trajectories} trajectories ({n_div} diverged) in {wall:.1f} s; "
         f"{computed} chunks computed, {reused} reused"
     )
-    return SweepResult(out, p, results, summary, degr, traces, computed, reused, wall)
+    return SweepResult(out, p, results, summary, degr, traces, computed, reused, wall, warnings)
 
 
 def _traces(p: Plan, out: Path, resume: bool, log: Callable[[str], None]) -> pd.DataFrame:
