@@ -181,6 +181,14 @@ def test_a_given_design_equals_the_preset_bit_for_bit(tmp_path, capsys):
         assert code == 0, err
         tables.append((tmp_path / f"o{i}" / "results.csv").read_bytes())
     assert tables[0] == tables[1]
+    # each run's stored design is a design source in turn (a given design's rate is its FT rate)
+    for i in (0, 1):
+        stored = tmp_path / f"o{i}" / "designs.yaml"
+        again = tmp_path / f"s{i}.yaml"
+        again.write_text(base.replace("{preset: paper, mu: 0.2}", f"{{stored: {stored}}}"))
+        code, err = sweep(["sweep", again, "--out", tmp_path / f"r{i}", "--no-report"], capsys)
+        assert code == 0, err
+        assert (tmp_path / f"r{i}" / "results.csv").read_bytes() == tables[0]
 
 
 def _resume_copy(lmi_run, tmp_path) -> Path:

@@ -18,6 +18,9 @@ The schema (every section but ``design`` has defaults)::
     #        mu: 0.2, rate: 0.3 | gain_bound: 10 | cond_bound: 100, max_rate:, nu: 0.5}
     #       or the upgrade of a linear gain u = K x the user has (hyperjax.design.upgrade):
     #       {upgrade: {K: [[...]], radius: 1.0}, mu: 0.5}, mu within its admissible range
+    #       or a study's stored designs, {stored: results/x/designs.yaml, entry: LABEL}
+    #       (hyperjax.studies.designs; entry: one of them, default every one), or a given
+    #       {P: [[...]], K: [[...]], mu: 0.5}: both certified against the plant before use
     #       a list of such sections, or mu: [0.2, 0.5], is the design axis (columns design, mu;
     #       every design runs in the same compiled program)
     controllers: [linear, finite_time, hyperexponential, hyperexponential_fixed_time]

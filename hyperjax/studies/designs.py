@@ -43,6 +43,8 @@ DESIGNS_FILE = "designs.yaml"
 _TAG = "hyperjax designs"
 # the certified rate may fall short of the rate a stored design claims by this much (round-off)
 RATE_RTOL = 1e-6
+# kinds whose rate is the finite-time rate a (the others': the hyperexponential gamma)
+FINITE_TIME_RATE_KINDS = ("finite_time", "preset", "upgrade", "given")
 # a designs file is a few kilobytes per design
 MAX_DESIGNS_BYTES = 1_000_000
 
@@ -251,11 +253,8 @@ def certified_design(
     what = ["finite_time", "hyperexponential"] + (["fixed_time"] if nu is not None else [])
     cert = certify(P, K, mu, nu, blocks=blocks).require(what)
     if rate is not None:
-        attained = (
-            cert.finite_time_rate
-            if kind in ("finite_time", "preset", "upgrade")
-            else (cert.hyperexponential_rate)
-        )
+        ft = kind in FINITE_TIME_RATE_KINDS
+        attained = cert.finite_time_rate if ft else cert.hyperexponential_rate
         if not attained >= rate * (1.0 - RATE_RTOL):
             raise CertificateError(
                 f"certificate fails: the design claims rate {rate!r}, its certified rate is "
