@@ -344,6 +344,11 @@ def test_worstcase_stores_its_design_and_resumes_with_it(tmp_path, capsys, monke
     assert "reusing the 1 stored designs" in err and "kept from the earlier run" in err
     assert (out / "designs.yaml").read_bytes() == stored
     assert (out / "search.csv").read_bytes() == search
+    # a change outside the loop section keeps the stored design too
+    argv = ["worstcase", config, "--out", out, "--resume", "--set", "search.restarts=3"]
+    code, err = sweep(argv, capsys)
+    assert code == 0 and "reusing the 1 stored designs" in err, err
+    assert (out / "designs.yaml").read_bytes() == stored
 
 
 def test_tune_stores_its_design_and_resumes_with_it(tmp_path, capsys, monkeypatch):

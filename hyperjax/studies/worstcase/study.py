@@ -428,7 +428,6 @@ class _Loop:
         )
         self.n = len(loop.x0)
         d = design_of(loop.design, self.n) if design is None else design
-        self.design = d
         self.mu = float(d.mu)
         self.gains = make_gains(d.P, d.K, d.mu, nu=loop.design.nu or d.nu or 1.0)
         self.steps = steps_of(loop.horizon, loop.dt)
@@ -1364,20 +1363,20 @@ def run_worstcase(
 
 def _study_design(cfg: WorstcaseConfig, parts: Path, resume: bool, log):
     """The loop's design and its designs file: on --resume the one stored in DIR/parts (so a
-    resumed search uses the gains of its finished parts), else designed here and stored."""
+    resumed search uses the gains of its finished parts), else designed here and stored.
+    The file is keyed by the loop section's hash (the design is part of it): a resume after a
+    change elsewhere keeps the design, and so every unit the change does not affect."""
     label = "design"  # one design per worst-case study
-    n, nu = len(cfg.loop.x0), cfg.loop.design.nu
+    n, nu, key = len(cfg.loop.x0), cfg.loop.design.nu, config_hash(cfg, ("loop",))
     stored = (
-        reused_designs(
-            parts / DESIGNS_FILE, config_hash(cfg), [label], blocks=None, n=n, nus=[nu], log=log
-        )
+        reused_designs(parts / DESIGNS_FILE, key, [label], blocks=None, n=n, nus=[nu], log=log)
         if resume
         else None
     )
     if stored is not None:
         return stored[0][0], stored[1]
     d = design_of(cfg.loop.design, n)
-    text = designs_text([(label, d)], blocks=None, config_hash=config_hash(cfg))
+    text = designs_text([(label, d)], blocks=None, config_hash=key)
     write_atomic(parts / DESIGNS_FILE, text)
     return d, text
 
