@@ -1097,13 +1097,14 @@ def _integral_section(results: pd.DataFrame) -> list[str]:
 
     Only for a study with the integral column (``simulation.integral``). One table per
     condition present in the grid: the clean constant disturbance, then each perturbation
-    (slow sinusoid, noise, saturation) switched on alone; rows controller x integral, columns
+    (ramp, slow sinusoid, noise, saturation) switched on alone; rows controller x integral, columns
     the constant disturbance's levels, entries the median tail max |x| over seeds and x0.
     """
     if "integral" not in results.columns or "input_disturbance" not in results.columns:
         return []
     ok = results[~results["diverged"].astype(bool)]
     others = {
+        "input_disturbance_slope": ("a ramp on (slope {v:g} per s)", "max"),
         "input_disturbance_amplitude": ("the slow sinusoid on (amplitude {v:g})", "max"),
         "noise_power": ("measurement noise on (power {v:g})", "max"),
         "u_max": ("saturation on (|u| <= {v:g})", "min"),

@@ -1,8 +1,8 @@
 name: integral
 description: 'Integral action on the chain (n = 3, the paper''s gains, mu = 0.2): finite-time, hyperexponential
   and linear feedback without and with integral action, under a constant matched disturbance 0 to 1, a
-  0.05 Hz sinusoidal one of amplitude 0 or 0.3, measurement noise of power 0 or 1e-10 (sample time 1 ms)
-  and saturation |u| <= 3 or none; exact V.'
+  ramp of slope 0 or 0.01 per s, a 0.05 Hz sinusoidal one of amplitude 0 or 0.3, measurement noise of
+  power 0 or 1e-10 (sample time 1 ms) and saturation |u| <= 3 or none; exact V.'
 plant:
   n: 3
   uncertainty: {}
@@ -29,6 +29,7 @@ grid:
   sampling_period: [0.001]
   v_min: [1.0e-06]
   input_disturbance: [0.0, 0.1, 0.3, 1.0]
+  input_disturbance_slope: [0.0, 0.01]
   input_disturbance_amplitude: [0.0, 0.3]
   input_disturbance_frequency: [0.05]
   u_max: [.inf, 3.0]
@@ -37,5 +38,5 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 32, traces: 2, trace_points: 300}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: c93ad303d004ef51,
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: ea8f6680838ee433,
   source: configs/integral.yaml}
