@@ -1,5 +1,6 @@
 """Tuning on a tiny problem: the objective goes down and every design stays certified."""
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
@@ -122,3 +123,32 @@ def test_tune_with_integral_action_rejects_the_constant_disturbance_it_is_given(
     assert history.objective.iloc[-1] < history.objective.iloc[0]
     report = (tmp_path / "out" / "report.md").read_text()
     assert "with integral action" in report and "constant input disturbance [0.3]" in report
+
+
+def test_tune_and_worstcase_start_from_the_upgrade_of_a_users_linear_gain(tmp_path):
+    """design: {upgrade: {K: ...}} in tune and worstcase: the chain's upgraded ILF law keeps
+    the user's K (u = K x on the unit level set) with the upgrade's certified P, in both."""
+    from hyperjax.studies.tune import _design, build_problem
+    from hyperjax.studies.worstcase.study import _Loop, load_worstcase_config
+
+    K = [[-1.0, -3.0, -3.0]]  # the chain's poles at -1 (triple)
+    design = {"upgrade": {"K": K}, "mu": 0.5}
+    cfg = load_tune_config(tiny(tmp_path, design=design))
+    _, sc, _ = build_problem(cfg)
+    assert _design(cfg).name.startswith("upgrade")
+    assert list(map(float, sc.gains.K[0])) == K[0]
+    assert certify(_design(cfg).P, K[0], 0.5).valid
+    wc = tmp_path / "wc.yaml"
+    wc.write_text(
+        yaml.safe_dump(
+            {
+                "kind": "worstcase",
+                "loop": {"design": design, "controllers": ["hyperexponential"], "x0": [0.5, 0, 0]},
+                "search": {"restarts": 1, "iterations": 1, "studies": [{"name": "x0", "x0": {}}]},
+            }
+        )
+    )
+    wcfg = load_worstcase_config(wc, ["search.studies.0.x0.radius=0.5"])
+    loop = _Loop(wcfg, "hyperexponential", wcfg.loop.solvers[0])
+    assert list(map(float, loop.gains.K)) == K[0]
+    np.testing.assert_array_equal(np.asarray(loop.gains.P), _design(cfg).P)
