@@ -144,3 +144,17 @@ def test_implementation_section_keeps_other_axes_apart():
     text = "\n".join(_implementation_section(_held_results(2.0, jitters=(0.0, 0.5))))
     rows = [line for line in text.splitlines() if line.startswith("| FT")]
     assert len(rows) == 2  # one curve per jitter level, never pooled
+
+
+@pytest.mark.parametrize("v", [1.0, 1e-2, 1e-6])
+def test_upgrade_gain_ratio_is_the_finite_time_closed_form(v):
+    """FT: u = l^(mu - 1) K D(l) x with l = 1/V and D(l) = diag(l^(1 + (n - j) mu)), so the
+    gain's entries are K_j l^((n - j + 1) mu): the report's ratio to |K| is that row's norm."""
+    from hyperjax.core.ilf import make_gains
+    from hyperjax.design.presets import PAPER_K, PAPER_P
+    from hyperjax.studies.report import _upgrade_gain_ratio
+
+    mu, K = 0.5, np.asarray(PAPER_K, dtype=float)
+    expected = np.linalg.norm(K * (1 / v) ** (mu * np.array([3, 2, 1]))) / np.linalg.norm(K)
+    got = _upgrade_gain_ratio("finite_time", make_gains(PAPER_P, PAPER_K, mu), v)
+    assert got == pytest.approx(expected, rel=1e-12)

@@ -26,7 +26,7 @@ from matplotlib.figure import Figure
 
 from hyperjax.core.canonical import COND_T_WARNING
 from hyperjax.core.controllers import CONTROLLERS
-from hyperjax.engine.axes import AXES, axis_title, perturbation_axes, worst_level
+from hyperjax.engine.axes import AXES, axis_spec, axis_title, perturbation_axes, worst_level
 from hyperjax.engine.metrics import DEGRADATION_METRICS, METRIC_TITLES, ZERO_THRESHOLD
 from hyperjax.studies.io import to_csv, write_atomic
 from hyperjax.studies.plan import solver_label
@@ -1173,6 +1173,81 @@ def _integral_section(results: pd.DataFrame) -> list[str]:
     return lines
 
 
+# the levels of V at which the upgrade section compares the ILF law's gain with the user's K
+UPGRADE_GAIN_LEVELS = (1.0, 1e-2, 1e-4, 1e-6, 1e-8)
+
+
+def _upgrade_gain_ratio(family: str, gains, v: float) -> float:
+    """Return |l^(delta - w_n) K D_w(l)|_2 / |K|_2 of ``family`` on the level set V = v <= 1."""
+    import jax.numpy as jnp
+
+    from hyperjax.core.controllers import apply_level, gain_level
+
+    level = gain_level(CONTROLLERS[family].family, jnp.log(v), jnp.asarray(False), gains)
+    n = gains.P.shape[0]
+    cols = [np.atleast_1d(np.asarray(apply_level(level, jnp.eye(n)[j], gains))) for j in range(n)]
+    K = np.atleast_2d(np.asarray(gains.K) * float(gains.gain_scale))
+    return float(np.linalg.norm(np.stack(cols, axis=-1), 2) / np.linalg.norm(K, 2))
+
+
+def _upgrade_section(result: SweepResult) -> list[str]:
+    """Markdown lines for studies that upgrade a user's linear gain (design.upgrade): the
+    unperturbed response of each upgraded law beside the user's linear one, and how much the
+    ILF law's gain grows below the nominal level set V = 1, where it equals K x."""
+    plan, results = result.plan, result.results
+    upgrades = [
+        (label, g)
+        for (label, d), g in zip(plan.designs, plan.gains, strict=True)
+        if d.rate_kind == "upgrade"
+    ]
+    if not upgrades or "design" not in results.columns:
+        return []
+    ok = results[~results["diverged"].astype(bool)]
+    axes = [a for a in PERTURBATION_AXES if a in ok.columns]
+    first = [c for c in ok.columns if c.startswith("first_hit_time_")]
+    first.sort(key=lambda c: -float(c.rsplit("_", 1)[1]))  # the loosest threshold first
+    metrics = [*first, "integral_norm2", "max_abs_u", "tail_rms_norm"]
+    labels = [label for label, _ in upgrades]
+    rows = []
+    for (label, ctrl, solver), g in ok.groupby(["design", "controller", "solver"], sort=False):
+        if label not in labels:
+            continue
+        mask = np.ones(len(g), dtype=bool)
+        for a in axes:  # the stats' rule: each axis at its baseline, not applicable counts
+            base = axis_spec(a).baseline_of(g[a].dropna().unique())
+            mask &= (g[a].isna() | (g[a] == base)).to_numpy()
+        name = CONTROLLER_SHORT.get(ctrl, ctrl) + ("" if solver == "none" else f", {solver}")
+        rows.append([label, name, *(_fmt(float(np.median(g[mask][m]))) for m in metrics)])
+    families = [f for f in plan.config.controllers if f != "linear"]
+    gain_rows = [
+        [
+            label,
+            CONTROLLER_SHORT.get(f, f),
+            *(_fmt(_upgrade_gain_ratio(f, g, v)) for v in UPGRADE_GAIN_LEVELS),
+        ]
+        for label, g in upgrades
+        for f in families
+    ]
+    return [
+        "## The upgraded laws against the linear one",
+        "",
+        "Unperturbed runs (every perturbation axis at its baseline), medians over seeds and x0: "
+        "the upgraded FT / HE laws beside the user's linear u = K x they were built from "
+        "(`linear` uses that K).",
+        "",
+        markdown_table(["design", "controller", *metrics], rows),
+        "",
+        "The ILF law's gain |l^(delta - w_n) K D_w(l)| relative to |K| on the level set V = v "
+        "(in the controller's canonical coordinates): 1 at V = 1, where the upgraded law is "
+        "u = K x, and growing as V falls (FT: l = 1/V; HE: l = rho(V)):",
+        "",
+        markdown_table(
+            ["design", "controller", *(f"V = {v:g}" for v in UPGRADE_GAIN_LEVELS)], gain_rows
+        ),
+        "",
+    ]
+
+
 def _divergence_section(summary: pd.DataFrame) -> list[str]:
     """Markdown lines listing where trajectories diverged (empty when none did)."""
     bad = summary[summary["n_diverged"] > 0]
@@ -1303,6 +1378,7 @@ def write_report(result: SweepResult, overrides: Sequence[str] = ()) -> list[Pat
 
     sections += _implementation_section(result.results)
     sections += _integral_section(result.results)
+    sections += _upgrade_section(result)
     sections += _output_feedback_section(result.results, cfg)
     sections += _floor_section(result.results)
     sections += _divergence_section(result.summary)

@@ -53,5 +53,14 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 48, traces: 2, trace_points: 400}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: d7bc89d5d257c98a,
-  source: configs/upgrade.yaml}
+provenance:
+  hyperjax_version: 0.1.0
+  jax_version: 0.10.2
+  device: 'cpu: cpu'
+  x64: true
+  config_hash: d7bc89d5d257c98a
+  source: configs/upgrade.yaml
+  canonical_form:
+    indices: [4]
+    input_order: [1]
+    cond_T: 9.83575
