@@ -385,7 +385,10 @@ MUTANTS: tuple[Mutant, ...] = (
         IM,
         "outer = outer_region(law.family, linear, gains)",
         "outer = outer_region(law.family, z_safe, gains)",
-        (f"{TI}::test_numpy_reference_agrees_metric_by_metric",),
+        (
+            f"{TI}::test_numpy_reference_agrees_metric_by_metric",
+            f"{TI}::test_implicit_branch_is_decided_at_the_prediction_across_the_level_set",
+        ),
         "HE branch decided at x_k instead of the prediction x+",
     ),
     Mutant(

@@ -184,6 +184,29 @@ def test_reference_digital_control_matches(family, gains, rng):
             np.testing.assert_allclose(float(v), want, rtol=1e-9)
 
 
+@pytest.mark.parametrize("family", ["hyperexponential", "hyperexponential_fixed_time"])
+def test_implicit_branch_is_decided_at_the_prediction_across_the_level_set(family, gains):
+    """x_k just outside x'Px = 1 whose implicit prediction (I - hM)^-1 x_k lies inside: the
+    implicit scheme takes the inner (dilated, s > 0) branch of x+, not the outer one of x_k,
+    and its input equals the reference's."""
+    from hyperjax.analysis.reference import as_reference_gains
+
+    P = np.asarray(PAPER_P)
+    e = np.array([1.0, -0.5, 0.2])
+    x = 1.02 * e / math.sqrt(e @ P @ e)
+    h = 0.2
+    prediction = np.linalg.solve(np.eye(3) - h * M, x)
+    assert x @ P @ x > 1.0 > prediction @ P @ prediction  # the case this test is about
+    lvl = level_at(family, jnp.asarray(x), gains)
+    new, v, _ = control("implicit", lvl, jnp.asarray(x), gains, model(h), family)
+    assert float(new.s) > 0.0  # the inner branch (the outer one has s = 0, u = K x)
+    g_ref = as_reference_gains({"P": PAPER_P, "K": PAPER_K, "mu": 0.5})
+    want, _, _ = digital_control(
+        "implicit", CONTROLLERS[family].family, float(lvl.log_v), True, x, g_ref, h, None
+    )
+    np.testing.assert_allclose(float(v), want, rtol=1e-9)
+
+
 def _final_states(sampling, family, h, gains, steps_total=0.5):
     """x at t = 0.5 s of the exact-integrator loop with the input held over h = dt."""
     cfg = RolloutConfig(
