@@ -48,6 +48,8 @@ from hyperjax.errors import InvalidParameterError
 DEFAULT_CONTROLLABILITY_RTOL = 1e-10
 # A Krylov column is independent of the kept ones if its residual exceeds this times its norm.
 _INDEPENDENCE_RTOL = 1e-8
+# ... and if its residual exceeds this times |A| |previous vector| (the round-off of A @ it).
+_ROUNDOFF_RTOL = 1e-13
 # S B must vanish outside the blocks' last rows; a larger relative residual is a failure.
 _RESIDUAL_RTOL = 1e-8
 # Every input order is tried up to this many inputs (5! = 120 constructions of n x n algebra).
@@ -223,15 +225,20 @@ def _selection(A: np.ndarray, B: np.ndarray) -> tuple[tuple[int, ...], list[np.n
     kept: list[list[np.ndarray]] = [[] for _ in range(m)]
     alive = [True] * m
     last = [B[:, j].copy() for j in range(m)]
+    norm_A = float(np.linalg.norm(A, 2))
     for k in range(n):
         for j in range(m):
             if not alive[j] or basis.shape[1] == n:
                 continue
             v = last[j] if k == 0 else A @ last[j]
+            # A @ last carries round-off ~ eps |A| |last|: a residual at that level is zero
+            # (A b = 0 for a block of length 1), however it compares with the product's norm
+            noise = _ROUNDOFF_RTOL * norm_A * np.linalg.norm(last[j]) if k > 0 else 0.0
             r = v.copy()
             for _ in range(2):  # two passes: classical Gram-Schmidt loses orthogonality once
                 r = r - basis @ (basis.T @ r)
-            if np.linalg.norm(r) > _INDEPENDENCE_RTOL * np.linalg.norm(v):
+            r_norm = np.linalg.norm(r)
+            if r_norm > _INDEPENDENCE_RTOL * np.linalg.norm(v) and r_norm > noise:
                 basis = np.column_stack([basis, r / np.linalg.norm(r)])
                 kept[j].append(v)
                 last[j] = v
