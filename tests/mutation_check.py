@@ -128,6 +128,10 @@ LM = "hyperjax/design/lmi.py"
 KA = "tests/test_known_answers.py"
 WC = "tests/test_worstcase.py"
 LT = "tests/test_lmi.py"
+CN = "hyperjax/core/canonical.py"
+RA = "hyperjax/analysis/rates.py"
+SWP = "hyperjax/studies/sweep.py"
+KA2 = "tests/test_known_answers_core.py"
 
 # ------------------------------------------------------------------ the mutants
 
@@ -1122,6 +1126,120 @@ MUTANTS: tuple[Mutant, ...] = (
         "    except Exception:\n        Path(tmp).unlink(missing_ok=True)",
         (f"{SW}::test_write_atomic_leaves_no_temporary_after_an_interrupted_write",),
         "Ctrl-C during write_atomic leaves its temporary file behind",
+    ),
+    # ---- issue 25, second part: canonical form, rate classifier, traces cache, V solver
+    # (written before the known-answer tests of tests/test_known_answers_core.py)
+    Mutant(
+        "canon_one_gram_schmidt_pass",
+        CN,
+        "for _ in range(2):  # two passes",
+        "for _ in range(1):  # two passes",
+        (KA2,),
+        "one Gram-Schmidt pass: nearly dependent Krylov columns lose orthogonality",
+    ),
+    Mutant(
+        "canon_independence_absolute",
+        CN,
+        "if r_norm > _INDEPENDENCE_RTOL * np.linalg.norm(v) and r_norm > noise:",
+        "if r_norm > _INDEPENDENCE_RTOL and r_norm > noise:",
+        (KA2,),
+        "a Krylov column's independence judged by an absolute residual (scale-dependent)",
+    ),
+    Mutant(
+        "canon_refusal_absolute_sigma",
+        CN,
+        "    if not ratio > rtol:",
+        "    if not sigma_n > rtol:",
+        (KA2,),
+        "the refusal compares sigma_n itself, not sigma_n / sigma_1, with rtol",
+    ),
+    Mutant(
+        "canon_order_largest_cond",
+        CN,
+        "if best is None or cf.cond_T < best.cond_T:",
+        "if best is None or cf.cond_T > best.cond_T:",
+        (KA2,),
+        "the input order with the largest cond(T) is kept",
+    ),
+    Mutant(
+        "rates_degree_two_on_a_tie",
+        RA,
+        'degree_margin >= DEGREE_MARGIN else "hyper1"',
+        'degree_margin >= -DEGREE_MARGIN else "hyper1"',
+        (KA2,),
+        "degree 2 reported whenever it does not lose by the margin (it nests degree 1)",
+    ),
+    Mutant(
+        "rates_plateau_kept",
+        RA,
+        "        if run >= 2 and decayed:",
+        "        if run >= 2 and not decayed:",
+        (KA2,),
+        "a trailing plateau after a decay is kept in the window instead of censored",
+    ),
+    Mutant(
+        "rates_min_points_off_by_one",
+        RA,
+        "if idx.size < MIN_POINTS or ref_idx is None:",
+        "if idx.size <= MIN_POINTS or ref_idx is None:",
+        (KA2,),
+        "exactly MIN_POINTS usable samples refused as insufficient data",
+    ),
+    Mutant(
+        "rates_window_past_first_hit",
+        RA,
+        "end = int(hits[0]) if hits.size else xx.size",
+        "end = int(hits[-1]) if hits.size else xx.size",
+        (KA2,),
+        "the window ends at the last floor hit: samples after the first hit are used",
+    ),
+    Mutant(
+        "traces_key_without_hash",
+        SWP,
+        'f"{_CHUNK_TAG} hash={p.hash} traces={p.config.outputs.traces} "',
+        'f"{_CHUNK_TAG} traces={p.config.outputs.traces} "',
+        (KA2,),
+        "the traces cache key leaves out the config hash: a changed config reuses old traces",
+    ),
+    Mutant(
+        "traces_digest_unchecked",
+        SWP,
+        'if stem + "\\n" == header and digest == checksum(body):',
+        'if stem + "\\n" == header:',
+        (KA2,),
+        "a damaged traces.csv whose header still matches is reused",
+    ),
+    Mutant(
+        "traces_stale_top_level_kept",
+        SWP,
+        '(out / "traces.csv").unlink(missing_ok=True)  # not left over from an earlier run',
+        "pass  # not left over from an earlier run",
+        (KA2,),
+        "a sweep without traces keeps the traces.csv of an earlier run",
+    ),
+    Mutant(
+        "solver_cold_start_uses_warm_count",
+        S,
+        's = log_dilation_root(x, gains.P, w, COLD_NEWTON_ITERATIONS, "newton", state.a)',
+        's = log_dilation_root(x, gains.P, w, self.iterations, "newton", state.a)',
+        (KA2,),
+        "the cold start primes the warm start with the per-update count (4), not 12",
+    ),
+    Mutant(
+        "solver_warm_start_not_primed",
+        S,
+        "return state._replace(a=jax.lax.stop_gradient(s))",
+        "return state",
+        (KA2,),
+        "warm_start computes the cold solve but does not keep it",
+    ),
+    Mutant(
+        "solver_newton_unguarded_step",
+        S,
+        "return jnp.where(inside, newton, 0.5 * (lo + hi)), lo, hi",
+        "return newton, lo, hi",
+        (KA2,),
+        "safeguarded Newton keeps a step that leaves the bracket",
     ),
 )
 
