@@ -18,7 +18,7 @@ import pytest
 from scipy.stats import ortho_group
 
 import hyperjax.studies.sweep as sweep
-from hyperjax.analysis.rates import MIN_POINTS, comparison_solution, fit_rate
+from hyperjax.analysis.rates import DEGREE_MARGIN, MIN_POINTS, comparison_solution, fit_rate
 from hyperjax.core.canonical import (
     IllConditionedCanonicalFormWarning,
     _construct,
@@ -144,6 +144,13 @@ def test_nested_exponential_of_degree_one_is_not_promoted_to_degree_two():
     np.testing.assert_allclose(fit.alpha, (1.0, 2.0), rtol=1e-4)
     fit2 = fit_rate(t, comparison_solution(t, 1.0, 2, (1.0, 1.0, 1.0)))
     assert (fit2.kind, fit2.degree) == ("hyperexponential", 2)
+    # with noise 1e-3 degree 2 fits as well as degree 1 (it nests it) and loses only its
+    # parameter's penalty, ln 300 = 5.7 < DEGREE_MARGIN: still degree 1
+    noisy = comparison_solution(t, 1.0, 1, (1.0, 2.0))
+    noisy = noisy * np.exp(1e-3 * np.random.default_rng(1).standard_normal(t.size))
+    fit3 = fit_rate(t, noisy)
+    assert (fit3.kind, fit3.degree) == ("hyperexponential", 1)
+    assert -DEGREE_MARGIN < fit3.degree_margin < 0.0
 
 
 def test_exponential_clipped_at_a_floor_is_censored_at_the_first_clipped_sample():
@@ -323,3 +330,22 @@ def test_a_jump_far_from_the_warm_start_still_reaches_the_root(he_gains):
 
     s = jax.jit(jax.vmap(jax.vmap(update, (0, None)), (None, 0)))(X, warms)
     np.testing.assert_allclose(s, np.broadcast_to(s_true, s.shape), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known: a warm start the guard rejects (outside the bracket) is a cold start from "
+    "the bracket's midpoint with the per-update count of 4 Newton steps, not the 12 of a cold "
+    "solve: 3.0e-10 relative error in l here (5 steps: 0)",
+)
+def test_a_jump_across_the_bracket_reaches_the_root_to_1e12(he_gains):
+    """HE update at s = 10 (|x| = 2.9e-5) after one at s = -60 (|x| = 1e52): the warm start
+    is outside the bracket, so the guard's fallback (midpoint, 4 steps) must find s = 10."""
+    from hyperjax.core.ilf import Family
+    from hyperjax.core.solvers import SolverState, make_solver
+
+    solver = make_solver("exact", method="newton")
+    fam = Family.HYPEREXPONENTIAL
+    x = level_set_states(fam, he_gains, [10.0])[0]
+    s = solver.solve(SolverState(jnp.asarray(-60.0), jnp.ones(())), fam, x, he_gains, 0.0)[3]
+    assert abs(float(s) - 10.0) <= 1e-12 * 10.0
