@@ -1236,8 +1236,8 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "solver_newton_unguarded_step",
         S,
-        "return jnp.where(inside, newton, 0.5 * (lo + hi)), lo, hi",
-        "return newton, lo, hi",
+        "return jnp.where(inside, newton, fallback), lo, hi, clipped | ~inside",
+        "return newton, lo, hi, clipped | ~inside",
         (KA2,),
         "safeguarded Newton keeps a step that leaves the bracket",
     ),

@@ -349,3 +349,23 @@ def test_a_jump_across_the_bracket_reaches_the_root_to_1e12(he_gains):
     x = level_set_states(fam, he_gains, [10.0])[0]
     s = solver.solve(SolverState(jnp.asarray(-60.0), jnp.ones(())), fam, x, he_gains, 0.0)[3]
     assert abs(float(s) - 10.0) <= 1e-12 * 10.0
+
+
+def test_cold_newton_on_wide_brackets_reaches_the_level_set_root_in_six_steps():
+    """Level-set states at s = +-150, +-290 (|x| down to 1e-250, up to 1e250): their (normus)
+    brackets are ~150 wide, and far from the root Newton lands just past the bracket end next
+    to the root. Trying that end once (not the midpoint) gives s to 1e-12 in 6 cold steps."""
+    from hyperjax.core.ilf import dilate
+    from hyperjax.core.plant import weights
+    from hyperjax.core.solvers import log_dilation_root
+    from hyperjax.design.presets import PAPER_P
+
+    P, w = jnp.asarray(PAPER_P), jnp.asarray(weights(3, 0.5))
+    L = np.linalg.cholesky(PAPER_P)
+    rng = np.random.default_rng(5)
+    d = rng.normal(size=(8, 3))
+    E = jnp.asarray(np.linalg.solve(L.T, (d / np.linalg.norm(d, axis=1, keepdims=True)).T).T)
+    s_true = jnp.asarray([-290.0, -150.0, 150.0, 290.0] * 2)
+    X = jax.vmap(lambda e, s: dilate(e, -s, w))(E, s_true)
+    s = jax.jit(jax.vmap(lambda x: log_dilation_root(x, P, w, 6, "newton")))(X)
+    np.testing.assert_allclose(s, s_true, rtol=1e-12)

@@ -185,7 +185,7 @@ def _safeguarded_newton(x, P, w, lo, hi, iterations, warm):
     start = jnp.where(jnp.isfinite(warm) & (warm > lo) & (warm < hi), warm, 0.5 * (lo + hi))
 
     def step(_, carry):
-        s, lo, hi = carry
+        s, lo, hi, clipped = carry
         log_f, slope = _log_form(s, x, P, w)
         below = log_f < 0.0
         lo = jnp.where(below, s, lo)
@@ -193,9 +193,14 @@ def _safeguarded_newton(x, P, w, lo, hi, iterations, warm):
         newton = s - log_f / slope
         # non-strict: at convergence the step rounds to s itself, which is a bracket end
         inside = (newton >= lo) & (newton <= hi)
-        return jnp.where(inside, newton, 0.5 * (lo + hi)), lo, hi
+        # far from the root ln F has the slope of one branch of weights, so Newton lands just
+        # past the (normus) end on the other side of the root: the first time, try that end
+        # (it is next to the root); after that, bisect (two ends tried in turn could cycle)
+        fallback = jnp.where(clipped, 0.5 * (lo + hi), jnp.clip(newton, lo, hi))
+        return jnp.where(inside, newton, fallback), lo, hi, clipped | ~inside
 
-    s, _, _ = jax.lax.fori_loop(0, iterations, step, (start, lo, hi))
+    no = jnp.zeros((), dtype=bool)
+    s, _, _, _ = jax.lax.fori_loop(0, iterations, step, (start, lo, hi, no))
     return s
 
 
