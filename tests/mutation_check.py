@@ -1129,6 +1129,10 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     # ---- issue 25, second part: canonical form, rate classifier, traces cache, V solver
     # (written before the known-answer tests of tests/test_known_answers_core.py)
+    # canon_one_gram_schmidt_pass survives, equivalent on every pair the form accepts: on
+    # 4500 pairs built as x = T0 z (blocks (3, 1), (2, 2), (4,), (2, 1, 1), (3, 2), Krylov
+    # spreads 1e-3 .. 1e-9.9, with and without feedback) one pass and two gave the same
+    # indices or the same refusal; one pass would matter only below the refusal's rtol
     Mutant(
         "canon_one_gram_schmidt_pass",
         CN,
@@ -1233,6 +1237,10 @@ MUTANTS: tuple[Mutant, ...] = (
         (KA2,),
         "warm_start computes the cold solve but does not keep it",
     ),
+    # solver_newton_unguarded_step survives: with HP + PH > 0 (certified) ln F increases with
+    # a slope bounded below and is asymptotically linear, so plain Newton converges from any
+    # start; on 56 random certified (P, w) and 300 states each (entries 1e-6 .. 1e6), 12 steps
+    # gave the same largest error (2.9e-15) guarded and unguarded. Not shown to matter
     Mutant(
         "solver_newton_unguarded_step",
         S,
@@ -1240,6 +1248,14 @@ MUTANTS: tuple[Mutant, ...] = (
         "return newton, lo, hi, clipped | ~inside",
         (KA2,),
         "safeguarded Newton keeps a step that leaves the bracket",
+    ),
+    Mutant(  # written with the fix it tests, so known to be caught
+        "solver_fallback_midpoint_only",
+        S,
+        "fallback = jnp.where(clipped, 0.5 * (lo + hi), jnp.clip(newton, lo, hi))",
+        "fallback = 0.5 * (lo + hi)",
+        (KA2,),
+        "a Newton step past the bracket end next to the root always bisects (the old fallback)",
     ),
 )
 
