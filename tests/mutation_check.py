@@ -407,7 +407,7 @@ MUTANTS: tuple[Mutant, ...] = (
         "implicit_level_not_held",
         R,
         "            level = hold(is_sample, impl_level, carry.level)\n",
-        "",
+        "            pass\n",
         (f"{TI}::test_numpy_reference_agrees_metric_by_metric",),
         "the implicit scheme's level at x+ not held (the explicit one is)",
     ),
