@@ -56,7 +56,7 @@ def _ft(t, big_t, p):
 
 
 def _linear_norm(a, x0, t):
-    return rates._linear_norm(a, x0, t)
+    return rates.calibration._linear_norm(a, x0, t)
 
 
 # ----------------------------------------------------------------------------- labelled set
@@ -234,7 +234,9 @@ def test_finite_time_truncated_early_is_not_exponential(cut, growth):
     # non-normal linear system (the shape of the exact-V runs of the paper's Figs. 6-8,
     # which were called exponential on [0, 4.76] s and [0, 6.55] s)
     t = np.linspace(0.0, cut * 10.0, 400)
-    x = rates._ft_curve(t, 10.0, 5.0) * (rates._growth(t) if growth else 1.0)
+    x = rates.calibration._ft_curve(t, 10.0, 5.0) * (
+        rates.calibration._growth(t) if growth else 1.0
+    )
     x = x * np.exp(1e-3 * np.random.default_rng(12).standard_normal(t.size))
     fit = fit_rate(t, x)
     assert fit.kind in ("finite_time", "indeterminate"), fit.summary()
@@ -253,7 +255,7 @@ def test_finite_time_truncated_early_is_not_exponential(cut, growth):
 def test_nested_exponential_cut_early_is_not_exponential(alpha, r, t_end):
     t = np.linspace(0.0, t_end, 300)
     x = comparison_solution(t, 1.0, r, alpha)
-    for growth in (1.0, rates._growth(t)):
+    for growth in (1.0, rates.calibration._growth(t)):
         noisy = x * growth * np.exp(1e-3 * np.random.default_rng(13).standard_normal(t.size))
         fit = fit_rate(t, noisy)
         assert fit.kind in ("hyperexponential", "indeterminate"), fit.summary()
@@ -452,17 +454,19 @@ def test_resolution_and_decision_fields():
 def test_decide_rule():
     labels = {"exp": "exponential", "hyper1": "hyperexponential", "finite_time": "finite_time"}
     scores = {"exp": 100.0, "hyper1": 50.0, "finite_time": 45.0}
-    kind, rule, margin, runner, cands = rates._decide(scores, labels, {"hyper1": 60.0}, True, 10)
+    kind, rule, margin, runner, cands = rates.fits._decide(
+        scores, labels, {"hyper1": 60.0}, True, 10
+    )
     assert (kind, rule, runner) == ("indeterminate", "class_margin", "hyperexponential")
     assert margin == 5.0 and cands == ("finite_time", "hyperexponential")
     scores["finite_time"] = 30.0
-    assert rates._decide(scores, labels, {"hyper1": 60.0}, True, 10)[:3] == (
+    assert rates.fits._decide(scores, labels, {"hyper1": 60.0}, True, 10)[:3] == (
         "finite_time",
         "class_margin",
         20.0,
     )
     # The straight line stands when nothing beats it by NULL_GAIN and the rate is resolved ...
-    kind, rule, margin, runner, _ = rates._decide(scores, labels, {"hyper1": 4.0}, True, 10)
+    kind, rule, margin, runner, _ = rates.fits._decide(scores, labels, {"hyper1": 4.0}, True, 10)
     assert (kind, rule, margin, runner) == ("exponential", "straight_line", 5.0, "hyperexponential")
     # ... and not when the window leaves the rate unresolved.
-    assert rates._decide(scores, labels, {"hyper1": 4.0}, False, 10)[0] == "finite_time"
+    assert rates.fits._decide(scores, labels, {"hyper1": 4.0}, False, 10)[0] == "finite_time"

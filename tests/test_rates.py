@@ -318,5 +318,6 @@ def test_no_warnings_on_messy_data():
 
 
 def test_docstring_examples():
-    result = doctest.testmod(rates, optionflags=doctest.ELLIPSIS)
-    assert result.failed == 0 and result.attempted > 0
+    for module in (rates.nested, rates.fits, rates.calibration):  # the modules with examples
+        result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+        assert result.failed == 0 and result.attempted > 0, module.__name__
