@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -435,6 +436,240 @@ def _late_rate_change(tau, y, fitted, noise: float) -> float:
     return bound if math.isfinite(bound) else math.inf
 
 
+# ----------------------------------------------------------------------------- fit_rate's steps
+
+
+class _Curve(NamedTuple):
+    """The usable window of a decay as the families see it: times scaled to [0, 1]."""
+
+    t0: float  # first sample time (tau = 0)
+    span: float  # time from t0 to the last usable sample (tau = 1)
+    tau: NDArray[np.float64]  # [n] scaled times of the usable samples
+    y: NDArray[np.float64]  # [n] -ln(|x| / |x|_ref)
+    scale: float  # max(1, max |y|): the noise floor is relative to it
+    noise: float  # noise level of y before the fits (given, or from third differences)
+    censored: bool  # whether a floor hit with a level ends the window
+    window: _Window
+
+
+class _Scores(NamedTuple):
+    """Penalised scores of the fitted families and the noise model behind them."""
+
+    rss: dict[str, float]  # residual sum of squares of each family (with the censor residual)
+    scores: dict[str, float]  # RSS / s2 + penalty, lower is better
+    noise: float  # noise level of y after the fits
+    s2: float  # variance the scores divide by: noise^2 times the dispersion
+    n_eff: float  # effective number of independent residuals of the best family
+    dispersion: float  # factor on the noise variance behind s2
+
+
+def _check_arguments(t, norm_x, degrees, floor, settle_eps, noise, margin):
+    """Validate fit_rate's arguments: (t, |x|, degrees, floor, settle_eps, noise, margin)."""
+    tt, xx = _check_inputs(t, norm_x)
+    degs = _check_degrees(degrees)
+    floor_v = DEFAULT_FLOOR if floor is None else _check_positive(floor, "floor", allow_zero=True)
+    settle = _check_positive(settle_eps, "settle_eps")
+    noise_v = None if noise is None else _check_positive(noise, "noise", allow_zero=True)
+    margin_v = _check_positive(margin, "margin")
+    return tt, xx, degs, floor_v, settle, noise_v, margin_v
+
+
+def _settling_time(tt, xx, finite, ref_idx: int | None, settle: float) -> float | None:
+    """First t from the reference sample on with |x| <= settle |x|_ref, or None."""
+    if ref_idx is None:
+        return None
+    settled = finite & (xx <= settle * xx[ref_idx])
+    settled[:ref_idx] = False
+    return float(tt[int(np.argmax(settled))]) if np.any(settled) else None
+
+
+def _usable_samples(tt, xx, finite, positive, floor_v: float):
+    """Indices of the usable samples, the hit time (or None) and the level the hit certifies.
+
+    Usable: before the first floor hit, finite, above the floor, minus a final plateau.
+    """
+    nan = float("nan")
+    hits = np.flatnonzero(finite & (xx <= floor_v))
+    end = int(hits[0]) if hits.size else xx.size
+    hit_time: float | None = float(tt[end]) if hits.size else None
+    # An exact zero or underflow certifies |x| <= 1e-300 at the hit, a floor hit |x| <= floor;
+    # a negative entry is no valid norm and certifies nothing (the window just ends there).
+    hit_level = nan
+    if hits.size and xx[end] >= 0.0:
+        hit_level = DEFAULT_FLOOR if xx[end] <= DEFAULT_FLOOR else floor_v
+    idx = np.flatnonzero(positive[:end])
+    if idx.size >= 2:
+        logs = np.log(xx[idx])
+        near = np.abs(logs - logs[-1]) <= PLATEAU_TOL
+        run = idx.size if np.all(near) else int(np.argmin(near[::-1]))  # trailing run length
+        decayed = logs[-1] < float(np.max(logs[: idx.size - run + 1])) - 1e3 * PLATEAU_TOL
+        if run >= 2 and decayed:
+            start = idx.size - run
+            hit_time = float(tt[idx[start]])
+            hit_level = float(xx[idx[start]])
+            idx = idx[:start]
+    return idx, hit_time, hit_level
+
+
+def _unfitted(kind: str, **fields) -> RateFit:
+    """A RateFit without fits ('insufficient_data', 'not_decaying')."""
+    nan = float("nan")
+    return RateFit(
+        kind=kind,
+        degree=None,
+        alpha=(),
+        offset=nan,
+        rmse=nan,
+        r2=nan,
+        per_degree={},
+        ft_T=nan,
+        ft_p=nan,
+        ft_rmse=nan,
+        ft_offset=nan,
+        **fields,
+    )
+
+
+def _log_curve(tt, xx, idx, ref_idx: int, hit_time, hit_level: float, noise_v) -> _Curve:
+    """The scaled log curve of the usable samples, its first noise level and the floor hit."""
+    t0 = float(tt[0])
+    span = float(tt[idx[-1]] - t0)
+    if span <= 0.0:  # only possible if t0 is the sole distinct time, excluded by MIN_POINTS
+        span = 1.0
+    tau = (tt[idx] - t0) / span
+    y = -np.log(xx[idx] / xx[ref_idx])
+    scale = max(1.0, float(np.max(np.abs(y))))
+    sigma_n = _noise_level(y) if noise_v is None else noise_v
+    sigma_n = max(sigma_n, _NOISE_REL_MIN * scale)
+    censored = hit_time is not None and hit_level >= 0.0
+    window = _Window(
+        tau_hit=(hit_time - t0) / span if censored else None,
+        y_floor=-math.log(max(hit_level, 1e-320) / xx[ref_idx]) if censored else 0.0,
+    )
+    return _Curve(t0, span, tau, y, scale, sigma_n, censored, window)
+
+
+def _net_decay(y) -> float:
+    """Rise of y over the window: median of the last tenth minus that of the first."""
+    k_end = max(3, y.size // 10)
+    return float(np.median(y[-k_end:]) - np.median(y[:k_end]))
+
+
+def _fit_families(degs: tuple[int, ...], c: _Curve):
+    """Fit every family (the nested exponentials of the requested degrees among them).
+
+    Returns:
+        (specs, thetas, resid): the families, ``{name: theta}`` and ``{name: residuals}``
+        (``[n]``, plus the censor residual when the window ends in a hit).
+    """
+    specs = [_nested_spec(0), _TRANSIENT, _GROWTH, _POLY, _SUB, _STRETCHED, _FT]
+    specs += [_nested_spec(d) for d in degs if d >= 1]
+    thetas: dict[str, NDArray[np.float64]] = {}
+    resid: dict[str, NDArray[np.float64]] = {}
+    for spec in specs:
+        thetas[spec.name] = _fit_spec(spec, c.tau, c.y, c.window)
+        resid[spec.name] = _residuals(spec, thetas[spec.name], c.tau, c.y, c.window)[0]
+    return specs, thetas, resid
+
+
+def _score_families(specs, resid, c: _Curve, noise_known: bool) -> _Scores:
+    """BIC-type scores, with the noise inflated by what the best family leaves unexplained."""
+    n = int(c.y.size)
+    sigma_n = c.noise
+    rss = {name: float(r @ r) for name, r in resid.items()}
+    k_par = {spec.name: spec.n_params for spec in specs}
+    # Inflate the noise by what the best model leaves unexplained, and count its residuals as
+    # n_eff independent ones: systematic misfit must not pass for n samples' worth of evidence.
+    pre = {m: rss[m] / sigma_n**2 + math.log(n) * k_par[m] for m in rss}
+    best0 = min(pre, key=pre.get)
+    var_best = rss[best0] / max(1, n - k_par[best0])
+    if not noise_known:  # differences of a steep curve overstate the noise; a good fit does not
+        sigma_n = max(min(sigma_n, math.sqrt(var_best)), _NOISE_REL_MIN * c.scale)
+    excess = max(1.0, var_best / sigma_n**2)
+    n_eff = float(min(n, 1 + 2 * _sign_changes(resid[best0][:n])))
+    dispersion = excess * n / n_eff
+    s2 = sigma_n**2 * dispersion
+    pen = max(2.0, math.log(n_eff))
+    scores = {m: rss[m] / s2 + pen * k_par[m] for m in rss}
+    return _Scores(rss, scores, sigma_n, s2, n_eff, dispersion)
+
+
+def _classify(c: _Curve, s: _Scores, resid, labels, margin_v: float):
+    """The straight-line test, then the class margin (:func:`_decide`).
+
+    Returns:
+        (kind, rule, margin, runner_up, candidates, rate_change).
+    """
+    n = int(c.y.size)
+    gains = {m: (s.rss["exp"] - s.rss[m]) / s.s2 for m in s.rss if labels[m] != "exponential"}
+    rate_change = _rate_change_bound(c.tau, c.y, s.noise**2)
+    line_misfit = math.sqrt(max(0.0, float(resid["exp"][:n] @ resid["exp"][:n]) / n))
+    resolved = rate_change <= RATE_TOL and line_misfit <= LINE_TOL * max(float(np.ptp(c.y)), 1e-300)
+    return (*_decide(s.scores, labels, gains, resolved, margin_v), rate_change)
+
+
+def _rate_levels_off(c: _Curve, s: _Scores, thetas, resid, labels, net: float):
+    """Whether the best exponential family's rate is shown to level off.
+
+    Returns:
+        (late_rate_change, ok): the 2-sigma bound on the rate change it leaves unexplained over
+        the window's second half, and whether that is resolved to RATE_TOL (or the decay
+        levels off, which has no rate to resolve).
+    """
+    n = int(c.y.size)
+    exp_best = min((m for m in s.scores if labels[m] == "exponential"), key=s.scores.get)
+    late_change = _late_rate_change(c.tau, c.y, c.y + resid[exp_best][:n], s.noise)
+    levels_off = math.exp(thetas[exp_best][0]) < LEVEL_OFF * net  # rate * span, scaled time
+    return late_change, late_change <= RATE_TOL or levels_off
+
+
+def _model_fits(specs, thetas, resid, scores, c: _Curve, hit_time) -> dict[str, ModelFit]:
+    """One :class:`ModelFit` per family, in the units of t, scores relative to the best."""
+    n = int(c.y.size)
+    s_min = min(scores.values())
+    models = {
+        spec.name: ModelFit(
+            name=spec.name,
+            label=spec.label,
+            n_params=spec.n_params,
+            params=_physical(spec.name, thetas[spec.name], c.t0, c.span),
+            rmse=float(np.sqrt(np.mean(resid[spec.name][:n] ** 2))),
+            censor=float(abs(resid[spec.name][n])) if c.window.tau_hit is not None else 0.0,
+            score=scores[spec.name] - s_min,
+        )
+        for spec in specs
+    }
+    if c.censored:  # T <= t_hit by the fit's bounds; keep the last digit from saying otherwise
+        models["finite_time"].params["T"] = min(models["finite_time"].params["T"], hit_time)
+    return models
+
+
+def _reported_fit(kind: str, degs, scores, labels, models):
+    """The family behind the reported alpha, with every degree's nested fit.
+
+    Returns:
+        (chosen, per_degree, degree_margin): the chosen family's name; ``{r: (alpha, offset,
+        rmse)}``; degree 1's score minus degree 2's (``nan`` unless both were fitted).
+    """
+    per_degree: dict[int, tuple[tuple[float, ...], float, float]] = {}
+    for d in degs:
+        m = models["exp" if d == 0 else f"hyper{d}"]
+        alpha_d = tuple(m.params[f"alpha_{i}"] for i in range(d + 1))
+        per_degree[d] = (alpha_d, m.params["offset"], m.rmse)
+    nested = ["exp" if d == 0 else f"hyper{d}" for d in degs]
+    degree_margin = (
+        scores["hyper1"] - scores["hyper2"] if {"hyper1", "hyper2"} <= set(scores) else float("nan")
+    )
+    if kind == "hyperexponential":
+        hyper = [m for m in nested if m != "exp"]
+        chosen = "hyper2" if "hyper1" not in hyper or degree_margin >= DEGREE_MARGIN else "hyper1"
+    elif kind == "exponential":
+        chosen = min((m for m in scores if labels[m] == "exponential"), key=scores.get)
+    else:
+        chosen = min(nested, key=scores.get)
+    return chosen, per_degree, degree_margin
+
+
 def fit_rate(
     t: ArrayLike,
     norm_x: ArrayLike,
@@ -540,139 +775,45 @@ def fit_rate(
         >>> fit.kind, fit.degree, [round(a, 6) for a in fit.alpha]
         ('hyperexponential', 1, [1.0, 2.0])
     """
-    nan = float("nan")
-    tt, xx = _check_inputs(t, norm_x)
-    degs = _check_degrees(degrees)
-    floor_v = DEFAULT_FLOOR if floor is None else _check_positive(floor, "floor", allow_zero=True)
-    settle = _check_positive(settle_eps, "settle_eps")
-    noise_v = None if noise is None else _check_positive(noise, "noise", allow_zero=True)
-    margin_v = _check_positive(margin, "margin")
-
+    tt, xx, degs, floor_v, settle, noise_v, margin_v = _check_arguments(
+        t, norm_x, degrees, floor, settle_eps, noise, margin
+    )
     finite = np.isfinite(xx)
     positive = finite & (xx > floor_v)
     ref_idx = int(np.argmax(positive)) if np.any(positive) else None
-
-    settling_time: float | None = None
-    if ref_idx is not None:
-        settled = finite & (xx <= settle * xx[ref_idx])
-        settled[:ref_idx] = False
-        if np.any(settled):
-            settling_time = float(tt[int(np.argmax(settled))])
-
-    # Usable samples: before the first floor hit, finite, above the floor, minus a final plateau.
-    hits = np.flatnonzero(finite & (xx <= floor_v))
-    end = int(hits[0]) if hits.size else xx.size
-    hit_time: float | None = float(tt[end]) if hits.size else None
-    # An exact zero or underflow certifies |x| <= 1e-300 at the hit, a floor hit |x| <= floor;
-    # a negative entry is no valid norm and certifies nothing (the window just ends there).
-    hit_level = nan
-    if hits.size and xx[end] >= 0.0:
-        hit_level = DEFAULT_FLOOR if xx[end] <= DEFAULT_FLOOR else floor_v
-    idx = np.flatnonzero(positive[:end])
-    if idx.size >= 2:
-        logs = np.log(xx[idx])
-        near = np.abs(logs - logs[-1]) <= PLATEAU_TOL
-        run = idx.size if np.all(near) else int(np.argmin(near[::-1]))  # trailing run length
-        decayed = logs[-1] < float(np.max(logs[: idx.size - run + 1])) - 1e3 * PLATEAU_TOL
-        if run >= 2 and decayed:
-            start = idx.size - run
-            hit_time = float(tt[idx[start]])
-            hit_level = float(xx[idx[start]])
-            idx = idx[:start]
+    settling_time = _settling_time(tt, xx, finite, ref_idx, settle)
+    idx, hit_time, hit_level = _usable_samples(tt, xx, finite, positive, floor_v)
     zero_event = hit_time is not None and hit_level <= DEFAULT_FLOOR
     if idx.size < MIN_POINTS or ref_idx is None:
-        return RateFit(
-            kind="insufficient_data",
-            degree=None,
-            alpha=(),
-            offset=nan,
-            rmse=nan,
-            r2=nan,
-            per_degree={},
+        return _unfitted(
+            "insufficient_data",
             settling_time=settling_time,
-            ft_T=nan,
-            ft_p=nan,
-            ft_rmse=nan,
-            ft_offset=nan,
             n_used=int(idx.size),
             hit_time=hit_time,
             zero_event=zero_event,
         )
 
-    t0 = float(tt[0])
-    span = float(tt[idx[-1]] - t0)
-    if span <= 0.0:  # only possible if t0 is the sole distinct time, excluded by MIN_POINTS
-        span = 1.0
-    tau = (tt[idx] - t0) / span
-    y = -np.log(xx[idx] / xx[ref_idx])
-    n = int(y.size)
-    scale = max(1.0, float(np.max(np.abs(y))))
-    sigma_n = _noise_level(y) if noise_v is None else noise_v
-    sigma_n = max(sigma_n, _NOISE_REL_MIN * scale)
-    censored = hit_time is not None and hit_level >= 0.0
-    window = _Window(
-        tau_hit=(hit_time - t0) / span if censored else None,
-        y_floor=-math.log(max(hit_level, 1e-320) / xx[ref_idx]) if censored else 0.0,
-    )
+    c = _log_curve(tt, xx, idx, ref_idx, hit_time, hit_level, noise_v)
     common = dict(
         settling_time=settling_time,
-        n_used=n,
-        log_range=float(np.ptp(y)),
+        n_used=int(c.y.size),
+        log_range=float(np.ptp(c.y)),
         t_start=float(tt[idx[0]]),
         t_end=float(tt[idx[-1]]),
         hit_time=hit_time,
         zero_event=zero_event,
     )
-
     # A curve that does not decay over the window has no rate class to speak of.
-    k_end = max(3, n // 10)
-    net = float(np.median(y[-k_end:]) - np.median(y[:k_end]))
-    if net <= 5.0 * sigma_n and not censored:
-        return RateFit(
-            kind="not_decaying",
-            noise=sigma_n,
-            degree=None,
-            alpha=(),
-            offset=nan,
-            rmse=nan,
-            r2=nan,
-            per_degree={},
-            ft_T=nan,
-            ft_p=nan,
-            ft_rmse=nan,
-            ft_offset=nan,
-            **common,
-        )
+    net = _net_decay(c.y)
+    if net <= 5.0 * c.noise and not c.censored:
+        return _unfitted("not_decaying", noise=c.noise, **common)
 
-    specs = [_nested_spec(0), _TRANSIENT, _GROWTH, _POLY, _SUB, _STRETCHED, _FT]
-    specs += [_nested_spec(d) for d in degs if d >= 1]
-    thetas: dict[str, NDArray[np.float64]] = {}
-    resid: dict[str, NDArray[np.float64]] = {}
-    for spec in specs:
-        thetas[spec.name] = _fit_spec(spec, tau, y, window)
-        resid[spec.name] = _residuals(spec, thetas[spec.name], tau, y, window)[0]
-    rss = {name: float(r @ r) for name, r in resid.items()}
-    k_par = {spec.name: spec.n_params for spec in specs}
+    specs, thetas, resid = _fit_families(degs, c)
     labels = {spec.name: spec.label for spec in specs}
-
-    # Inflate the noise by what the best model leaves unexplained, and count its residuals as
-    # n_eff independent ones: systematic misfit must not pass for n samples' worth of evidence.
-    pre = {m: rss[m] / sigma_n**2 + math.log(n) * k_par[m] for m in rss}
-    best0 = min(pre, key=pre.get)
-    var_best = rss[best0] / max(1, n - k_par[best0])
-    if noise_v is None:  # differences of a steep curve overstate the noise; a good fit does not
-        sigma_n = max(min(sigma_n, math.sqrt(var_best)), _NOISE_REL_MIN * scale)
-    excess = max(1.0, var_best / sigma_n**2)
-    n_eff = float(min(n, 1 + 2 * _sign_changes(resid[best0][:n])))
-    dispersion = excess * n / n_eff
-    s2 = sigma_n**2 * dispersion
-    pen = max(2.0, math.log(n_eff))
-    scores = {m: rss[m] / s2 + pen * k_par[m] for m in rss}
-    gains = {m: (rss["exp"] - rss[m]) / s2 for m in rss if labels[m] != "exponential"}
-    rate_change = _rate_change_bound(tau, y, sigma_n**2)
-    line_misfit = math.sqrt(max(0.0, float(resid["exp"][:n] @ resid["exp"][:n]) / n))
-    resolved = rate_change <= RATE_TOL and line_misfit <= LINE_TOL * max(float(np.ptp(y)), 1e-300)
-    kind, rule, margin_won, runner, candidates = _decide(scores, labels, gains, resolved, margin_v)
+    s = _score_families(specs, resid, c, noise_known=noise_v is not None)
+    kind, rule, margin_won, runner, candidates, rate_change = _classify(
+        c, s, resid, labels, margin_v
+    )
 
     # An exponential won on the class margin (a transient shape the other classes lack, e.g.
     # transient growth) must also show its rate levelling off: over the window's second half
@@ -680,59 +821,26 @@ def fit_rate(
     # at the end (a finite-time or hyperexponential decay caught early) or an oscillation the
     # window does not average out leaves the class open. (A decay that levels off has no rate
     # to resolve: it is 'not_decaying', below.)
-    exp_best = min((m for m in scores if labels[m] == "exponential"), key=scores.get)
-    late_change = _late_rate_change(tau, y, y + resid[exp_best][:n], sigma_n)
-    levels_off = math.exp(thetas[exp_best][0]) < LEVEL_OFF * net  # rate * span, scaled time
-    unresolved = not late_change <= RATE_TOL and not levels_off
-    if kind == "exponential" and rule == "class_margin" and unresolved:
+    late_change, rate_resolved = _rate_levels_off(c, s, thetas, resid, labels, net)
+    if kind == "exponential" and rule == "class_margin" and not rate_resolved:
         kind, rule = "indeterminate", "rate_unresolved"
         candidates = ("exponential", runner) if runner is not None else ("exponential",)
 
-    best_model = min(scores, key=scores.get)
-    s_min = scores[best_model]
-    models = {
-        spec.name: ModelFit(
-            name=spec.name,
-            label=spec.label,
-            n_params=spec.n_params,
-            params=_physical(spec.name, thetas[spec.name], t0, span),
-            rmse=float(np.sqrt(np.mean(resid[spec.name][:n] ** 2))),
-            censor=float(abs(resid[spec.name][n])) if window.tau_hit is not None else 0.0,
-            score=scores[spec.name] - s_min,
-        )
-        for spec in specs
-    }
-    if censored:  # T <= t_hit by the fit's bounds; keep the last digit from saying otherwise
-        models["finite_time"].params["T"] = min(models["finite_time"].params["T"], hit_time)
-
-    per_degree: dict[int, tuple[tuple[float, ...], float, float]] = {}
-    for d in degs:
-        m = models["exp" if d == 0 else f"hyper{d}"]
-        alpha_d = tuple(m.params[f"alpha_{i}"] for i in range(d + 1))
-        per_degree[d] = (alpha_d, m.params["offset"], m.rmse)
-    nested = ["exp" if d == 0 else f"hyper{d}" for d in degs]
-    degree_margin = (
-        scores["hyper1"] - scores["hyper2"] if {"hyper1", "hyper2"} <= set(scores) else nan
-    )
-    if kind == "hyperexponential":
-        hyper = [m for m in nested if m != "exp"]
-        chosen = "hyper2" if "hyper1" not in hyper or degree_margin >= DEGREE_MARGIN else "hyper1"
-    elif kind == "exponential":
-        chosen = min((m for m in scores if labels[m] == "exponential"), key=scores.get)
-    else:
-        chosen = min(nested, key=scores.get)
+    models = _model_fits(specs, thetas, resid, s.scores, c, hit_time)
+    chosen, per_degree, degree_margin = _reported_fit(kind, degs, s.scores, labels, models)
     fit = models[chosen]
     # An exponential fit whose asymptotic rate is negligible describes a curve levelling off
     # (a transient into a plateau, e.g. an undeclared noise floor), not a decay to zero.
-    if kind == "exponential" and fit.params["rate"] * span < LEVEL_OFF * net:
+    if kind == "exponential" and fit.params["rate"] * c.span < LEVEL_OFF * net:
         kind, rule = "not_decaying", "levels_off"
     if labels[chosen] == "exponential" and kind in ("exponential", "not_decaying"):
         degree, alpha = 0, (fit.params["rate"],)
     else:
         degree = 0 if chosen == "exp" else int(chosen[-1])
         alpha = per_degree[degree][0]
-    sst = float(np.sum((y - y.mean()) ** 2))
-    r2 = 1.0 - float(resid[chosen][:n] @ resid[chosen][:n]) / sst if sst > 0.0 else nan
+    n = int(c.y.size)
+    sst = float(np.sum((c.y - c.y.mean()) ** 2))
+    r2 = 1.0 - float(resid[chosen][:n] @ resid[chosen][:n]) / sst if sst > 0.0 else float("nan")
     ft = models["finite_time"]
     return RateFit(
         kind=kind,
@@ -746,18 +854,18 @@ def fit_rate(
         ft_p=ft.params["p"],
         ft_rmse=ft.rmse,
         ft_offset=ft.params["offset"],
-        model=best_model,
+        model=min(s.scores, key=s.scores.get),
         margin=float(margin_won),
         runner_up=runner,
         candidates=candidates,
         models=models,
-        rate=fit.params["rate"] if labels[chosen] == "exponential" else nan,
+        rate=fit.params["rate"] if labels[chosen] == "exponential" else float("nan"),
         degree_margin=float(degree_margin),
         rule=rule,
         rate_change=float(rate_change),
         late_rate_change=float(late_change),
-        noise=sigma_n,
-        dispersion=float(dispersion),
-        n_eff=n_eff,
+        noise=s.noise,
+        dispersion=float(s.dispersion),
+        n_eff=s.n_eff,
         **common,
     )
