@@ -916,7 +916,7 @@ def test_interrupted_figures_tune_and_bench_leave_the_previous_output(
     """Case 5 of issue 28: figures interrupted after fig1 used to replace some PNGs and keep
     the old REPORT.md, then suggest --resume, which figures does not have."""
     import hyperjax.studies.bench as bench
-    import hyperjax.studies.figures as figures
+    import hyperjax.studies.figures.study as figures_study
     import hyperjax.studies.tune as tune
 
     def fig1_then_stop(out, horizon):
@@ -926,7 +926,7 @@ def test_interrupted_figures_tune_and_bench_leave_the_previous_output(
     def stop(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(figures, "figure1", fig1_then_stop)
+    monkeypatch.setattr(figures_study, "figure1", fig1_then_stop)
     monkeypatch.setattr(tune, "tune", stop)
     monkeypatch.setattr(bench, "_standard_rows", stop)
     runs = {

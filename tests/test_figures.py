@@ -248,7 +248,7 @@ def test_claims_inside_x0_must_lie_inside(tmp_path):
 def test_report_states_the_classifier_confusion_matrix():
     """The paper report prints the calibration confusion matrix it rests on, with its counts."""
     from hyperjax.analysis.rates import confusion_matrix
-    from hyperjax.studies.figures import _classifier_lines
+    from hyperjax.studies.figures.report import _classifier_lines
 
     cm = confusion_matrix()
     text = "\n".join(_classifier_lines())
@@ -264,7 +264,7 @@ def test_report_states_the_classifier_confusion_matrix():
 def test_interval_sentence_names_every_fall_of_the_rates():
     """Example 1's table goes 0.904 -> 0.599 between t = 2 and 3 s: the sentence must not say
     the rates grow at every sample (it said so, judging the second half only)."""
-    from hyperjax.studies.figures import _interval_sentence
+    from hyperjax.studies.figures.report import _interval_sentence
 
     rates = [0.386, 0.485, 0.904, 0.599, 0.985, 2.17, 3.77, 7.16, 36.3]
     iv = pd.DataFrame({"t_i": np.arange(9.0), "measured_rate": rates, "zero_at": np.nan})
