@@ -226,14 +226,32 @@ def write_report(
 ) -> None:
     """REPORT.md: per figure, the claim, the measured numbers, the verdict.
 
+    One step per section: the introduction, each figure, the claims study, Theorem 5 along a
+    trajectory, and what decides the verdict.
+
     ``command`` is the command line that made the run; with ``scale`` < 1 the report says at
     its top and at every verdict that the horizons were shortened (a verdict may differ there).
     """
-    cert5, cert2 = certify(PAPER_P, PAPER_K, 0.5), certify(PAPER_P, PAPER_K, 0.2)
-    icheck = m["integrator_check"]
     # every verdict of a shortened run says so where it is read
     reduced = f" (at reduced scale --scale {scale:g}, not the full runs)" if scale < 1 else ""
-    L = [
+    sections = (
+        _intro_lines(cfg, m, command, scale),
+        _fig1_lines(m),
+        _fig2_3_lines(cfg.example1, m, reduced),
+        _fig4_5_lines(cfg.example2, m, reduced),
+        *(_comparison_lines(*spec, getattr(cfg, spec[0]), comp, reduced) for spec in _COMPARISONS),
+        _claims_lines(cfg, claims),
+        _theorem5_lines(m),
+        _what_decides_lines(),
+    )
+    write_atomic(out / "REPORT.md", "\n".join(line for lines in sections for line in lines))
+
+
+def _intro_lines(cfg: PaperConfig, m: dict, command: str, scale: float) -> list[str]:
+    """The title, the run's provenance, the certificate, the integrator and the classifier."""
+    cert5, cert2 = certify(PAPER_P, PAPER_K, 0.5), certify(PAPER_P, PAPER_K, 0.2)
+    icheck = m["integrator_check"]
+    return [
         f"# {cfg.name}: the paper's experiments, measured",
         "",
         *_reduced_scale_lines(scale),
@@ -268,6 +286,12 @@ def write_report(
         "the paper's point, a hyperexponential decay that is not finite-time.",
         "",
         *_classifier_lines(),
+    ]
+
+
+def _fig1_lines(m: dict) -> list[str]:
+    """Fig. 1: the rate estimator on the plotted closed forms."""
+    return [
         "## Fig. 1: rates of convergence",
         "",
         "![fig1](fig1_rates.png)",
@@ -278,9 +302,12 @@ def write_report(
         + f", and '{m['fig1_ft_kind']}' for (1 - 0.8t)^1.25.",
         "",
     ]
-    # ---- Figs. 2-3
-    tag, run = "fig2_3", cfg.example1
-    L += _figure_head(
+
+
+def _fig2_3_lines(run: Run, m: dict, reduced: str) -> list[str]:
+    """Figs. 2-3: Example 1, FT control with V sampled; per-interval rates, the verdict."""
+    tag = "fig2_3"
+    L = _figure_head(
         tag,
         "Figs. 2-3: Example 1, FT control, V sampled",
         run,
@@ -320,9 +347,13 @@ def write_report(
         "underflow).",
         "",
     ]
-    # ---- Figs. 4-5
-    tag, run = "fig4_5", cfg.example2
-    L += _figure_head(
+    return L
+
+
+def _fig4_5_lines(run: Run, m: dict, reduced: str) -> list[str]:
+    """Figs. 4-5: Example 2, HE control; collapse times and the verdict."""
+    tag = "fig4_5"
+    L = _figure_head(
         tag,
         "Figs. 4-5: Example 2, HE control",
         run,
@@ -351,87 +382,96 @@ def write_report(
         "runs are classified in Fig. 6, before and after their floor time.",
         "",
     ]
-    # ---- Figs. 6-8
-    for tag, run, title, metric, claim in (
-        (
-            "fig6",
-            cfg.fig6,
-            "Fig. 6: HE vs FT, no perturbation",
-            "time_to_1e-6",
-            "HE (red) and FT (blue) both converge; the figure compares their transients.",
-        ),
-        (
-            "fig7",
-            cfg.fig7,
-            "Fig. 7: measurement noise",
-            "tail_max_norm",
-            "HE is less sensitive to measurement noise than FT (smaller residual |x|).",
-        ),
-        (
-            "fig8",
-            cfg.fig8,
-            "Fig. 8: delay in the control channel",
-            "tail_max_norm",
-            "HE does better than FT with a delay in the control channel.",
-        ),
-    ):
-        part = comp[comp.figure == tag]
-        table = ratio_table(part, metric)
-        paired = (
-            "paired by noise seed"
-            if len(run.seeds) > 1 and run.noise_power
-            else ("one deterministic run per controller")
-        )
-        L += _figure_head(tag, title, run, claim)
-        L += [f"Measured HE/FT ratio of {metric} ({paired}):", "", frame_markdown(table), ""]
-        for _, row in table.iterrows():
-            sub = part[part.solver == row.solver]
-            he = sub[sub.controller == "hyperexponential"].set_index("seed")[metric]
-            ft = sub[sub.controller == "finite_time"].set_index("seed")[metric]
-            if tag == "fig6":
-                L.append(
-                    f"- {row.solver}: HE reaches |x| <= 1e-6 {_when(row.he_median)}, FT "
-                    f"{_when(row.ft_median)}."
-                )
-            else:
-                spread = (
-                    f"median ratio {row.ratio_median:.3g}, range {row.ratio_min:.3g}-"
-                    f"{row.ratio_max:.3g}"
-                    if row.seeds > 1
-                    else f"ratio {row.ratio_median:.3g}"
-                )
-                L.append(
-                    f"- {row.solver}: {verdict(he_over_ft(he, ft.loc[he.index]))} ({spread})"
-                    f"{reduced}."
-                )
-        floors = floor_table(part)
-        if not floors.empty:
-            L += [
-                "",
-                "The paper solver's floor (from the simulated traces; medians over seeds): the "
-                "time V_i first equals Vmin, the gain l(Vmin) left (HE: rho(Vmin) = "
-                "ln(1 + (e-1)/Vmin); FT: 1/Vmin), the decay rate l^mu * (-max Re eig(A + BK)) "
-                "of the linear loop it leaves, and the fraction of the run at the floor:",
-                "",
-                frame_markdown(floors),
-            ]
-        if tag == "fig6" and "fit_before_floor" in part:
-            ph = part[part.fit_before_floor.fillna("") != ""]
-            L += ["", "Rate of |x| before and after the floor time (paper solver):", ""]
-            L += [
-                f"- {r.solver}, {r.controller}: before {r.t_floor:.4g} s: {r.fit_before_floor}; "
-                f"after: {r.fit_after_floor} (the floored loop's rate: {r.floor_rate:.3g})."
-                for r in ph.itertuples()
-            ]
+    return L
+
+
+# Figs. 6-8: (tag, which is also the config section; title; metric; the paper's claim)
+_COMPARISONS = (
+    (
+        "fig6",
+        "Fig. 6: HE vs FT, no perturbation",
+        "time_to_1e-6",
+        "HE (red) and FT (blue) both converge; the figure compares their transients.",
+    ),
+    (
+        "fig7",
+        "Fig. 7: measurement noise",
+        "tail_max_norm",
+        "HE is less sensitive to measurement noise than FT (smaller residual |x|).",
+    ),
+    (
+        "fig8",
+        "Fig. 8: delay in the control channel",
+        "tail_max_norm",
+        "HE does better than FT with a delay in the control channel.",
+    ),
+)
+
+
+def _comparison_lines(
+    tag: str, title: str, metric: str, claim: str, run: Run, comp: pd.DataFrame, reduced: str
+) -> list[str]:
+    """One of Figs. 6-8: the HE/FT ratio table, per-solver verdicts, floors, rate fits."""
+    part = comp[comp.figure == tag]
+    table = ratio_table(part, metric)
+    paired = (
+        "paired by noise seed"
+        if len(run.seeds) > 1 and run.noise_power
+        else ("one deterministic run per controller")
+    )
+    L = _figure_head(tag, title, run, claim)
+    L += [f"Measured HE/FT ratio of {metric} ({paired}):", "", frame_markdown(table), ""]
+    for _, row in table.iterrows():
+        sub = part[part.solver == row.solver]
+        he = sub[sub.controller == "hyperexponential"].set_index("seed")[metric]
+        ft = sub[sub.controller == "finite_time"].set_index("seed")[metric]
+        if tag == "fig6":
+            L.append(
+                f"- {row.solver}: HE reaches |x| <= 1e-6 {_when(row.he_median)}, FT "
+                f"{_when(row.ft_median)}."
+            )
+        else:
+            spread = (
+                f"median ratio {row.ratio_median:.3g}, range {row.ratio_min:.3g}-"
+                f"{row.ratio_max:.3g}"
+                if row.seeds > 1
+                else f"ratio {row.ratio_median:.3g}"
+            )
+            L.append(
+                f"- {row.solver}: {verdict(he_over_ft(he, ft.loc[he.index]))} ({spread}){reduced}."
+            )
+    floors = floor_table(part)
+    if not floors.empty:
         L += [
             "",
-            "Rate fits per run:",
+            "The paper solver's floor (from the simulated traces; medians over seeds): the "
+            "time V_i first equals Vmin, the gain l(Vmin) left (HE: rho(Vmin) = "
+            "ln(1 + (e-1)/Vmin); FT: 1/Vmin), the decay rate l^mu * (-max Re eig(A + BK)) "
+            "of the linear loop it leaves, and the fraction of the run at the floor:",
             "",
-            frame_markdown(part[["solver", "controller", "seed", "rate_fit"]].drop_duplicates()),
-            "",
+            frame_markdown(floors),
         ]
-    # ---- claims
+    if tag == "fig6" and "fit_before_floor" in part:
+        ph = part[part.fit_before_floor.fillna("") != ""]
+        L += ["", "Rate of |x| before and after the floor time (paper solver):", ""]
+        L += [
+            f"- {r.solver}, {r.controller}: before {r.t_floor:.4g} s: {r.fit_before_floor}; "
+            f"after: {r.fit_after_floor} (the floored loop's rate: {r.floor_rate:.3g})."
+            for r in ph.itertuples()
+        ]
     L += [
+        "",
+        "Rate fits per run:",
+        "",
+        frame_markdown(part[["solver", "controller", "seed", "rate_fit"]].drop_duplicates()),
+        "",
+    ]
+    return L
+
+
+def _claims_lines(cfg: PaperConfig, claims: pd.DataFrame) -> list[str]:
+    """The claims study: HE/FT as each perturbation grows, from both starts."""
+    L = [
         "## Beyond the paper: HE/FT as the perturbation grows",
         "",
         f"Base settings: {_run_line(cfg.claims.base)}. One axis is varied at a time; the "
@@ -459,8 +499,12 @@ def write_report(
         "",
     ]
     L += [frame_markdown(outer) if not outer.empty else "no level: both starts agree.", ""]
-    L += _theorem5_lines(m)
-    L += [
+    return L
+
+
+def _what_decides_lines() -> list[str]:
+    """What decides the verdict: exact V makes FT and HE one feedback inside x'Px < 1."""
+    return [
         "## What decides the verdict",
         "",
         "With V computed exactly, FT and HE are the same feedback inside x'Px < 1 (MATH.md point "
@@ -473,7 +517,6 @@ def write_report(
         "(V_i = b after a fixed number of STEPs per update), not from the floor.",
         "",
     ]
-    write_atomic(out / "REPORT.md", "\n".join(L))
 
 
 def _reduced_scale_lines(scale: float) -> list[str]:
