@@ -915,7 +915,7 @@ def test_interrupted_figures_tune_and_bench_leave_the_previous_output(
 ):
     """Case 5 of issue 28: figures interrupted after fig1 used to replace some PNGs and keep
     the old REPORT.md, then suggest --resume, which figures does not have."""
-    import hyperjax.studies.bench as bench
+    import hyperjax.studies.bench.cli as bench_cli
     import hyperjax.studies.figures.study as figures_study
     import hyperjax.studies.tune as tune
 
@@ -928,7 +928,7 @@ def test_interrupted_figures_tune_and_bench_leave_the_previous_output(
 
     monkeypatch.setattr(figures_study, "figure1", fig1_then_stop)
     monkeypatch.setattr(tune, "tune", stop)
-    monkeypatch.setattr(bench, "_standard_rows", stop)
+    monkeypatch.setattr(bench_cli, "_standard_rows", stop)
     runs = {
         "figures": (["figures", ROOT / "configs" / "paper.yaml"], ["fig1_rates.png", "REPORT.md"]),
         "tune": (["tune", ROOT / "configs" / "tune_delay_noise.yaml"], ["report.md"]),

@@ -1,6 +1,7 @@
 """The benchmark harness at CI size: it runs, writes the CSV it promises, exits 0 (no timings)."""
 
 import csv
+import inspect
 import json
 import math
 import os
@@ -79,6 +80,14 @@ MEASURING = (
 )
 
 
+def patch_everywhere(monkeypatch, name: str, value) -> None:
+    """Replace ``name`` in every bench module holding it: each calls the name it imported."""
+    modules = [m for m in vars(bench).values() if inspect.ismodule(m)]
+    for module in (bench, *(m for m in modules if m.__name__.startswith(bench.__name__))):
+        if hasattr(module, name):
+            monkeypatch.setattr(module, name, value)
+
+
 @pytest.fixture
 def nothing_timed(monkeypatch, tmp_path):
     """Run in an empty tmp cwd; any measuring function called fails the test."""
@@ -88,7 +97,7 @@ def nothing_timed(monkeypatch, tmp_path):
         def refuse(*_, _name=name, **__):
             raise AssertionError(f"bench.{_name} was called: the arguments were not checked first")
 
-        monkeypatch.setattr(bench, name, refuse)
+        patch_everywhere(monkeypatch, name, refuse)
     return tmp_path
 
 
@@ -203,17 +212,21 @@ def fake_row(case, batch, steps):
 def fake_measurements(monkeypatch, tmp_path):
     """Measuring functions that return rows at once (the CSV logic is under test, not JAX)."""
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(
-        bench, "measure_case", lambda case, b, steps, *_: fake_row(case.name, b, steps)
+    patch_everywhere(
+        monkeypatch, "measure_case", lambda case, b, steps, *_: fake_row(case.name, b, steps)
     )
-    monkeypatch.setattr(
-        bench, "measure_naive", lambda fam, b, steps, *_: fake_row(f"naive_jax:{fam}", b, steps)
+    patch_everywhere(
+        monkeypatch,
+        "measure_naive",
+        lambda fam, b, steps, *_: fake_row(f"naive_jax:{fam}", b, steps),
     )
-    monkeypatch.setattr(
-        bench, "measure_honest", lambda fam, b, steps, *_: fake_row(f"honest_jax:{fam}", b, steps)
+    patch_everywhere(
+        monkeypatch,
+        "measure_honest",
+        lambda fam, b, steps, *_: fake_row(f"honest_jax:{fam}", b, steps),
     )
-    monkeypatch.setattr(
-        bench,
+    patch_everywhere(
+        monkeypatch,
         "measure_numpy",
         lambda case, m, steps: fake_row(f"numpy_reference:{case.name}", m, steps),
     )
@@ -312,7 +325,7 @@ def tiny_standard_case():
 
 def test_honest_baseline_agrees_with_the_engine(tiny_standard_case):
     """Written differently (matmuls, bisection on ln l): same trajectories to ~1e-12."""
-    g = bench._gains()
+    g = bench.cases._gains()
     out = bench.honest_batch(
         jnp.asarray(bench.initial_states(8)), g.P, g.K, g.mu, family="hyperexponential", steps=20
     )
@@ -390,9 +403,11 @@ def test_scaling_rows_cover_order_horizon_batch_and_dask(monkeypatch):
         seen.append((case.n, b, steps))
         return fake_row(case.name, b, steps)
 
-    monkeypatch.setattr(bench, "measure_case", fake_case)
-    monkeypatch.setattr(
-        bench, "dask_chunk_overhead", lambda chunks, steps: fake_row("dask_chunk_overhead", 2, 10)
+    patch_everywhere(monkeypatch, "measure_case", fake_case)
+    patch_everywhere(
+        monkeypatch,
+        "dask_chunk_overhead",
+        lambda chunks, steps: fake_row("dask_chunk_overhead", 2, 10),
     )
     rows = bench.scaling_rows(quick=True, repeats=1, budget_s=1.0, isolate=False)
     sections = [r["section"] for r in rows]
