@@ -8,6 +8,7 @@ hyperjax sweep configs/integral.yaml --out results/integral --overwrite   # inte
 hyperjax sweep configs/integral_servo.yaml --out results/integral_servo --overwrite   # and the servo
 hyperjax sweep configs/output_feedback.yaml --out results/output_feedback --overwrite   # observers, the chain
 hyperjax sweep configs/output_feedback_servo.yaml --out results/output_feedback_servo --overwrite   # and the servo
+hyperjax sweep configs/upgrade.yaml --out results/upgrade --overwrite   # a user's LQR gain upgraded
 hyperjax figures configs/paper.yaml --out results/paper --overwrite   # the paper's Figs. 1-8 and REPORT.md
 hyperjax tune configs/tune_delay_noise.yaml --out results/tune_delay_noise --overwrite
 hyperjax worstcase configs/worstcase.yaml --out results/worstcase --overwrite   # worst cases, margins, exponents
