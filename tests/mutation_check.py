@@ -129,7 +129,7 @@ KA = "tests/test_known_answers.py"
 WC = "tests/test_worstcase.py"
 LT = "tests/test_lmi.py"
 CN = "hyperjax/core/canonical.py"
-RA = "hyperjax/analysis/rates.py"
+RA = "hyperjax/analysis/rates/fits.py"
 SWP = "hyperjax/studies/sweep.py"
 KA2 = "tests/test_known_answers_core.py"
 

@@ -11,7 +11,7 @@ import pytest
 from hyperjax.analysis import margins as mg
 from hyperjax.core.plant import chain_matrices
 from hyperjax.studies.config import DesignConfig, SolverSpec
-from hyperjax.studies.plan import design_of
+from hyperjax.studies.designs import design_of
 from hyperjax.studies.worstcase import study
 
 # the paper's design at mu = 0.2 from near the origin: the transient from x0 is over in about

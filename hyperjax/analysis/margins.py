@@ -298,6 +298,9 @@ def homogeneous_weights(n: int, mu: float) -> np.ndarray:
 
 # the perturbation classes predicted_exponents knows ('noise' is the bounded one)
 PREDICTION_KINDS = ("bounded_noise", "slow_noise", "white_noise", "delay", "held_input", "linear")
+# a level counts in a prediction's test only when its tail is this far above the unperturbed
+# loop's (below it the fit reads the unperturbed transient or its numerical floor)
+ABOVE_UNPERTURBED = 10.0
 
 
 def predicted_exponents(kind: str, n: int, mu: float) -> np.ndarray:

@@ -34,10 +34,11 @@ from pathlib import Path
 import numpy as np
 
 from hyperjax import __version__
+from hyperjax.core.plant import LinearPlant, chain
 from hyperjax.design.certify import certify
 from hyperjax.design.presets import Design
 from hyperjax.errors import CertificateError, ConfigError, HyperjaxError, InvalidParameterError
-from hyperjax.studies.config import dump_yaml, parse_yaml
+from hyperjax.studies.config_yaml import dump_yaml, parse_yaml
 
 DESIGNS_FILE = "designs.yaml"
 _TAG = "hyperjax designs"
@@ -347,7 +348,74 @@ def gains_digest(rows: list) -> str:
     return hashlib.sha256(json.dumps(data).encode()).hexdigest()[:16]
 
 
+def design_of(
+    d,
+    n: int,
+    mu: float | None = None,
+    blocks: tuple[int, ...] | None = None,
+    *,
+    plant: LinearPlant | None = None,
+    entry: int = 0,
+):
+    """Return the Design of a ``design:`` section (DesignConfig) for plant order n.
+
+    The paper's preset, a certified LMI design, the certified upgrade of a linear gain
+    (``hyperjax.design.upgrade``), or a stored or given P, K certified again
+    (this module); every ``hyperjax`` front door that needs gains (sweep, tune,
+    worstcase) builds them here. ``mu`` picks one level of the section's mu (default: its only
+    one); ``entry``: which of a stored section's designs.
+    ``blocks``: the controllability indices of a plant of several inputs (the LMIs of its
+    canonical form, K [m, n]); None: one chain of n (the chain, or any controllable
+    single-input plant in canonical coordinates). ``plant``: the plant an upgrade's K acts on
+    (u = K x; default the chain of n). Errors become ConfigError naming the section.
+    """
+    if mu is None:
+        if len(d.mu) != 1:
+            raise ConfigError(f"design: one design needs one mu, got {d.mu}")
+        mu = d.mu[0]
+    if d.preset == "paper" and n != 3:
+        raise ConfigError(f"design: the paper's P, K are for n = 3, but the plant has n = {n}")
+    if d.preset == "paper" and blocks is not None:
+        raise ConfigError(
+            f"design: the paper's P, K are for one chain of 3, but the plant's canonical form "
+            f"has blocks {blocks}; use an LMI design (design: {{lmi: hyperexponential, ...}})"
+        )
+    if d.stored is not None or d.P is not None:
+        if d.stored is not None:
+            return stored_design(d.entries[entry], blocks=blocks, n=n, source=d.stored, nu=d.nu)
+        try:
+            return certified_design(d.P, d.K, mu, d.nu, blocks=blocks, n=n)
+        except HyperjaxError as exc:
+            raise ConfigError(f"design: the given P, K are refused: {exc}") from None
+    try:
+        if d.preset == "paper":
+            from hyperjax.design.presets import paper_design
+
+            return paper_design(mu)
+        if d.upgrade is not None:
+            from hyperjax.design.upgrade import upgrade_linear
+
+            plant = chain(n) if plant is None else plant
+            return upgrade_linear(plant.A, plant.B, d.upgrade.K, mu, radius=d.upgrade.radius)
+        from hyperjax.design import lmi
+
+        bounds = {
+            "rate": d.rate,
+            "max_rate": d.max_rate,
+            "gain_bound": d.gain_bound,
+            "cond_bound": d.cond_bound,
+        }
+        if d.lmi == "finite_time":
+            return lmi.design_finite_time(n, mu, **bounds, blocks=blocks)
+        if d.lmi == "hyperexponential":
+            return lmi.design_hyperexponential(n, mu, **bounds, blocks=blocks)
+        return lmi.design_hyperexponential_fixed_time(n, mu, d.nu, **bounds, blocks=blocks)
+    except HyperjaxError as exc:
+        raise ConfigError(f"design: {exc}") from None
+
+
 __all__ = [
+    "design_of",
     "gains_digest",
     "reused_designs",
     "DESIGNS_FILE",

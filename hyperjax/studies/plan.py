@@ -26,14 +26,14 @@ import numpy as np
 import pandas as pd
 
 from hyperjax.core.ilf import Gains, make_gains
-from hyperjax.core.plant import LinearPlant, chain
 from hyperjax.core.solvers import ExactSolver, VSolver, make_solver
 from hyperjax.engine.axes import AXES, axis_column_names
 from hyperjax.engine.batch import grid, simulate
 from hyperjax.engine.metrics import metrics_frame
 from hyperjax.engine.rollout import RolloutConfig, Scenario
-from hyperjax.errors import ConfigError, HyperjaxError, InvalidParameterError
+from hyperjax.errors import InvalidParameterError
 from hyperjax.studies.config import SweepConfig, config_hash
+from hyperjax.studies.designs import design_of, gains_digest
 
 # The linear controller ignores V; any solver serves it (it is never called for V).
 _LINEAR_SOLVER = ExactSolver()
@@ -119,7 +119,6 @@ class Plan:
     def design_digest(self) -> str:
         """Digest of the gains the chunks are computed with (every chunk file names it, so a
         resumed run never reuses a chunk of other gains)."""
-        from hyperjax.studies.designs import gains_digest
 
         pairs = zip(self.designs, self.gains, strict=True)
         return gains_digest([(label, g.P, g.K, g.mu, g.nu) for (label, _), g in pairs])
@@ -137,74 +136,6 @@ def build_designs(cfg: SweepConfig) -> list[tuple[str, object]]:
         (c.label, design_of(c.section, cfg.plant.n, c.mu, blocks, plant=plant, entry=c.index))
         for c in cfg.designs()
     ]
-
-
-def design_of(
-    d,
-    n: int,
-    mu: float | None = None,
-    blocks: tuple[int, ...] | None = None,
-    *,
-    plant: LinearPlant | None = None,
-    entry: int = 0,
-):
-    """Return the Design of a ``design:`` section (DesignConfig) for plant order n.
-
-    The paper's preset, a certified LMI design, the certified upgrade of a linear gain
-    (``hyperjax.design.upgrade``), or a stored or given P, K certified again
-    (``hyperjax.studies.designs``); every ``hyperjax`` front door that needs gains (sweep, tune,
-    worstcase) builds them here. ``mu`` picks one level of the section's mu (default: its only
-    one); ``entry``: which of a stored section's designs.
-    ``blocks``: the controllability indices of a plant of several inputs (the LMIs of its
-    canonical form, K [m, n]); None: one chain of n (the chain, or any controllable
-    single-input plant in canonical coordinates). ``plant``: the plant an upgrade's K acts on
-    (u = K x; default the chain of n). Errors become ConfigError naming the section.
-    """
-    if mu is None:
-        if len(d.mu) != 1:
-            raise ConfigError(f"design: one design needs one mu, got {d.mu}")
-        mu = d.mu[0]
-    if d.preset == "paper" and n != 3:
-        raise ConfigError(f"design: the paper's P, K are for n = 3, but the plant has n = {n}")
-    if d.preset == "paper" and blocks is not None:
-        raise ConfigError(
-            f"design: the paper's P, K are for one chain of 3, but the plant's canonical form "
-            f"has blocks {blocks}; use an LMI design (design: {{lmi: hyperexponential, ...}})"
-        )
-    if d.stored is not None or d.P is not None:
-        from hyperjax.studies.designs import certified_design, stored_design
-
-        if d.stored is not None:
-            return stored_design(d.entries[entry], blocks=blocks, n=n, source=d.stored, nu=d.nu)
-        try:
-            return certified_design(d.P, d.K, mu, d.nu, blocks=blocks, n=n)
-        except HyperjaxError as exc:
-            raise ConfigError(f"design: the given P, K are refused: {exc}") from None
-    try:
-        if d.preset == "paper":
-            from hyperjax.design.presets import paper_design
-
-            return paper_design(mu)
-        if d.upgrade is not None:
-            from hyperjax.design.upgrade import upgrade_linear
-
-            plant = chain(n) if plant is None else plant
-            return upgrade_linear(plant.A, plant.B, d.upgrade.K, mu, radius=d.upgrade.radius)
-        from hyperjax.design import lmi
-
-        bounds = {
-            "rate": d.rate,
-            "max_rate": d.max_rate,
-            "gain_bound": d.gain_bound,
-            "cond_bound": d.cond_bound,
-        }
-        if d.lmi == "finite_time":
-            return lmi.design_finite_time(n, mu, **bounds, blocks=blocks)
-        if d.lmi == "hyperexponential":
-            return lmi.design_hyperexponential(n, mu, **bounds, blocks=blocks)
-        return lmi.design_hyperexponential_fixed_time(n, mu, d.nu, **bounds, blocks=blocks)
-    except HyperjaxError as exc:
-        raise ConfigError(f"design: {exc}") from None
 
 
 def _cast(tree, dtype):
@@ -452,4 +383,4 @@ def run_chunk(p: Plan, c: int, start: int, stop: int) -> pd.DataFrame:
     return pd.concat([rows, frame], axis=1)
 
 
-__all__ = ["Combo", "Plan", "build_designs", "design_of", "plan", "run_chunk", "solver_label"]
+__all__ = ["Combo", "Plan", "build_designs", "plan", "run_chunk", "solver_label"]

@@ -62,6 +62,7 @@ from hyperjax.studies.config import (  # noqa: E402
 )
 from hyperjax.studies.designs import (  # noqa: E402
     DESIGNS_FILE,
+    design_of,  # noqa: E402
     designs_text,
     gains_digest,
     reused_designs,
@@ -69,7 +70,6 @@ from hyperjax.studies.designs import (  # noqa: E402
 from hyperjax.studies.figures import frame_markdown  # noqa: E402
 from hyperjax.studies.io import write_atomic  # noqa: E402
 from hyperjax.studies.outputs import Units, staged_output  # noqa: E402
-from hyperjax.studies.plan import design_of  # noqa: E402
 from hyperjax.studies.report import subplots  # noqa: E402
 
 TUNABLE = ("gain_scale", "mu", "K")

@@ -13,7 +13,6 @@ from hyperjax.analysis import margins as mg
 from hyperjax.studies.figures import frame_markdown
 from hyperjax.studies.io import write_atomic
 from hyperjax.studies.report import _save, subplots
-from hyperjax.studies.worstcase.study import ABOVE_UNPERTURBED
 
 _STYLE = {"gradient": "C0-", "random": "C1--", "cma": "C2-.", "typical": "C7:"}
 
@@ -197,7 +196,7 @@ def _exponents_section(cfg, exps: pd.DataFrame, raw: list[dict]) -> list[str]:
         "with l the ILF level there, capped at the floor), against t_c. `predicted` is "
         "printed only on the fit it is about and only where its regime holds at every level; "
         "a component whose tail at the smallest level is within "
-        f"{ABOVE_UNPERTURBED:g}x of the unperturbed loop's is `not applicable (unperturbed "
+        f"{mg.ABOVE_UNPERTURBED:g}x of the unperturbed loop's is `not applicable (unperturbed "
         "tail)`. `inside`: the prediction lies in "
         "[`p_low`, `p_high`].",
         "",

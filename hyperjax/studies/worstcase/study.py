@@ -69,10 +69,15 @@ from hyperjax.studies.config import (
     steps_of,
     validate_model,
 )
-from hyperjax.studies.designs import DESIGNS_FILE, designs_text, gains_digest, reused_designs
+from hyperjax.studies.designs import (
+    DESIGNS_FILE,
+    design_of,
+    designs_text,
+    gains_digest,
+    reused_designs,
+)
 from hyperjax.studies.io import to_csv, write_atomic
 from hyperjax.studies.outputs import Units, staged_output
-from hyperjax.studies.plan import design_of
 from hyperjax.studies.worstcase import search as srch
 
 # near-ties between searches: a value within this relative gap counts as reached
@@ -945,10 +950,6 @@ def _worst_noise_observed(loop: _Loop) -> _Observed:
 # the exponent axis of each sampling mode
 SAMPLING_AXES = {"lyapunov": "sampling_period", "zoh": "sampling_period_zoh"}
 
-# a level counts in a prediction's test only when its tail is this far above the unperturbed
-# loop's (below it the fit reads the unperturbed transient or its numerical floor)
-ABOVE_UNPERTURBED = 10.0
-
 
 class _Regime(NamedTuple):
     """What applies to one axis of one loop: a label, the prediction's kind
@@ -1136,7 +1137,7 @@ def _fit_rows(loop: _Loop, obs: _Observed, unperturbed) -> tuple[list[dict], dic
     else:
         tail = np.full(loop.n, np.inf)  # every run diverged: the fits are NaN anyway
     # the fit reads the unperturbed transient (or its numerical floor), not the perturbation
-    masked = (tail < ABOVE_UNPERTURBED * np.asarray(unperturbed)) & (reg.kind is not None)
+    masked = (tail < mg.ABOVE_UNPERTURBED * np.asarray(unperturbed)) & (reg.kind is not None)
     rows = []
     for label, x, values in _fits(obs, dt):
         for i in range(loop.n):
@@ -1178,7 +1179,7 @@ def _fit_rows(loop: _Loop, obs: _Observed, unperturbed) -> tuple[list[dict], dic
         "why": reg.why
         + (
             f"; {', '.join(f'x{i + 1}' for i in np.flatnonzero(masked))}: not applicable, the "
-            f"tail at the smallest level is within {ABOVE_UNPERTURBED:g}x of the unperturbed "
+            f"tail at the smallest level is within {mg.ABOVE_UNPERTURBED:g}x of the unperturbed "
             "loop's"
             if masked.any()
             else ""
