@@ -350,3 +350,31 @@ def test_write_atomic_leaves_no_temporary_after_an_interrupted_write(tmp_path, m
         write_atomic(path, "new\n")
     assert path.read_text() == "old\n"
     assert [p.name for p in tmp_path.iterdir()] == ["f.csv"]
+
+
+def test_sampling_margin_bisects_the_linear_loops_zoh_stability_limit():
+    """The explicit linear loop's margin against the closed form: the spectral radius of the
+    held-input discrete loop Ad + Bd K reaches 1 at h* (0.6416 s for the paper's K); over a
+    100 s horizon the amplitude-threshold margin lies within 0.03 s below it."""
+    from hyperjax.analysis.margins import linear_sampling_limit
+    from hyperjax.core.canonical import block_chain
+    from hyperjax.core.ilf import make_gains
+    from hyperjax.design.presets import PAPER_K, PAPER_P
+    from hyperjax.engine.rollout import RolloutConfig
+
+    A, B = block_chain((3,))
+    h_star = linear_sampling_limit(A, B, PAPER_K)
+    dt = 0.01
+    cfg = RolloutConfig(
+        n=3,
+        controller="linear",
+        sampling="zoh",
+        integrator="exact",
+        dt=dt,
+        steps=10000,
+        tail_steps=1000,
+    )
+    gains = make_gains(PAPER_P, PAPER_K, 0.5)
+    b = sweep.sampling_margin(cfg, gains, [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], 1, 150, rounds=5)
+    assert b.status == "found" and b.bad - b.good == 1
+    assert h_star - 0.03 <= b.margin * dt <= h_star, (b, h_star)

@@ -189,6 +189,46 @@ def linear_delay_margin(A, B, K) -> LinearDelayMargin:
     return best
 
 
+def linear_sampling_limit(A, B, K, h_max: float = 10.0) -> float:
+    """Return the smallest sampling period h at which the explicit (zoh) linear loop loses
+    stability: the spectral radius of Ad + Bd K reaches 1, Ad = e^(hA), Bd = int_0^h e^(sA) B.
+
+    The held-input model over h is exact (the augmented matrix exponential), so the limit is
+    a closed form of the discrete loop; it is located on a grid of ln h and refined by
+    bisection on the first crossing.
+
+    Example:
+        >>> h = linear_sampling_limit([[0.0]], [[1.0]], [[-2.0]])  # x+ = (1 - 2h) x: h = 1
+        >>> round(h, 6)
+        1.0
+    """
+    import scipy.linalg
+
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    B = np.asarray(B, dtype=float).reshape(n, -1)
+    K = np.asarray(K, dtype=float).reshape(B.shape[1], n)
+    aug = np.zeros((n + B.shape[1], n + B.shape[1]))
+    aug[:n, :n], aug[:n, n:] = A, B
+
+    def radius(h: float) -> float:
+        e = scipy.linalg.expm(aug * h)
+        return float(np.max(np.abs(np.linalg.eigvals(e[:n, :n] + e[:n, n:] @ K))))
+
+    grid = np.logspace(-6, math.log10(h_max), 2001)
+    above = np.array([radius(h) >= 1.0 for h in grid])
+    if not above.any():
+        return math.inf
+    i = int(np.argmax(above))
+    if i == 0:
+        return 0.0
+    lo, hi = math.log(grid[i - 1]), math.log(grid[i])
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if radius(math.exp(mid)) >= 1.0 else (mid, hi)
+    return math.exp(0.5 * (lo + hi))
+
+
 def level_at(P, weights, x) -> float:
     """Return the ILF level l > 0 at x: the root of x' D(l) P D(l) x = 1, D(l) = diag(l^w).
 
@@ -390,6 +430,7 @@ __all__ = [
     "floor_level",
     "level_at",
     "linear_delay_margin",
+    "linear_sampling_limit",
     "loop_times",
     "noise_regime",
     "PREDICTION_KINDS",

@@ -15,6 +15,9 @@ Pipeline of one sweep (``run_sweep``):
    ``degradation.csv`` are computed from it (``hyperjax.studies.stats``), in the config's order;
    ``designs.yaml`` (``hyperjax.studies.designs``) records the P, K, mu of every design used,
    exactly, for a later config's ``design: {stored: DIR/designs.yaml}``.
+4. a study of held implementations against the sampling period (``simulation.sampling`` with
+   zoh / semi_implicit / implicit and 3+ levels of ``sampling_period``) also bisects each
+   implementation's sampling margin (``sampling_margins.csv``, ``sampling_margins``).
 
 Diverged trajectories (|x| above the bound or non-finite) are counted in every table and
 excluded from the medians, percentiles and maxima.
@@ -40,8 +43,10 @@ import numpy as np
 import pandas as pd
 
 from hyperjax import __version__
+from hyperjax.analysis import margins as mg
 from hyperjax.engine.axes import AXES, perturbation_axes, worst_level
 from hyperjax.engine.batch import grid, simulate
+from hyperjax.engine.implementations import IMPLEMENTATIONS
 from hyperjax.errors import IncompleteResultsError, OutputFolderError
 from hyperjax.studies.config import (
     SweepConfig,
@@ -61,10 +66,11 @@ from hyperjax.studies.io import (
     write_atomic,
 )
 from hyperjax.studies.outputs import Units
-from hyperjax.studies.plan import Plan, _cast, applies, plan
+from hyperjax.studies.plan import Plan, _cast, applies, plan, solver_label
 from hyperjax.studies.stats import degradation, summarize
 
 if TYPE_CHECKING:
+    from hyperjax.engine.rollout import RolloutConfig
     from hyperjax.studies.executors import Executor
 
 _CHUNK_TAG = "# hyperjax-chunk"
@@ -238,6 +244,107 @@ def _trace_frame(p: Plan) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
+# ---------------------------------------------------------------- sampling margins
+
+# the sampling margin's convergence test: tail max |x| below this, no divergence
+SAMPLING_THRESHOLD = 1e-4
+# interior levels per round and rounds: the bracket shrinks by (points + 1)^rounds
+SAMPLING_POINTS, SAMPLING_ROUNDS = 3, 3
+
+
+def sampling_margin(
+    config: RolloutConfig,
+    gains,
+    x0,
+    low_steps: int,
+    high_steps: int,
+    *,
+    threshold: float = SAMPLING_THRESHOLD,
+    points: int = SAMPLING_POINTS,
+    rounds: int = SAMPLING_ROUNDS,
+) -> mg.Bracket:
+    """Bisect the largest sampling period (in steps of dt) at which one loop still converges.
+
+    "Converges" is the amplitude-threshold test of the delay margins
+    (hyperjax.analysis.margins): tail max |x| <= threshold and no divergence, from every x0,
+    without noise or delay. Each round simulates ``points`` periods x len(x0) trajectories in
+    one batch of a fixed size (one compiled program per loop); the levels are geometric whole
+    steps, so 3 rounds of 3 shrink a bracket of ratio R to about R^(1/64).
+
+    Args:
+        config: the loop's RolloutConfig (a held implementation).
+        gains: its Gains; x0: [m, n] initial states.
+        low_steps, high_steps: the bracket's ends, sample_steps (h = steps * dt).
+        threshold, points, rounds: the convergence test and the bisection's effort.
+    Returns:
+        Bracket in steps (status 'none': even low_steps fails; 'beyond': high_steps passes).
+
+    Example:
+        >>> sampling_margin(cfg, gains, [[1.0, 0, 0]], 1, 100).margin * cfg.dt  # doctest: +SKIP
+    """
+    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    size = max(points, 2)
+
+    def passes(levels: np.ndarray) -> np.ndarray:
+        steps = [int(v) for v in levels]
+        padded = steps + [steps[-1]] * (size - len(steps))
+        scen, table = grid(x0=x0, gains=gains, seeds=[0], sample_steps=padded)
+        metrics, _ = simulate(config, scen)
+        ok = (np.asarray(metrics.tail_max_norm) <= threshold) & ~np.asarray(metrics.diverged)
+        verdict = pd.Series(ok).groupby(table["sample_steps"].to_numpy()).all()
+        return np.array([bool(verdict[s]) for s in steps])
+
+    # geometric levels: the bracket spans decades of h
+    return mg.bisect(
+        passes, low_steps, high_steps, points=points, rounds=rounds, log=True, integer=True
+    )
+
+
+def _held_study(cfg: SweepConfig) -> bool:
+    held = [m for m in cfg.simulation.sampling if IMPLEMENTATIONS[m].holds_input]
+    return bool(held) and len(cfg.levels("sampling_period")) >= 3
+
+
+def sampling_margins(p: Plan, log: Callable[[str], None] | None = None) -> pd.DataFrame:
+    """Return the sampling margin of every held implementation, controller and design.
+
+    The bracket runs from the smallest to 4x the largest tested sampling period, without
+    noise or delay, from the config's initial states (one row per combination and design).
+    """
+    cfg, log = p.config, log or _default_log
+    if not _held_study(cfg):
+        return pd.DataFrame()
+    dt = cfg.simulation.dt
+    periods = cfg.levels("sampling_period")
+    low = max(1, round(min(periods) / dt))
+    high = max(low + 1, round(4 * max(periods) / dt))
+    rows = []
+    t0 = time.perf_counter()
+    for combo in p.combos:
+        if not IMPLEMENTATIONS[combo.sampling].holds_input or combo.integral:
+            continue
+        for (label, _), gains in zip(p.designs, p.gains, strict=True):
+            b = sampling_margin(combo.rollout, gains, cfg.grid.x0, low, high)
+            rows.append(
+                {
+                    "controller": combo.controller,
+                    "solver": solver_label(combo.solver, combo.steps_per_update),
+                    "sampling": combo.sampling,
+                    "design": label,
+                    "mu": float(gains.mu),
+                    "kind": "amplitude threshold",
+                    "threshold": SAMPLING_THRESHOLD,
+                    "margin_s": b.margin * dt,
+                    "bracket_low_s": min(b.good, b.bad) * dt,
+                    "bracket_high_s": max(b.good, b.bad) * dt,
+                    "status": b.status,
+                    "rollouts": b.evaluations * len(cfg.grid.x0),
+                }
+            )
+    log(f"{cfg.name}: sampling margins of {len(rows)} loops in {time.perf_counter() - t0:.1f} s")
+    return pd.DataFrame(rows)
+
+
 # ---------------------------------------------------------------- run
 
 
@@ -255,6 +362,8 @@ class SweepResult:
     reused_chunks: int
     wall_s: float
     warnings: list[str] = field(default_factory=list)  # levels not to be trusted (the report)
+    # the held implementations' sampling margins (empty unless the study varies h)
+    margins: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
 def provenance(cfg: SweepConfig, source: str | None = None) -> dict:
@@ -472,6 +581,7 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
             f"{out}: assembled {len(results)} rows but {p.trajectories} trajectories were planned"
         )
     traces = _traces(p, out, resume, log)
+    margins = sampling_margins(p, log)
     summary = summarize(results)
     degr = degradation(results, cfg.outputs.context_axes)
     write_atomic(out / "results.csv", to_csv(results))
@@ -483,13 +593,19 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
         write_atomic(out / "traces.csv", to_csv(traces, float_format="%.7g"))
     else:
         (out / "traces.csv").unlink(missing_ok=True)  # not left over from an earlier run
+    if not margins.empty:
+        write_atomic(out / "sampling_margins.csv", to_csv(margins))
+    else:
+        (out / "sampling_margins.csv").unlink(missing_ok=True)
     wall = time.perf_counter() - t0
     n_div = int(results["diverged"].astype(bool).sum())
     log(
         f"{cfg.name}: {p.trajectories} trajectories ({n_div} diverged) in {wall:.1f} s; "
         f"{computed} chunks computed, {reused} reused"
     )
-    return SweepResult(out, p, results, summary, degr, traces, computed, reused, wall, warnings)
+    return SweepResult(
+        out, p, results, summary, degr, traces, computed, reused, wall, warnings, margins
+    )
 
 
 def _traces(p: Plan, out: Path, resume: bool, log: Callable[[str], None]) -> pd.DataFrame:
