@@ -96,9 +96,9 @@ def _held_results(slope, mu=0.5, jitters=(0.0,)):
 def test_implementation_section_fits_the_slope_and_says_when_it_matches():
     from hyperjax.studies.report import _implementation_section
 
-    text = "\n".join(_implementation_section(_held_results(2.0)))
+    text = "\n".join(_implementation_section(_held_results(2.0))[0])
     assert "| 2 [" in text and "2: matches" in text
-    text = "\n".join(_implementation_section(_held_results(0.5)))
+    text = "\n".join(_implementation_section(_held_results(0.5))[0])
     assert "2: differs" in text
 
 
@@ -121,7 +121,7 @@ def _chattering_results(tail_slope):
 def test_chattering_table_fits_the_slopes_beside_the_predictions():
     from hyperjax.studies.report import _implementation_section
 
-    text = "\n".join(_implementation_section(_chattering_results(2.0)))
+    text = "\n".join(_implementation_section(_chattering_results(2.0))[0])
     assert "### Chattering and the input against the sampling period" in text
     rows = [line for line in text.splitlines() if line.startswith("| FT | exact | zoh")]
     assert len(rows) == 2  # the tail |x| table's row and the chattering table's
@@ -134,14 +134,14 @@ def test_chattering_table_fits_the_slopes_beside_the_predictions():
     assert "HE 6.01 -> 6.01 (slope 0) 1/s (HE/FT 2 and 2)" in text
     assert "FT zoh 3/9, median 2.5 s; HE zoh 3/9, median 2.5 s" in text
     # a tail that is not the residual set gets no verdict on its input's scaling
-    text = "\n".join(_implementation_section(_chattering_results(0.5)))
+    text = "\n".join(_implementation_section(_chattering_results(0.5))[0])
     assert "n/a: the tail is not the residual set" in text and "0: matches" not in text
 
 
 def test_implementation_section_keeps_other_axes_apart():
     from hyperjax.studies.report import _implementation_section
 
-    text = "\n".join(_implementation_section(_held_results(2.0, jitters=(0.0, 0.5))))
+    text = "\n".join(_implementation_section(_held_results(2.0, jitters=(0.0, 0.5)))[0])
     rows = [line for line in text.splitlines() if line.startswith("| FT")]
     assert len(rows) == 2  # one curve per jitter level, never pooled
 
@@ -158,3 +158,37 @@ def test_upgrade_gain_ratio_is_the_finite_time_closed_form(v):
     expected = np.linalg.norm(K * (1 / v) ** (mu * np.array([3, 2, 1]))) / np.linalg.norm(K)
     got = _upgrade_gain_ratio("finite_time", make_gains(PAPER_P, PAPER_K, mu), v)
     assert got == pytest.approx(expected, rel=1e-12)
+
+
+def test_implementation_figure_and_sampling_margins(tmp_path):
+    """The log-log figure is written with its derivation and where each explicit component
+    follows h^(r_i / mu) (the synthetic tails have exactly those slopes at mu = 0.5); the
+    bisected margins become a table that names the margin's kind."""
+    from hyperjax.studies.report import _implementation_section
+
+    margins = pd.DataFrame(
+        [
+            {
+                "controller": "finite_time",
+                "solver": "exact",
+                "sampling": "zoh",
+                "design": "d",
+                "mu": 0.5,
+                "kind": "amplitude threshold",
+                "threshold": 1e-4,
+                "margin_s": 0.012,
+                "bracket_low_s": 0.012,
+                "bracket_high_s": 0.013,
+                "status": "found",
+                "rollouts": 22,
+            }
+        ]
+    )
+    lines, written = _implementation_section(_chattering_results(2.0), margins, tmp_path)
+    text = "\n".join(lines)
+    assert written == [tmp_path / "implementations.png"] and written[0].stat().st_size > 0
+    assert "![implementations](plots/implementations.png)" in text
+    assert "FT mu = 0.5 x_1: slope 4 [4, 4] against 4" in text
+    assert "within 0.25 of it over h = 0.001 to 0.1 s" in text
+    assert "amplitude-threshold margin" in text
+    assert "| FT | exact | zoh | 0.5 | 0.012 | [0.012, 0.013] | found | 22 |" in text

@@ -9,6 +9,8 @@ Files written into the sweep folder:
   perturbation axis, other axes at baseline, one line per controller and solver;
 - ``plots/he_over_ft.png``: hyperexponential over finite-time medians against each axis;
 - ``plots/trace_<j>.png``: example |x|(t) and ln V(t);
+- ``plots/implementations.png``: tail |x_i| and the chattering index against the sampling
+  period per held implementation, log-log, with the explicit scheme's prediction;
 - ``report.md``: the setup, tables and figures, one sentence each.
 """
 
@@ -610,8 +612,6 @@ def _floor_section(results: pd.DataFrame) -> list[str]:
     ]
 
 
-# a tail below this is "converged" in the implementation table (|x| units)
-CONVERGED_TAIL = 1e-4
 # local slopes of one curve that differ by less than this are one asymptotic regime
 SLOPE_SPREAD = 0.5
 
@@ -630,11 +630,15 @@ def _slope_fit(h: np.ndarray, groups: list[np.ndarray], rng) -> tuple[float, flo
     return slope, float(lo), float(hi)
 
 
-def _implementation_section(results: pd.DataFrame) -> list[str]:
-    """Markdown lines: tail |x| against the sampling period per implementation (held inputs)."""
-    held = results[results["sampling"].isin(["zoh", "semi_implicit", "implicit"])]
+def _implementation_section(
+    results: pd.DataFrame, margins: pd.DataFrame | None = None, plots: Path | None = None
+) -> tuple[list[str], list[Path]]:
+    """Markdown lines (and the figure written into ``plots``): tail |x| against the sampling
+    period per implementation (held inputs), the chattering table, the log-log figure and the
+    bisected sampling margins."""
+    held = results[results["sampling"].isin(HELD)]
     if held.empty or held["sampling_period"].nunique() < 3:
-        return []
+        return [], []
     ok = held[~held["diverged"].astype(bool)]
     # every other swept axis is a key of its own: a curve in h never pools its levels
     fixed = ["noise_power", "delay"]
@@ -672,7 +676,6 @@ def _implementation_section(results: pd.DataFrame) -> list[str]:
             prediction = "none derived" + ("" if one_regime else " (mixed regimes)")
         else:
             prediction = "n/a (linear law)"
-        below = h[med < CONVERGED_TAIL]
         rows.append(
             [
                 CONTROLLER_SHORT.get(k["controller"], k["controller"]),
@@ -687,11 +690,10 @@ def _implementation_section(results: pd.DataFrame) -> list[str]:
                 f"{slope:.3g} [{lo:.3g}, {hi:.3g}]",
                 ", ".join(f"{v:.2g}" for v in local),
                 prediction,
-                f"{below.max():g}" if below.size else "none",
             ]
         )
     if not rows:
-        return []
+        return [], []
     chattering = _chattering_lines(ok, keys, extra) if "chattering_index" in ok.columns else []
     header = [
         "controller",
@@ -706,9 +708,14 @@ def _implementation_section(results: pd.DataFrame) -> list[str]:
         "slope in h [95% CI]",
         "local slopes",
         "explicit prediction 1/mu: verdict",
-        f"largest h with tail < {CONVERGED_TAIL:g} [s]",
     ]
-    return [
+    written, figure = [], []
+    if plots is not None and "tail_amplitude_x1" in ok.columns:
+        path = plots / "implementations.png"
+        if plot_implementations(ok, path):
+            written.append(path)
+            figure = _figure_lines(ok)
+    lines = [
         "## Implementations against the sampling period",
         "",
         "Median tail max |x| over the tail window for each held implementation (zoh: explicit, "
@@ -723,13 +730,215 @@ def _implementation_section(results: pd.DataFrame) -> list[str]:
         "0.05 of the interval; 'indeterminate' when the levels straddle a change of regime; "
         "'differs' when one regime holds another slope (a noise floor, about 0.5 here, or a "
         "transient that has not settled within the horizon, about 0). No prediction is derived "
-        "here for the implicit schemes; the linear law is shown once (zoh). The last column is "
-        "the largest tested h whose median tail stays below the threshold (levels tested, not a "
-        "bisected margin).",
+        "here for the implicit schemes; the linear law is shown once (zoh).",
         "",
         markdown_table(header, rows),
         "",
         *chattering,
+        *figure,
+        *_margin_lines(margins),
+    ]
+    return lines, written
+
+
+# the held implementations, in the order of their columns in the figure
+HELD = ("zoh", "semi_implicit", "implicit")
+
+
+def _explicit_prediction(mu: float, n: int) -> list[float]:
+    """The explicit scheme's exponents r_i / mu of tail |x_i| against h (MATH.md point 11)."""
+    return [(1 + (n - i) * mu) / mu for i in range(1, n + 1)]
+
+
+def _figure_curves(ok: pd.DataFrame):
+    """Yield (implementation, controller, mu, column, h [k], medians [k], curve) of the
+    noise-free, undelayed trajectories: tail |x_i| per component and the chattering index."""
+    rng = np.random.default_rng(2)  # its own stream: the tables' intervals stay
+    clean = ok[(ok["noise_power"] == 0) & (ok["delay"] == 0)]
+    columns = sorted(c for c in ok.columns if c.startswith("tail_amplitude_x"))
+    columns.append("chattering_index")
+    for impl in HELD:
+        for (ctrl, mu), g in clean[clean["sampling"] == impl].groupby(["controller", "mu"]):
+            if not CONTROLLERS[ctrl].uses_v:
+                continue
+            by_h = sorted(g.groupby("sampling_period"), key=lambda kv: kv[0])
+            if len(by_h) < 3:
+                continue
+            h = np.array([v for v, _ in by_h])
+            for col in columns:
+                c = _curve(by_h, col, rng)
+                if c is not None:
+                    yield impl, ctrl, float(mu), col, h, c
+
+
+def _visible_range(h: np.ndarray, local: np.ndarray, pred: float, tol: float = 0.25) -> str:
+    """The h interval over which neighbouring-level slopes lie within tol of pred."""
+    good = np.abs(local - pred) <= tol
+    if not good.any():
+        return "nowhere in the tested range"
+    # the longest run of consecutive intervals that agree
+    best, start = (0, 0), None
+    for i, ok_i in enumerate([*good, False]):
+        if ok_i and start is None:
+            start = i
+        elif not ok_i and start is not None:
+            best = max(best, (i - start, start))
+            start = None
+    length, first = best
+    return f"h = {h[first]:g} to {h[first + length]:g} s"
+
+
+def plot_implementations(ok: pd.DataFrame, path: Path) -> bool:
+    """Plot tail max |x_i| and the chattering index against h, log-log, one column per held
+    implementation, without noise or delay; fitted slopes [95% CI] in the legends and the
+    explicit scheme's homogeneity prediction h^(r_i / mu) as dotted lines."""
+    curves = list(_figure_curves(ok))
+    if not curves:
+        return False
+    rows = list(dict.fromkeys(col for *_, col, _, _ in curves))
+    impls = [i for i in HELD if any(c[0] == i for c in curves)]
+    n = sum(r.startswith("tail_amplitude_x") for r in rows)
+    fig, axes = subplots(
+        len(rows),
+        len(impls),
+        figsize=(4.6 * len(impls), 2.9 * len(rows)),
+        squeeze=False,
+        layout="constrained",
+    )
+    lines = {key: j for j, key in enumerate(dict.fromkeys((c[1], c[2]) for c in curves))}
+    for impl, ctrl, mu, col, h, c in curves:
+        ax = axes[rows.index(col), impls.index(impl)]
+        j = lines[(ctrl, mu)]
+        label = (
+            f"{CONTROLLER_SHORT.get(ctrl, ctrl)} mu={mu:g}: {_slope(c['slope'])} "
+            f"[{_slope(c['lo'])}, {_slope(c['hi'])}]"
+        )
+        ax.plot(
+            h,
+            c["med"],
+            color=CONTROLLER_COLORS.get(ctrl),
+            linestyle=_LINESTYLES[j % len(_LINESTYLES)],
+            marker=_MARKERS[j % len(_MARKERS)],
+            markersize=4,
+            label=label,
+        )
+        if impl == "zoh" and col.startswith("tail_amplitude_x") and ctrl == "finite_time":
+            i = int(col.removeprefix("tail_amplitude_x"))
+            pred = _explicit_prediction(mu, n)[i - 1]
+            # anchored at the largest h, where the residual set is largest
+            ax.plot(
+                h,
+                c["med"][-1] * (h / h[-1]) ** pred,
+                color="0.4",
+                linestyle=":",
+                label=f"h^{pred:.3g} (r_{i}/mu, mu={mu:g})",
+            )
+    for r, col in enumerate(rows):
+        for k, impl in enumerate(impls):
+            ax = axes[r, k]
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize=6, loc="best")
+            if r == 0:
+                ax.set_title(impl)
+            if r == len(rows) - 1:
+                ax.set_xlabel("sampling period h [s]")
+            if k == 0:
+                ax.set_ylabel(
+                    "chattering index [1/s]"
+                    if col == "chattering_index"
+                    else f"tail max |x_{col.removeprefix('tail_amplitude_x')}|"
+                )
+    _save(fig, path)
+    return True
+
+
+def _figure_lines(ok: pd.DataFrame) -> list[str]:
+    """The figure, the derivation of its dotted lines and where each one is seen."""
+    n = sum(c.startswith("tail_amplitude_x") for c in ok.columns)
+    seen = []
+    for impl, ctrl, mu, col, h, c in _figure_curves(ok):
+        if impl != "zoh" or not col.startswith("tail_amplitude_x"):
+            continue
+        i = int(col.removeprefix("tail_amplitude_x"))
+        pred = _explicit_prediction(mu, n)[i - 1]
+        seen.append(
+            f"{CONTROLLER_SHORT.get(ctrl, ctrl)} mu = {mu:g} x_{i}: slope "
+            f"{_slope(c['slope'])} [{_slope(c['lo'])}, {_slope(c['hi'])}] against {pred:.3g}, "
+            f"local slopes {', '.join(f'{v:.2g}' for v in c['local'])}; within 0.25 of it "
+            f"over {_visible_range(h, c['local'], pred)}"
+        )
+    return [
+        "### Tail amplitude and chattering against h, log-log",
+        "",
+        "![implementations](plots/implementations.png)",
+        "",
+        "Medians without noise or delay (FT and HE, every mu), one column per implementation: "
+        "tail max |x_i| per component and the chattering index against h; the legends give "
+        "the fitted slope and its 95% bootstrap interval. The dotted lines are the explicit "
+        "scheme's homogeneity prediction |x_i| ~ h^(r_i / mu), r_i = 1 + (n - i) mu, anchored "
+        "at the largest h. Derivation: the FT loop is homogeneous of degree -mu, so if x(t) is "
+        "a solution under an input held over h, D(l) x(l^-mu t) is a solution under the input "
+        "held over l^mu h (D(l) A = l^mu A D(l), D(l) B u(x) = l^mu B u(D(l) x)); the "
+        "explicit scheme's residual set at h is therefore D(h^(1/mu)) applied to its set at "
+        "h = 1, |x_i| = c_i h^(r_i / mu). It is seen only where the tail window "
+        "is that residual set: the transient has reached it within the horizon (the time to "
+        "reach it from x0 is bounded, so h must be large enough for the set to lie above "
+        "where the transient is at the tail) and no noise or delay sets the tail instead. "
+        "Where the explicit curves follow it (local slopes between neighbouring levels within "
+        "0.25 of r_i / mu):",
+        "",
+        *(f"- {line}." for line in seen),
+        "",
+    ]
+
+
+def _margin_lines(margins: pd.DataFrame | None) -> list[str]:
+    """The bisected sampling margins (hyperjax.studies.sweep.sampling_margins) as a table."""
+    if margins is None or margins.empty:
+        return []
+    rows = [
+        [
+            CONTROLLER_SHORT.get(r.controller, r.controller),
+            r.solver,
+            r.sampling,
+            f"{r.mu:g}",
+            {"found": _fmt(r.margin_s), "beyond": f">= {r.margin_s:g}"}.get(r.status, "none"),
+            f"[{r.bracket_low_s:g}, {r.bracket_high_s:g}]",
+            r.status,
+            str(int(r.rollouts)),
+        ]
+        for r in margins.itertuples(index=False)
+    ]
+    header = [
+        "controller",
+        "V solver",
+        "implementation",
+        "mu",
+        "sampling margin h [s]",
+        "bracket [s]",
+        "status",
+        "rollouts",
+    ]
+    threshold = float(margins["threshold"].iloc[0])
+    return [
+        "### Sampling margins by bisection",
+        "",
+        "The largest sampling period at which each implementation still converges, by the "
+        "batched bisection of the delay margins (hyperjax.analysis.margins.bisect, on whole "
+        "steps of dt, 3 geometric levels per round, 3 rounds after both ends) from the "
+        "smallest tested h to 4x the largest, without noise or delay, from every x0 of the "
+        "grid. It is an amplitude-threshold margin: converged means tail max |x| <= "
+        f"{threshold:g} and no divergence within the horizon, so for the homogeneous loops it "
+        "is the h at which the residual set (or the slower transient) reaches the threshold, "
+        "not a loss of stability; status 'beyond': even 4x the largest h converges, 'none': "
+        "the smallest fails. For the linear law it approaches the held loop's stability limit"
+        " (the spectral radius of its discrete loop reaching 1) from below as the horizon "
+        "grows (tests/test_sweep.py).",
+        "",
+        markdown_table(header, rows),
+        "",
     ]
 
 
@@ -1311,7 +1520,8 @@ def write_report(result: SweepResult, overrides: Sequence[str] = ()) -> list[Pat
     cfg = result.plan.config
     degr = result.degradation
     plots = out / "plots"
-    for pattern in ("axis_*.png", "trace_*.png", "he_over_ft.png"):  # figures of earlier runs
+    # figures of earlier runs
+    for pattern in ("axis_*.png", "trace_*.png", "he_over_ft.png", "implementations.png"):
         for stale in plots.glob(pattern):
             stale.unlink()
     written: list[Path] = []
@@ -1376,7 +1586,9 @@ def write_report(result: SweepResult, overrides: Sequence[str] = ()) -> list[Pat
             "",
         ]
 
-    sections += _implementation_section(result.results)
+    lines, figures = _implementation_section(result.results, result.margins, plots)
+    sections += lines
+    written += figures
     sections += _integral_section(result.results)
     sections += _upgrade_section(result)
     sections += _output_feedback_section(result.results, cfg)
