@@ -306,11 +306,13 @@ def test_gradient_through_the_implicit_scheme_matches_central_differences(gains)
     assert grad == pytest.approx(fd, rel=1e-5)
 
 
-@pytest.mark.parametrize("sampling", DIGITAL)
+@pytest.mark.parametrize("sampling", (*DIGITAL, "consistent"))
 @pytest.mark.parametrize("family", ["linear", "finite_time", "hyperexponential"])
 def test_numpy_reference_agrees_metric_by_metric(sampling, family, gains):
+    # the consistent scheme at h = 0.1 s: its u carries a rounding error ~ eps / h^3
+    dt = 1e-2 if sampling == "consistent" else 1e-3
     results = run_both(
-        dict(n=3, controller=family, sampling=sampling, integrator="exact", dt=1e-3, steps=300),
+        dict(n=3, controller=family, sampling=sampling, integrator="exact", dt=dt, steps=300),
         gains,
         sample_steps=10,
     )
@@ -323,3 +325,125 @@ def test_implicit_refuses_the_paper_solver():
 
     with pytest.raises(InvalidParameterError, match="exact V solver"):
         RolloutConfig(n=3, controller="finite_time", sampling="implicit", solver=PaperSolver())
+
+
+# ------------------------------------------------------------------- the consistent scheme
+
+
+def _chain_weights(mu):
+    return np.array([1 + 2 * mu, 1 + mu, 1.0])
+
+
+def test_consistent_rate_and_matrix_exponential_against_scipy(rng):
+    """rho is the smallest generalised eigenvalue of (-(PM + M'P), PH + HP); expm_small is
+    scipy's expm within 1e-11 over norms 1e-3 to 1e3 (1.8e-12 measured at 1e3)."""
+    import scipy.linalg
+
+    P = np.asarray(PAPER_P, dtype=float)
+    for mu in (0.2, 0.5):
+        w = _chain_weights(mu)
+        H = np.diag(w)
+        want = scipy.linalg.eigh(-(P @ M + M.T @ P), P @ H + H @ P, eigvals_only=True)[0]
+        got = im.consistent_rate(jnp.asarray(P), jnp.asarray(M), jnp.asarray(w))
+        np.testing.assert_allclose(got, want, rtol=1e-12)
+    for scale in (1e-3, 1.0, 30.0, 1e3):
+        a = rng.standard_normal((3, 3)) * scale / 3
+        a = a - (np.abs(a).sum() if scale > 100 else 0) * np.eye(3)  # e^a finite at 1e3
+        want = scipy.linalg.expm(a)
+        got = np.asarray(im.expm_small(jnp.asarray(a)))
+        np.testing.assert_allclose(got, want, rtol=1e-11, atol=1e-14 * np.abs(want).max())
+
+
+@pytest.mark.parametrize("mu", [0.2, 0.5])
+def test_consistent_target_decreases_v_as_the_continuous_bound(mu, rng):
+    """The defining property: the n-sample target Q x keeps the continuous loop's finite-time
+    bound, l(Qx)^-mu <= l(x)^-mu - mu rho n h (V = 1/l decreases, FT ILF), and is 0 (dead beat)
+    once l^-mu <= mu rho n h; over 30 decades of |x| and h from 1 ms to 3 s."""
+    from hyperjax.analysis.reference import solve_log_l
+
+    g = make_gains(PAPER_P, PAPER_K, mu)
+    P = np.asarray(PAPER_P, dtype=float)
+    w = _chain_weights(mu)
+    rho = float(im.consistent_rate(jnp.asarray(P), jnp.asarray(M), jnp.asarray(w)))
+    checked = dead = 0
+    for _ in range(60):
+        x = rng.standard_normal(3) * 10.0 ** rng.uniform(-15, 15)
+        h = 10.0 ** rng.uniform(-3, math.log10(3.0))
+        lvl = level_at("finite_time", jnp.asarray(x), g)
+        target = np.asarray(
+            im.consistent_target(lvl, jnp.asarray(x), jnp.asarray(M), rho, math.log(h), True)
+        )
+        bound = math.exp(-mu * float(lvl.s)) - mu * rho * 3 * h
+        if bound <= 0.0:
+            assert np.all(target == 0.0)
+            dead += 1
+            continue
+        s_target = solve_log_l(target, P, w)
+        assert math.exp(-mu * s_target) <= bound * (1 + 1e-9), (x, h)
+        checked += 1
+    assert checked > 10 and dead > 5
+
+
+@pytest.mark.parametrize("family", ["finite_time", "hyperexponential"])
+def test_consistent_scheme_reaches_numerical_zero_for_any_h(family):
+    """The discretised chain under the consistent scheme (exact held-input plant)
+    reaches |x| <= 1e-30 within the continuous bound T = l0^-mu / (mu rho) plus 3 n h, at h
+    from 10 ms to 3 s, where the explicit scheme at h = 1 s never gets there (measured at
+    mu = 0.5: FT holds a limit cycle of |x| 2.2 to 2.9, HE diverges); the worst overshoot of
+    T is 6.2 h, at h = 3 s, and at h <= 0.1 s zero comes before T."""
+    from hyperjax.analysis.reference import solve_log_l
+
+    mu, x0 = 0.5, [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [10.0, -3.0, 2.0]]
+    g = make_gains(PAPER_P, PAPER_K, mu)
+    P, w = np.asarray(PAPER_P, dtype=float), _chain_weights(mu)
+    rho = float(im.consistent_rate(jnp.asarray(P), jnp.asarray(M), jnp.asarray(w)))
+    bound = np.array([math.exp(-mu * solve_log_l(np.array(x), P, w)) / (mu * rho) for x in x0])
+    periods = (1, 10, 100, 300)  # h = 0.01, 0.1, 1 and 3 s: one program
+    sc, table = grid(x0=x0, gains=g, seeds=[0], sample_steps=periods)
+    cfg = RolloutConfig(
+        n=3,
+        controller=family,
+        sampling="consistent",
+        integrator="exact",
+        dt=0.01,
+        steps=4000,
+        tail_steps=1,
+        metrics=("zero_time",),
+    )
+    m, _ = simulate(cfg, sc)
+    assert not np.any(m.diverged)
+    h = 0.01 * table["sample_steps"].to_numpy()
+    limit = bound[table["x0_index"].to_numpy()] + 3 * 3 * h
+    assert np.all(np.asarray(m.zero_time) <= limit), (h, m.zero_time, limit)
+    explicit = RolloutConfig(
+        n=3,
+        controller=family,
+        sampling="zoh",
+        integrator="exact",
+        dt=0.01,
+        steps=4000,
+        metrics=("zero_time",),
+    )
+    held = table["sample_steps"].to_numpy() == 100
+    m, _ = simulate(explicit, sc)
+    assert np.all(np.isinf(np.asarray(m.zero_time))[held])
+    assert np.all((np.asarray(m.diverged) | (np.asarray(m.tail_max_norm) >= 1.0))[held])
+
+
+def test_consistent_refuses_what_it_is_not_proven_for():
+    from hyperjax.core.canonical import canonical_form
+    from hyperjax.core.plant import LinearPlant
+    from hyperjax.errors import InvalidParameterError
+
+    with pytest.raises(InvalidParameterError, match="takes the controllers"):
+        RolloutConfig(n=3, controller="hyperexponential_fixed_time", sampling="consistent")
+    A_servo, B_servo = [[0, 1, 0], [0, -10, 1], [0, -0.02, -2]], [[0], [0], [2]]
+    plant = LinearPlant.of(A_servo, B_servo)
+    with pytest.raises(InvalidParameterError, match="chain of integrators only"):
+        RolloutConfig(
+            n=3,
+            controller="finite_time",
+            sampling="consistent",
+            plant=plant,
+            canonical=canonical_form(A_servo, B_servo),
+        )

@@ -548,6 +548,47 @@ def digital_control(
     return control(family, new_log_v, out, zeta, g, blocks), zeta, new_log_v
 
 
+def consistent_control(
+    family: Family, log_v: float, outer: bool, z, g: ReferenceGains, h: float
+) -> float:
+    """Return u_k of the ``consistent`` scheme (HCS ``c_hpc``) at z on the chain of n.
+
+    The target Q z = D(1/l) D(e^(-rho s)) e^((M + rho H) s) D(l) z, s = -ln(1 - c) / (rho mu),
+    c = mu rho n h l^mu (Q = 0 once c >= 1), rho the smallest generalised eigenvalue of
+    (-(P M + M' P), P H + H P) (scipy.linalg.eigh); the linear branch: Q = e^(n h M). u_k is
+    the last entry of W^-1 (Q - Ad^n) z, W = [Bd, Ad Bd, ..., Ad^(n-1) Bd] (numpy solve),
+    Ad, Bd from scipy's matrix exponential of the augmented chain.
+    """
+    import scipy.linalg
+
+    n = len(z)
+    A, B = _block_chain(n, None)
+    K = g.gain_scale * g.K.reshape(1, -1)
+    M = A + B @ K
+    if log_v == -math.inf or not np.any(z):
+        return 0.0
+    w, delta, dilated = _branch(family, outer, g, n, None)
+    if dilated:
+        H = np.diag(w)
+        rho = float(
+            scipy.linalg.eigh(-(g.P @ M + M.T @ g.P), g.P @ H + H @ g.P, eigvals_only=True)[0]
+        )
+        big_s = _held_log_l(family, log_v, outer)
+        c = delta * rho * n * h * math.exp(delta * big_s)
+        if c >= 1.0:
+            target = np.zeros(n)
+        else:
+            s = -math.log1p(-c) / (rho * delta)
+            y = scipy.linalg.expm((M + rho * H) * s) @ (np.exp(w * big_s) * z)
+            target = np.exp(-w * (big_s + rho * s)) * y
+    else:
+        target = scipy.linalg.expm(M * n * h) @ z
+    e = scipy.linalg.expm(np.block([[A, B], [np.zeros((1, n + 1))]]) * h)
+    ad, bd = e[:n, :n], e[:n, n]
+    W = np.column_stack([np.linalg.matrix_power(ad, i) @ bd for i in range(n)])
+    return float(np.linalg.solve(W, target - np.linalg.matrix_power(ad, n) @ z)[-1])
+
+
 # ----------------------------------------------------------------------------- plant
 
 
@@ -969,7 +1010,9 @@ def reference_rollout(
                 log_v_i, outer_i = ilf.exact_log_v(z)
         # 3. control
         zeta = z
-        if config.sampling in ("semi_implicit", "implicit"):
+        if config.sampling == "consistent":
+            u_now = consistent_control(family, log_v_i, outer_i, z, g, h_model)
+        elif config.sampling in ("semi_implicit", "implicit"):
             u_now, zeta, log_v_level = digital_control(
                 config.sampling, family, log_v_i, outer_i, z, g, h_model, blocks
             )

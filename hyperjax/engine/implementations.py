@@ -19,6 +19,8 @@ lyapunov       u(t) = K_h(V_i) z(t): only V is sampled (Proposition 1)          
 zoh            explicit: u_k = K_h(z_k) z_k                                      yes
 semi_implicit  u_k = K_h(z_k) (I - h (A + B K_h(z_k)))^-1 z_k  (HCS ``si_hpc``)  yes
 implicit       u_k = K_h(z+) z+, z+ = (I - h (A + B K_h(z+)))^-1 z_k             yes
+consistent     the first input of the n samples that take z_k to Q(z_k) z_k      yes
+               (HCS ``c_hpc``; chain of integrators only, see below)
 =============  ================================================================  ==========
 
 Both implicit schemes are computed in the dilated coordinates, where the homogeneity
@@ -39,6 +41,33 @@ wherever P M + M' P <= 0, so g(s_explicit) <= 0; as s grows, ``D_w(e^s) z`` outg
 Polyakov, Efimov and Brogliato (SIAM J. Control Optim. 2019) prove for the implicit Euler
 scheme of homogeneous systems under the ILF's LMI; here it is checked on the tested states
 (tests/test_implementations.py scans g for a single sign change).
+
+The consistent scheme (HCS Toolbox 0.2, ``c_hpc``; Polyakov, Efimov and Brogliato, SIAM J.
+Control Optim. 2019) in the paper's notation (MATH.md point 12: n_HCS = 1/l, d(s) = D_w(e^s),
+mu_HCS = -delta). In z = D_w(l) x and the time s with ds = l^delta dt the closed loop of the
+branch is linear, dz/ds = F0 z with F0 = M + rho H, H = diag(w), where rho > 0 is any rate with
+P F0 + F0' P <= 0 (then the P-unit sphere flows inward and l grows at least as fast as
+l^-delta = l0^-delta - delta rho t, the finite-time bound). The scheme targets, n samples
+ahead, the point the continuous loop's bound reaches: with c = delta rho n h l^delta,
+
+    Q x = D_w(e^-(S + rho s)) e^(F0 s) D_w(e^S) x,   s = -ln(1 - c) / (rho delta),  S = ln l,
+
+and Q = 0 (dead beat) once c >= 1, i.e. when the continuous bound settles within n h. The input
+is the first of the n held inputs that take x_k there on the exact held-input model of the
+chain, (Ad, Bd) over h: U = W^-1 (Q - Ad^n) x_k with W = [Bd, Ad Bd, .., Ad^(n-1) Bd], u_k the
+entry that multiplies Ad^(n-1) Bd (receding horizon: recomputed at every sample). Every step is
+exact to rounding: Ad, Bd are finite Taylor sums (A nilpotent), e^(F0 s) is a scaled-and-squared
+Taylor series of degree 12 (truncation below 3e-18 after scaling to norm 1/4), and rho is the
+largest rate with P F0 + F0' P <= 0, bisected on an unrolled Cholesky test (branch-free, no
+LAPACK call in the scan). The linear branch (the linear law, HE outside x'Px < 1) takes rho = 0
+and Q = e^(n h M): its exact n-step flow. What is proven there holds for SISO chains only: the
+scheme is restricted to the chain plant (no canonical form: its pre-feedback F z would be held
+too, so the chain's (Ad, Bd) would not be the model of the held loop) and to the families
+whose dilated branch has the chain's weights and delta = mu (linear, FT, HE; HE+FxT's outer
+branch would need a second rate for its weights p_i). Its conditioning: row i of W scales
+like h^(n-i+1), so the target difference (Q - Ad^n) x_k, two O(|x|) terms, must cancel to
+O(h^n |u|) in its first component: u carries a relative rounding error of about eps / h^n
+(2e-7 at h = 1 ms, n = 3), the scheme's own conditioning, not this implementation's.
 """
 
 from __future__ import annotations
@@ -61,15 +90,29 @@ from hyperjax.core.plant import matvec
 IMPLICIT_ITERATIONS = 6
 
 
+class DiscreteModel(NamedTuple):
+    """What the consistent scheme fixes per trajectory (see the module docstring).
+
+    rho: [] the rate of the dilated branch (largest with P F0 + F0' P <= 0); row: [n] last
+    row of W^-1; row_ad: [n] (Ad^n)' row, so u_k = row . Q x_k - row_ad . x_k.
+    """
+
+    rho: jnp.ndarray
+    row: jnp.ndarray
+    row_ad: jnp.ndarray
+
+
 class ControllerModel(NamedTuple):
     """The controller's model for the implicit schemes, fixed per trajectory.
 
     M: [n, n] ``A + B K`` of the (block) chain in the controller's coordinates, K with
-    gain_scale; log_h: [] ln of the sampling period h [s].
+    gain_scale; log_h: [] ln of the sampling period h [s]; discrete: the consistent scheme's
+    DiscreteModel (None for the other schemes).
     """
 
     M: jnp.ndarray
     log_h: jnp.ndarray
+    discrete: DiscreteModel | None = None
 
 
 def solve_small(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
@@ -178,6 +221,117 @@ def implicit_root(
     return s, _log_form(s, log_abs, sign, P, model.M, w, delta, model.log_h)[1]
 
 
+# Taylor degree of expm_small after scaling to norm <= 1/4: truncation below
+# 4^-13 / 13! ~ 2.4e-18 relative
+_EXPM_DEGREE = 12
+# bisection steps of the consistent scheme's rate rho (to the last bits of a double)
+RATE_ITERATIONS = 60
+
+
+def _matmul(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """a @ b for small static sizes, elementwise (fuses into the scan)."""
+    return fold_sum(a[:, None, :] * jnp.swapaxes(b, 0, 1)[None, :, :])
+
+
+def expm_small(a: jnp.ndarray) -> jnp.ndarray:
+    """Return e^a [n, n] for a small a: Taylor series after scaling by 2^-j, squared j times.
+
+    j = ceil(log2 |a|_inf) + 2 (norm <= 1/4 after scaling); the squarings run as a loop of
+    j iterations (a while loop: under vmap the batch's largest j), so the cost follows the
+    norm, not a worst case.
+    """
+    norm = fold_max(fold_sum(jnp.abs(a)))
+    j = jnp.clip(jnp.ceil(jnp.log2(jnp.maximum(norm, 1e-300))) + 2.0, 0.0, 1023.0)
+    x = a * jnp.exp2(-j)
+    eye = jnp.eye(a.shape[0], dtype=a.dtype)
+    # Horner: I + x (I + x/2 (I + x/3 (...)))
+    total = eye
+    for k in range(_EXPM_DEGREE, 0, -1):
+        total = eye + _matmul(x, total) / k
+    return jax.lax.fori_loop(0, j.astype(jnp.int32), lambda _, e: _matmul(e, e), total)
+
+
+def _positive_definite(a: jnp.ndarray) -> jnp.ndarray:
+    """Whether a symmetric small a is positive definite: unrolled Cholesky, every pivot > 0."""
+    n = a.shape[0]
+    L = jnp.zeros_like(a)
+    ok = jnp.ones((), bool)
+    for j in range(n):
+        d = a[j, j] - fold_sum(L[j] * L[j])
+        ok = ok & (d > 0.0)
+        root = jnp.sqrt(jnp.maximum(d, jnp.finfo(a.dtype).tiny))
+        col = (a[:, j] - fold_sum(L * L[j][None, :])) / root
+        L = L.at[:, j].set(
+            jnp.where(jnp.arange(n) > j, col, jnp.where(jnp.arange(n) == j, root, 0.0))
+        )
+    return ok
+
+
+def consistent_rate(P: jnp.ndarray, M: jnp.ndarray, w: jnp.ndarray) -> jnp.ndarray:
+    """Return the largest rho with P (M + rho H) + (M + rho H)' P <= 0, H = diag(w), by
+    bisection on the positive definiteness of -(P M + M' P) - rho (P H + H P); 0 if none."""
+    N = -(P @ M + M.T @ P)
+    G = P * w[None, :] + w[:, None] * P
+    hi = jnp.min(jnp.diagonal(N) / jnp.diagonal(G))  # above it a diagonal entry is negative
+    lo = jnp.zeros_like(hi)
+    hi = jnp.maximum(hi, 0.0)
+
+    def step(_, bracket):
+        lo, hi = bracket
+        mid = 0.5 * (lo + hi)
+        ok = _positive_definite(N - mid * G)
+        return jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
+
+    lo, _ = jax.lax.fori_loop(0, RATE_ITERATIONS, step, (lo, hi))
+    return lo
+
+
+def discrete_model(
+    A: jnp.ndarray, B: jnp.ndarray, M: jnp.ndarray, P: jnp.ndarray, w: jnp.ndarray, log_h
+) -> DiscreteModel:
+    """Return the consistent scheme's DiscreteModel of the chain (A [n, n] nilpotent, B [n, 1])
+    over h = e^log_h, for the dilated branch's weights w [n]."""
+    n = A.shape[0]
+    h = jnp.exp(log_h)
+    aug = jnp.zeros((n + 1, n + 1), A.dtype).at[:n, :n].set(A).at[:n, n].set(B[:, 0]) * h
+    # e^aug is a finite sum: aug is nilpotent of order n + 1
+    e = jnp.eye(n + 1, dtype=A.dtype)
+    term = e
+    for k in range(1, n + 1):
+        term = _matmul(term, aug) / k
+        e = e + term
+    ad, bd = e[:n, :n], e[:n, n]
+    cols, col = [], bd
+    for _ in range(n):
+        cols.append(col)
+        col = matvec(ad, col)
+    W = jnp.stack(cols, axis=1)
+    row = solve_small(W.T, jnp.zeros(n, A.dtype).at[-1].set(1.0))
+    ad_n = e[:n, :n]
+    for _ in range(n - 1):
+        ad_n = _matmul(ad_n, ad)
+    return DiscreteModel(consistent_rate(P, M, w), row, matvec(ad_n.T, row))
+
+
+def consistent_target(
+    level: GainLevel, z: jnp.ndarray, M: jnp.ndarray, rho, log_h, dilated
+) -> jnp.ndarray:
+    """Return Q z [n]: the consistent scheme's n-sample target from z (module docstring)."""
+    n = z.shape[0]
+    rho = jnp.where(dilated, rho, 0.0)
+    S = jnp.where(dilated, level.s, 0.0)
+    delta = level.delta
+    log_nh = jnp.log(jnp.asarray(n, z.dtype)) + log_h
+    log_c = jnp.log(jnp.maximum(delta * rho, jnp.finfo(z.dtype).tiny)) + log_nh + delta * S
+    dead_beat = dilated & (log_c >= 0.0)
+    c = jnp.exp(jnp.minimum(log_c, 0.0))
+    rate = jnp.maximum(rho * delta, jnp.finfo(z.dtype).tiny)
+    s = jnp.where(dilated, -jnp.log1p(-jnp.where(dead_beat, 0.5, c)) / rate, jnp.exp(log_nh))
+    y = matvec(expm_small((M + rho * jnp.diag(level.w)) * s), dilate(z, S, level.w))
+    target = dilate(y, -(S + rho * s), level.w)
+    return jnp.where(dead_beat, 0.0, target)
+
+
 @dataclass(frozen=True)
 class Implementation:
     """A way of turning the law into a sampled input (see the module table)."""
@@ -187,6 +341,10 @@ class Implementation:
     holds_input: ClassVar[bool] = True
     needs_model: ClassVar[bool] = False
     solves_level: ClassVar[bool] = False  # returns a level of its own (else the one given)
+    # the scheme's model includes the chain's held-input model (the consistent scheme): the
+    # chain plant only, and only the families listed
+    needs_discrete: ClassVar[bool] = False
+    families: ClassVar[tuple[str, ...] | None] = None  # None: every family
 
     def control(self, level: GainLevel, z, gains: Gains, model, law: ControllerFamily):
         """Return (level to hold, v [] or [m], zeta [n]) at the update from z [n]."""
@@ -247,8 +405,24 @@ class Implicit(Implementation):
         return new, apply_level(new, zeta, gains), zeta
 
 
+@dataclass(frozen=True)
+class Consistent(Implementation):
+    name, title = "consistent", "consistent: first input toward Q(x_k) x_k (HCS c_hpc)"
+    needs_model = needs_discrete = True
+    families = ("linear", "finite_time", "hyperexponential")
+
+    def control(self, level, z, gains, model, law):
+        outer = outer_region(law.family, z, gains)
+        _, _, dilated = law.branch(outer, gains)
+        d = model.discrete
+        target = consistent_target(level, z, model.M, d.rho, model.log_h, dilated)
+        v = fold_sum(d.row * target) - fold_sum(d.row_ad * z)
+        v = jnp.where(jnp.all(z == 0.0), 0.0, v)
+        return level, v, z
+
+
 IMPLEMENTATIONS: dict[str, Implementation] = {
-    impl.name: impl for impl in (VSampled(), Explicit(), SemiImplicit(), Implicit())
+    impl.name: impl for impl in (VSampled(), Explicit(), SemiImplicit(), Implicit(), Consistent())
 }
 
 
@@ -264,7 +438,12 @@ __all__ = [
     "IMPLEMENTATIONS",
     "IMPLICIT_ITERATIONS",
     "ControllerModel",
+    "DiscreteModel",
     "Implementation",
+    "consistent_rate",
+    "consistent_target",
+    "discrete_model",
+    "expm_small",
     "implementation",
     "implicit_root",
     "semi_implicit_point",

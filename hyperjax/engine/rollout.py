@@ -66,7 +66,12 @@ from hyperjax.engine import integrators as integ
 from hyperjax.engine import metrics as mt
 from hyperjax.engine.axes import AXES_BY_LEAF, leaf_defaults
 from hyperjax.engine.estimators import ESTIMATORS, Estimator, MeasuredState
-from hyperjax.engine.implementations import IMPLEMENTATIONS, ControllerModel, implementation
+from hyperjax.engine.implementations import (
+    IMPLEMENTATIONS,
+    ControllerModel,
+    discrete_model,
+    implementation,
+)
 from hyperjax.engine.integrators import integrate_ode
 from hyperjax.engine.metrics import Metrics
 from hyperjax.errors import InvalidParameterError
@@ -90,7 +95,8 @@ class RolloutConfig:
         integrator: 'euler', 'rk4' or 'exact'.
         sampling: the implementation (``hyperjax.engine.implementations``): 'lyapunov' (only
             V sampled), 'zoh' (explicit: control computed and held), 'semi_implicit' or
-            'implicit' (the implicit discretisations, held).
+            'implicit' (the implicit discretisations, held), 'consistent' (HCS c_hpc, held;
+            the chain only).
         max_delay_steps: size of the delay line; 0 disables it.
         noise: whether measurement noise is generated at all (False skips the PRNG).
         eps: thresholds for first-passage times of |x|.
@@ -212,6 +218,17 @@ class RolloutConfig:
                 f"the {self.sampling} implementation solves its own level equation at the "
                 "predicted state, so it takes the exact V solver only; set the solver to "
                 "ExactSolver()"
+            )
+        impl = implementation(self.sampling)
+        if impl.needs_discrete and (self.canonical is not None or not self.plant.is_chain):
+            raise InvalidParameterError(
+                f"the {self.sampling} implementation uses the chain's held-input model (proven "
+                "for SISO chains): it takes the chain of integrators only"
+            )
+        if impl.families is not None and self.controller not in impl.families:
+            raise InvalidParameterError(
+                f"the {self.sampling} implementation takes the controllers "
+                f"{', '.join(impl.families)}, not {self.controller}"
             )
         if implementation(self.sampling).needs_model and (
             self.canonical is None and not self.plant.is_chain
@@ -444,7 +461,13 @@ def _controller_model(config: RolloutConfig, gains: Gains, sc: Scenario, f) -> C
     A_c, B_c = (jnp.asarray(a, dtype=f) for a in block_chain(blocks))
     bk = gains.gain_scale * (gains.K[None, :] if gains.K.ndim == 1 else gains.K)
     log_h = jnp.log(sc.params["sample_steps"].astype(f) * config.dt)
-    return ControllerModel(A_c + B_c @ bk, log_h)
+    M = A_c + B_c @ bk
+    discrete = None
+    if implementation(config.sampling).needs_discrete:
+        # the dilated branch's weights: the chain's (the families the scheme takes)
+        w = controller("finite_time").branch(jnp.zeros((), bool), gains)[0]
+        discrete = discrete_model(A_c, B_c, M, gains.P, w, log_h)
+    return ControllerModel(M, log_h, discrete)
 
 
 def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace | None]:
