@@ -3,7 +3,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python sweeps/run_all.py                                             # the thirteen sweep studies and their combined report
-hyperjax sweep configs/digital.yaml --out results/digital --overwrite   # the digital implementations
+hyperjax sweep configs/digital.yaml --out results/digital --overwrite   # the digital implementations, the chain
+hyperjax sweep configs/digital_servo.yaml --out results/digital_servo --overwrite   # and the servo
 hyperjax sweep configs/integral.yaml --out results/integral --overwrite   # integral action, the chain
 hyperjax sweep configs/integral_servo.yaml --out results/integral_servo --overwrite   # and the servo
 hyperjax sweep configs/output_feedback.yaml --out results/output_feedback --overwrite   # observers, the chain

@@ -491,6 +491,12 @@ def _setup(result: SweepResult) -> str:
             if {"semi_implicit", "implicit"} & set(sim.sampling)
             else ""
         )
+        + (
+            "; consistent: HCS c_hpc, the first of the n held inputs toward the homogeneous "
+            "flow's n-sample target"
+            if "consistent" in sim.sampling
+            else ""
+        )
         + "), "
         f"{sim.precision}.",
         f"- **Grid**: x0 in {g.x0}; seeds {g.seeds}; noise power {levels(g.noise_power)} "
@@ -719,7 +725,8 @@ def _implementation_section(
         "## Implementations against the sampling period",
         "",
         "Median tail max |x| over the tail window for each held implementation (zoh: explicit, "
-        "u_k = u(x_k); semi_implicit and implicit: hyperjax.engine.implementations) against the "
+        "u_k = u(x_k); semi_implicit, implicit, consistent: hyperjax.engine.implementations) "
+        "against the "
         "sampling period h, with the least-squares slope of ln(median) on ln h, its bootstrap "
         "interval, and the local slopes between neighbouring levels. For the explicit scheme the "
         "homogeneity of degree -mu predicts a residual set that scales with the dilation, "
@@ -742,7 +749,7 @@ def _implementation_section(
 
 
 # the held implementations, in the order of their columns in the figure
-HELD = ("zoh", "semi_implicit", "implicit")
+HELD = ("zoh", "semi_implicit", "implicit", "consistent")
 
 
 def _explicit_prediction(mu: float, n: int) -> list[float]:
@@ -775,7 +782,7 @@ def _visible_range(h: np.ndarray, local: np.ndarray, pred: float, tol: float = 0
     """The h interval over which neighbouring-level slopes lie within tol of pred."""
     good = np.abs(local - pred) <= tol
     if not good.any():
-        return "nowhere in the tested range"
+        return "at none of the tested levels"
     # the longest run of consecutive intervals that agree
     best, start = (0, 0), None
     for i, ok_i in enumerate([*good, False]):
@@ -785,7 +792,7 @@ def _visible_range(h: np.ndarray, local: np.ndarray, pred: float, tol: float = 0
             best = max(best, (i - start, start))
             start = None
     length, first = best
-    return f"h = {h[first]:g} to {h[first + length]:g} s"
+    return f"over h = {h[first]:g} to {h[first + length]:g} s"
 
 
 def plot_implementations(ok: pd.DataFrame, path: Path) -> bool:
@@ -867,7 +874,7 @@ def _figure_lines(ok: pd.DataFrame) -> list[str]:
             f"{CONTROLLER_SHORT.get(ctrl, ctrl)} mu = {mu:g} x_{i}: slope "
             f"{_slope(c['slope'])} [{_slope(c['lo'])}, {_slope(c['hi'])}] against {pred:.3g}, "
             f"local slopes {', '.join(f'{v:.2g}' for v in c['local'])}; within 0.25 of it "
-            f"over {_visible_range(h, c['local'], pred)}"
+            f"{_visible_range(h, c['local'], pred)}"
         )
     return [
         "### Tail amplitude and chattering against h, log-log",
