@@ -1,9 +1,9 @@
 name: digital
 description: 'Digital implementation: the paper''s P, K at mu = 0.2 and 0.5 under finite-time, hyperexponential
-  and linear feedback, implemented explicitly (zoh), semi-implicitly and implicitly, sampling period h
-  from 1 ms to 0.1 s (7 levels), without and with measurement noise (2 levels) and with a 5 ms input delay;
-  exact V, exact integration of the plant under the held input; the chattering index, tail |u|, tail |x_i|
-  and time to numerical zero.'
+  and linear feedback, implemented explicitly (zoh), semi-implicitly, implicitly and consistently (HCS
+  c_hpc), sampling period h from 1 ms to 0.1 s (7 levels), without and with measurement noise (2 levels)
+  and with a 5 ms input delay; exact V, exact integration of the plant under the held input; the chattering
+  index, tail |u|, tail |x_i| and time to numerical zero.'
 plant:
   n: 3
   uncertainty: {}
@@ -17,7 +17,7 @@ simulation:
   dt: 0.001
   horizon: 10.0
   integrator: [exact]
-  sampling: [zoh, semi_implicit, implicit]
+  sampling: [zoh, semi_implicit, implicit, consistent]
   precision: float64
 grid:
   x0:
@@ -35,5 +35,5 @@ metrics:
   divergence_bound: 1000000.0
   optional: [chattering_index, tail_amplitude, tail_max_abs_u, zero_time]
 outputs: {chunk_size: 336, traces: 2, trace_points: 500}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 035ec4016576cf8e,
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 6c9b98ba6321e23e,
   source: configs/digital.yaml}
