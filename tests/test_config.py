@@ -404,3 +404,28 @@ def test_committed_results_carry_the_hash_of_their_config_today():
         assert config_hash(cfg) == provenance["config_hash"], resolved
         checked += 1
     assert checked >= 15
+
+
+def test_consistent_scheme_is_refused_off_the_chain_and_for_hefxt(tmp_path):
+    """The consistent scheme takes the chain and the linear / FT / HE laws: anything else is
+    a config error (exit 2) naming the setting, not a traceback from the rollout."""
+    servo = """
+        name: servo_consistent
+        plant:
+          A: [[0, 1, 0], [0, -10, 1], [0, -0.02, -2]]
+          B: [[0], [0], [2]]
+        design: {preset: paper, mu: 0.5}
+        controllers: [finite_time]
+        simulation: {dt: 0.001, horizon: 1.0, integrator: exact, sampling: [consistent]}
+    """
+    assert "chain of integrators only" in rejection(tmp_path, servo)
+    chain = """
+        name: chain_consistent
+        plant: {n: 3}
+        design: {preset: paper, mu: 0.5}
+        controllers: [finite_time, hyperexponential_fixed_time]
+        simulation: {dt: 0.001, horizon: 1.0, integrator: exact, sampling: [consistent]}
+    """
+    msg = rejection(tmp_path, chain)
+    assert "takes the controllers linear, finite_time, hyperexponential" in msg
+    assert "not hyperexponential_fixed_time" in msg

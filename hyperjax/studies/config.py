@@ -1057,6 +1057,20 @@ def validate_cross_fields(
             f"solver only, but solvers[{paper[0]}] is {cfg.solvers[paper[0]].kind!r}; run the "
             "paper solver in a study of its own",
         )
+    for m in sim.sampling:
+        impl = IMPLEMENTATIONS[m]
+        if impl.needs_discrete and cfg.plant.canonical() is not None:
+            problems.add(
+                ("simulation", "sampling"),
+                f"{m} uses the chain's held-input model (proven for SISO chains): it takes the "
+                "chain of integrators only (a canonical form's pre-feedback would be held too)",
+            )
+        others = [c for c in cfg.controllers if impl.families and c not in impl.families]
+        if others:
+            problems.add(
+                ("simulation", "sampling"),
+                f"{m} takes the controllers {', '.join(impl.families)}, not {', '.join(others)}",
+            )
     _check_observers(cfg, problems)
     seen = []
     for i, spec in enumerate(cfg.solvers):
