@@ -883,7 +883,9 @@ def _figure_lines(ok: pd.DataFrame) -> list[str]:
         "",
         "Medians without noise or delay (FT and HE, every mu), one column per implementation: "
         "tail max |x_i| per component and the chattering index against h; the legends give "
-        "the fitted slope and its 95% bootstrap interval. The dotted lines are the explicit "
+        "the fitted slope and its 95% bootstrap interval; a curve with a tail at exactly 0 (a "
+        "trajectory at numerical zero) has no log-log line and is left out. The dotted lines "
+        "are the explicit "
         "scheme's homogeneity prediction |x_i| ~ h^(r_i / mu), r_i = 1 + (n - i) mu, anchored "
         "at the largest h. Derivation: the FT loop is homogeneous of degree -mu, so if x(t) is "
         "a solution under an input held over h, D(l) x(l^-mu t) is a solution under the input "
