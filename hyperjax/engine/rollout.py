@@ -464,8 +464,8 @@ def _controller_model(config: RolloutConfig, gains: Gains, sc: Scenario, f) -> C
     M = A_c + B_c @ bk
     discrete = None
     if implementation(config.sampling).needs_discrete:
-        # the dilated branch's weights: the chain's (the families the scheme takes)
-        w = controller("finite_time").branch(jnp.zeros((), bool), gains)[0]
+        # the inner branch's weights: the chain's, for every family the scheme takes
+        w = controller(config.controller).branch(jnp.zeros((), bool), gains)[0]
         discrete = discrete_model(A_c, B_c, M, gains.P, w, log_h)
     return ControllerModel(M, log_h, discrete)
 
