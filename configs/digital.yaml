@@ -37,4 +37,6 @@ metrics:
   # the chattering index (variation of u per second over the tail), tail |u|, tail |x_i|,
   # and the time to numerical zero |x| <= 1e-30
   optional: [chattering_index, tail_amplitude, tail_max_abs_u, zero_time]
+  # bisect each held implementation's largest sampling period with tail max |x| <= 1e-4
+  sampling_margin: true
 outputs: {chunk_size: 336, traces: 2, trace_points: 500}

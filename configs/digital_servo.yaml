@@ -37,4 +37,6 @@ metrics:
   eps: [1.0e-2, 1.0e-4, 1.0e-6]
   divergence_bound: 1.0e6
   optional: [chattering_index, tail_amplitude, tail_max_abs_u, zero_time]
+  # bisect each held implementation's largest sampling period with tail max |x| <= 1e-4
+  sampling_margin: true
 outputs: {chunk_size: 168, traces: 2, trace_points: 250}

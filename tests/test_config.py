@@ -371,11 +371,16 @@ def test_optional_metrics_list(tmp_path):
 
 
 def test_keys_at_their_neutral_values_leave_the_hash_of_configs_without_them(tmp_path):
-    """observers: the state and simulation.integral: false are what a config without those keys
-    runs, so writing them out changes neither the resolved file nor the hash; another value
-    does (the hash of a study written before the keys existed stays valid for --resume)."""
+    """observers: the state, simulation.integral: false and metrics.sampling_margin: false are
+    what a config without those keys runs, so writing them out changes neither the resolved
+    file nor the hash; another value does (the hash of a study written before the keys
+    existed stays valid for --resume)."""
     cfg = load_text(tmp_path, BASE)
-    neutral = load_text(tmp_path, BASE, ["simulation.integral=false", "observers=[{kind: state}]"])
+    neutral = load_text(
+        tmp_path,
+        BASE,
+        ["simulation.integral=false", "observers=[{kind: state}]", "metrics.sampling_margin=false"],
+    )
     assert resolved_dict(neutral) == resolved_dict(cfg)
     assert (
         "observers" not in resolved_dict(cfg) and "integral" not in resolved_dict(cfg)["simulation"]
@@ -383,6 +388,8 @@ def test_keys_at_their_neutral_values_leave_the_hash_of_configs_without_them(tmp
     assert config_hash(neutral) == config_hash(cfg)
     both = load_text(tmp_path, BASE, ["simulation.integral=[false, true]"])
     assert config_hash(both) != config_hash(cfg)
+    margins = load_text(tmp_path, BASE, ["metrics.sampling_margin=true"])
+    assert config_hash(margins) != config_hash(cfg)
 
 
 def test_committed_results_carry_the_hash_of_their_config_today():

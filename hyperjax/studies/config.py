@@ -643,6 +643,13 @@ class MetricsConfig(_Section):
         default_factory=list,
         description="optional metrics to compute (names of OPTIONAL_METRICS; absent: none)",
     )
+    sampling_margin: bool = Field(
+        False,
+        description=(
+            "also bisect each held implementation's sampling margin (the largest h with tail "
+            "max |x| <= 1e-4; needs a held sampling mode and 3+ sampling periods)"
+        ),
+    )
 
 
 class OutputsConfig(_Section):
@@ -1299,6 +1306,8 @@ def resolved_dict(cfg: SweepConfig) -> dict:
         data.pop("observers")
     if data["simulation"].get("integral") == [False]:
         data["simulation"].pop("integral")
+    if not data["metrics"].get("sampling_margin"):
+        data["metrics"].pop("sampling_margin", None)
     if not data["metrics"].get("optional"):  # the default set: an old config's hash stays
         data["metrics"].pop("optional", None)
     else:  # registry order: the order written does not change what is computed, nor the hash

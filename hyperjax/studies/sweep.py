@@ -16,8 +16,9 @@ Pipeline of one sweep (``run_sweep``):
    ``designs.yaml`` (``hyperjax.studies.designs``) records the P, K, mu of every design used,
    exactly, for a later config's ``design: {stored: DIR/designs.yaml}``.
 4. a study of held implementations against the sampling period (``simulation.sampling`` with
-   zoh / semi_implicit / implicit and 3+ levels of ``sampling_period``) also bisects each
-   implementation's sampling margin (``sampling_margins.csv``, ``sampling_margins``).
+   zoh / semi_implicit / implicit and 3+ levels of ``sampling_period``) that sets
+   ``metrics.sampling_margin`` also bisects each implementation's sampling margin
+   (``sampling_margins.csv``, ``sampling_margins``).
 
 Diverged trajectories (|x| above the bound or non-finite) are counted in every table and
 excluded from the medians, percentiles and maxima.
@@ -302,7 +303,8 @@ def sampling_margin(
 
 def _held_study(cfg: SweepConfig) -> bool:
     held = [m for m in cfg.simulation.sampling if IMPLEMENTATIONS[m].holds_input]
-    return bool(held) and len(cfg.levels("sampling_period")) >= 3
+    asked = cfg.metrics.sampling_margin
+    return asked and bool(held) and len(cfg.levels("sampling_period")) >= 3
 
 
 def sampling_margins(p: Plan, log: Callable[[str], None] | None = None) -> pd.DataFrame:
