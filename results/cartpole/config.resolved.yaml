@@ -55,5 +55,14 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 54, traces: 2, trace_points: 250}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: b99c9e7f395716ba,
-  source: configs/cartpole.yaml}
+provenance:
+  hyperjax_version: 0.1.0
+  jax_version: 0.10.2
+  device: 'cpu: cpu'
+  x64: true
+  config_hash: b99c9e7f395716ba
+  source: configs/cartpole.yaml
+  canonical_form:
+    indices: [4]
+    input_order: [1]
+    cond_T: 9.83575

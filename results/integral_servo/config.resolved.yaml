@@ -46,5 +46,14 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 32, traces: 2, trace_points: 300}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 03fa05a6b647af05,
-  source: configs/integral_servo.yaml}
+provenance:
+  hyperjax_version: 0.1.0
+  jax_version: 0.10.2
+  device: 'cpu: cpu'
+  x64: true
+  config_hash: 03fa05a6b647af05
+  source: configs/integral_servo.yaml
+  canonical_form:
+    indices: [3]
+    input_order: [1]
+    cond_T: 101.99

@@ -52,5 +52,14 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 54, traces: 2, trace_points: 250}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 08dcb7fc9ccb371b,
-  source: configs/mimo.yaml}
+provenance:
+  hyperjax_version: 0.1.0
+  jax_version: 0.10.2
+  device: 'cpu: cpu'
+  x64: true
+  config_hash: 08dcb7fc9ccb371b
+  source: configs/mimo.yaml
+  canonical_form:
+    indices: [3, 1]
+    input_order: [1, 2]
+    cond_T: 1.53526
