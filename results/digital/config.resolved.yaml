@@ -34,6 +34,7 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
   optional: [chattering_index, tail_amplitude, tail_max_abs_u, zero_time]
+  sampling_margin: true
 outputs: {chunk_size: 336, traces: 2, trace_points: 500}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 6c9b98ba6321e23e,
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 87ab5547de4dfa99,
   source: configs/digital.yaml}

@@ -45,13 +45,14 @@ metrics:
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
   optional: [chattering_index, tail_amplitude, tail_max_abs_u, zero_time]
+  sampling_margin: true
 outputs: {chunk_size: 168, traces: 2, trace_points: 250}
 provenance:
   hyperjax_version: 0.1.0
   jax_version: 0.10.2
   device: 'cpu: cpu'
   x64: true
-  config_hash: 9b72eb8da4f30e7f
+  config_hash: 10cf2ecde31595ea
   source: configs/digital_servo.yaml
   canonical_form:
     indices: [3]
