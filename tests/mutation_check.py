@@ -1088,10 +1088,11 @@ MUTANTS: tuple[Mutant, ...] = (
         (f"{CH}::test_input_gain_levels_switch_the_uncertainty_channel_on",),
         "input-gain levels do not switch the uncertainty channel on",
     ),
-    # lmi_block_hbar_chain_weights survives (issue 25 run): not equivalent, but on the blocks
-    # (3, 1) design the tests use, the chain's weights give the same maximal rate and a block
-    # Hbar P + P Hbar still above the floor (3e-6 against 5e-6); it needs a design whose rate
-    # the block constraint limits (open)
+    # lmi_block_hbar_chain_weights survives (issue 25 run): not equivalent in the LMI, but
+    # equivalent in what it returns on every case tried: blocks (3, 1), (2, 2), (2, 1, 1) at nu
+    # = 1, 3, 6 (gain bound 20), the chain-weight designs pass the independent certificate's
+    # block Hbar P + P Hbar > 0 (the constraint is slack where the rate objective puts X); a
+    # test needs a design whose rate the block constraint limits, none found
     Mutant(
         "lmi_block_hbar_chain_weights",
         LM,
