@@ -636,6 +636,19 @@ def _slope_fit(h: np.ndarray, groups: list[np.ndarray], rng) -> tuple[float, flo
     return slope, float(lo), float(hi)
 
 
+def _implementation_cells(k, mu, extra) -> list[str]:
+    """The leading cells of an implementation table's row: the loop and its context levels."""
+    return [
+        CONTROLLER_SHORT.get(k["controller"], k["controller"]),
+        solver_label(k["solver"], k["steps_per_update"]),
+        k["sampling"],
+        f"{mu:g}",
+        f"{k['noise_power']:g}",
+        f"{k['delay']:g}",
+        *(f"{k[a]:g}" for a in extra),
+    ]
+
+
 def _implementation_section(
     results: pd.DataFrame, margins: pd.DataFrame | None = None, plots: Path | None = None
 ) -> tuple[list[str], list[Path]]:
@@ -684,13 +697,7 @@ def _implementation_section(
             prediction = "n/a (linear law)"
         rows.append(
             [
-                CONTROLLER_SHORT.get(k["controller"], k["controller"]),
-                solver_label(k["solver"], k["steps_per_update"]),
-                k["sampling"],
-                f"{k['mu']:g}",
-                f"{k['noise_power']:g}",
-                f"{k['delay']:g}",
-                *(f"{k[a]:g}" for a in extra),
+                *_implementation_cells(k, k["mu"], extra),
                 _fmt(med[0]),
                 _fmt(med[-1]),
                 f"{slope:.3g} [{lo:.3g}, {hi:.3g}]",
@@ -1029,13 +1036,7 @@ def _chattering_lines(ok: pd.DataFrame, keys: list[str], extra: list[str]) -> li
 
         rows.append(
             [
-                CONTROLLER_SHORT.get(k["controller"], k["controller"]),
-                solver_label(k["solver"], k["steps_per_update"]),
-                k["sampling"],
-                f"{mu:g}",
-                f"{k['noise_power']:g}",
-                f"{k['delay']:g}",
-                *(f"{k[a]:g}" for a in extra),
+                *_implementation_cells(k, mu, extra),
                 _fmt(chat["med"][0]) if chat else "-",
                 _fmt(chat["med"][-1]) if chat else "-",
                 _slope_text(chat),
