@@ -371,3 +371,26 @@ def test_tune_stores_its_design_and_resumes_with_it(tmp_path, capsys, monkeypatc
     assert (out / "designs.yaml").read_bytes() == stored
     assert (out / "history.csv").read_bytes() == history
     tune._design_cached.cache_clear()
+
+
+def test_a_resumed_run_names_its_designs_as_the_uninterrupted_run_did(lmi_run, tmp_path):
+    """--resume reuses the stored designs under the names they were made with, so the resumed
+    report reads as the uninterrupted one (not as a design read from a staging folder)."""
+    from hyperjax.studies.config import config_hash
+    from hyperjax.studies.designs import read_designs, reused_designs
+
+    config, out, _, _ = lmi_run
+    stored = read_designs(out / "designs.yaml")
+    cfg = load_config(config)
+    labels = [e.label for e in stored.entries]
+    reused, _ = reused_designs(
+        out / "designs.yaml",
+        config_hash(cfg),
+        labels,
+        blocks=None,
+        n=cfg.plant.n,
+        nus=[None] * len(labels),
+        log=lambda *_: None,
+    )
+    assert [d.name for d in reused] == [e.name for e in stored.entries]
+    assert all(not d.name.startswith("stored") for d in reused)

@@ -277,9 +277,19 @@ def certified_design(
 
 
 def stored_design(
-    e: StoredDesign, *, blocks: tuple[int, ...] | None, n: int, source: str, nu=None
+    e: StoredDesign,
+    *,
+    blocks: tuple[int, ...] | None,
+    n: int,
+    source: str,
+    nu=None,
+    keep_name: bool = False,
 ) -> Design:
-    """Certify one stored entry against the plant; errors are ConfigErrors naming it."""
+    """Certify one stored entry against the plant; errors are ConfigErrors naming it.
+
+    ``keep_name``: the design keeps the description it was stored with (a resumed run, whose
+    report must read as the uninterrupted run's), else it is named as read from ``source``.
+    """
     try:
         return certified_design(
             e.P,
@@ -290,7 +300,9 @@ def stored_design(
             n=n,
             kind=e.kind,
             rate=e.rate,
-            name=f"stored {e.kind} design {e.label!r} ({source}, certified again), mu={e.mu:g}",
+            name=e.name
+            if keep_name
+            else f"stored {e.kind} design {e.label!r} ({source}, certified again), mu={e.mu:g}",
             status=f"stored:{source}",
         )
     except HyperjaxError as exc:
@@ -332,7 +344,9 @@ def reused_designs(
     designs = []
     for e, nu in zip(stored.entries, nus, strict=True):
         try:
-            designs.append(stored_design(e, blocks=blocks, n=n, source=str(path), nu=nu))
+            designs.append(
+                stored_design(e, blocks=blocks, n=n, source=str(path), nu=nu, keep_name=True)
+            )
         except ConfigError as exc:
             raise ConfigError(
                 f"{exc}; nothing was changed. Rerun with --overwrite to design again"
