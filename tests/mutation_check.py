@@ -6,6 +6,7 @@ A script, not a test module (pytest collects test_*.py only, and nothing here is
     python tests/mutation_check.py                 # every mutant; prints a table and the score
     python tests/mutation_check.py --list          # the mutants, their files and test selections
     python tests/mutation_check.py --check         # only whether each mutant still applies
+                                                   # (and is valid Python once applied)
     python tests/mutation_check.py --only NAME     # one mutant (repeat, or a glob: 'noise_*')
     python tests/mutation_check.py --all-failures  # run each selection in full (no -x) and list
                                                    # every failing test (the planted-bug matrix)
@@ -1392,11 +1393,19 @@ def main(argv=None) -> int:
         for m in mutants:
             count = applicable[m.name]
             lost = [t for t in m.tests if not resolve(t, collected)]
-            bad += count != 1 or bool(lost)
-            ok = "ok  " if count == 1 and not lost else "N/A "
+            invalid = ""
+            if count == 1:  # a replacement that is not Python would only show in the full run
+                try:
+                    compile(pristine[m.file].replace(m.old, m.new, 1), m.file, "exec")
+                except SyntaxError as exc:
+                    invalid = f"syntax error: {exc}"
+            bad += count != 1 or bool(lost) or bool(invalid)
+            ok = "ok  " if count == 1 and not lost and not invalid else "N/A "
             print(f"{ok} {m.name:45s} {m.file} (old text x{count})")
             for t in lost:
                 print(f"       stale selection: {t}")
+            if invalid:
+                print(f"       invalid mutant: {invalid}")
         shutil.rmtree(tmp, ignore_errors=True)
         return 1 if bad else 0
 
