@@ -544,7 +544,8 @@ class SimulationConfig(_Section):
         ["lyapunov"],
         description=(
             "implementation: lyapunov: only V is sampled; zoh: explicit, the control is held; "
-            "semi_implicit / implicit: the implicit discretisations, held"
+            "semi_implicit / implicit: the implicit discretisations, held; consistent: HCS's "
+            "consistent scheme (the chain only), held"
         ),
     )
     integral: _levels(bool) = Field(
