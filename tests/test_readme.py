@@ -136,3 +136,29 @@ def test_perturbed_scenario_example_matches_the_numpy_reference():
     assert max_u <= 2.0
     assert tail_max == pytest.approx(ref["tail_max_norm"], rel=1e-9)
     assert max_u == pytest.approx(ref["max_abs_u"], rel=1e-9)
+
+
+def test_the_set_up_commands_run_on_a_fresh_clone():
+    """The two set-up commands as a fresh clone meets them: the main job's sweep parses, and if
+    its output folder is one the repository commits (it holds output there), the command says
+    what to do with it (--overwrite or --resume), else the output guard refuses it (exit 2);
+    the test command is the one .ci/run runs."""
+    from hyperjax.cli import build_parser
+
+    root = README.parent
+    setup = README.read_text().split("## Set-up", 1)[1].split("\n## ", 1)[0]
+    commands = re.findall(r"```bash\n(.*?)```", setup, flags=re.S)
+    assert len(commands) == 2, commands
+    main_job = commands[0].strip().split("&&")[-1].split()
+    assert main_job[:2] == ["hyperjax", "sweep"]
+    args = build_parser().parse_args(main_job[1:])
+    config = root / args.config
+    assert config.is_file()
+    from hyperjax.studies.config import load_config
+
+    out = Path(args.out) if args.out else root / "results" / load_config(config).name
+    out = out if out.is_absolute() else root / out
+    if out.is_dir() and any(out.iterdir()):
+        assert args.overwrite or args.resume, f"{out} holds committed output: {main_job}"
+    ci = (root / ".ci" / "run").read_text()
+    assert "python -m pytest" in commands[1] and "python -m pytest" in ci
