@@ -152,3 +152,38 @@ def test_tune_and_worstcase_start_from_the_upgrade_of_a_users_linear_gain(tmp_pa
     loop = _Loop(wcfg, "hyperexponential", wcfg.loop.solvers[0])
     assert list(map(float, loop.gains.K)) == K[0]
     np.testing.assert_array_equal(np.asarray(loop.gains.P), _design(cfg).P)
+
+
+def test_tune_feeds_the_controller_an_observer_of_the_output(tmp_path):
+    """observer + output: the tuned loop is fed a Luenberger observer of y = x1 (exact update):
+    its rollouts are those of a direct RolloutConfig with that estimator, the estimate starts at
+    0 so the loop differs from state feedback, a tuning step lowers the objective, and an
+    observer without C is refused."""
+    from hyperjax.engine.batch import simulate
+    from hyperjax.studies.tune import build_problem
+
+    observer = {"kind": "luenberger", "rate": 3.0, "update": "exact"}
+    scenarios = {
+        "x0": [[0.5, 0.0, 0.0]],
+        "seeds": [0],
+        "noise_power": [1e-8],
+        "noise_sample_time": 0.01,
+        "delay": [0.0],
+        "dt": 0.01,
+        "horizon": 2.0,
+        "tail_window": 0.5,
+    }
+    path = tiny(tmp_path, observer=observer, output=[[1.0, 0.0, 0.0]], scenarios=scenarios)
+    cfg = load_tune_config(path)
+    rc, sc, _ = build_problem(cfg)
+    assert rc.estimator.observes and rc.plant.p == 1
+    observed = simulate(rc, sc)[0]
+    (tmp_path / "state").mkdir()
+    state = load_tune_config(tiny(tmp_path / "state", scenarios=scenarios))
+    fed_state = simulate(*build_problem(state)[:2])[0]
+    assert float(observed.integral_norm2[0]) != float(fed_state.integral_norm2[0])
+    history = run_tune(path, tmp_path / "out", log=lambda *_: None)
+    assert history.objective.iloc[-1] < history.objective.iloc[0]
+    assert "luenberger exact observer of y = C x" in (tmp_path / "out" / "report.md").read_text()
+    with pytest.raises(ConfigError, match="give output"):
+        load_tune_config(tiny(tmp_path, observer=observer))
