@@ -636,6 +636,19 @@ def _slope_fit(h: np.ndarray, groups: list[np.ndarray], rng) -> tuple[float, flo
     return slope, float(lo), float(hi)
 
 
+def _implementation_header(extra) -> list[str]:
+    """The leading columns of an implementation table, matching ``_implementation_cells``."""
+    return [
+        "controller",
+        "V solver",
+        "implementation",
+        "mu",
+        "noise power",
+        "delay [s]",
+        *(AXES[a].title for a in extra),
+    ]
+
+
 def _implementation_cells(k, mu, extra) -> list[str]:
     """The leading cells of an implementation table's row: the loop and its context levels."""
     return [
@@ -709,13 +722,7 @@ def _implementation_section(
         return [], []
     chattering = _chattering_lines(ok, keys, extra) if "chattering_index" in ok.columns else []
     header = [
-        "controller",
-        "V solver",
-        "implementation",
-        "mu",
-        "noise power",
-        "delay [s]",
-        *(AXES[a].title for a in extra),
+        *_implementation_header(extra),
         f"tail max |x| at h = {h[0]:g} s",
         f"at h = {h[-1]:g} s",
         "slope in h [95% CI]",
@@ -1052,13 +1059,7 @@ def _chattering_lines(ok: pd.DataFrame, keys: list[str], extra: list[str]) -> li
     if not rows:
         return []
     header = [
-        "controller",
-        "V solver",
-        "implementation",
-        "mu",
-        "noise power",
-        "delay [s]",
-        *(AXES[a].title for a in extra),
+        *_implementation_header(extra),
         f"chattering index [1/s] at h = {h[0]:g} s",
         f"at h = {h[-1]:g} s",
         "slope in h [95% CI]",
