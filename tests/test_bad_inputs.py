@@ -215,6 +215,7 @@ SWEEP_CASES = [
             ("input_gain", "1e+300 is above 1e+06, the largest input gain"),
             ("noise_power", "1e+300 is above 1e+100, the largest noise power"),
             ("input_disturbance", "1e+300 is above 1e+100, the largest input disturbance const"),
+            ("input_disturbance_slope", "above 1e+100, the largest input disturbance ramp slope"),
             ("state_disturbance_noise_power", "above 1e+100, the largest state disturbance noise"),
             ("uncertainty_scale", "1e+300 is above 1e+100, the largest model uncertainty scale"),
             ("quantization_y", "1e+300 is above 1e+100, the largest measurement quantum"),

@@ -227,6 +227,8 @@ def _signal_axes(prefix: str, what: str, channel: str, unit: str) -> list[AxisSp
             f"{prefix}_slope",
             f"{what} ramp slope",
             f"{unit}/s" if unit else "1/s",
+            ge=-MAX_SIGNAL,
+            le=MAX_SIGNAL,
             channel=channel,
             description=f"slope of the {what}'s ramp, s t from t = 0 [{unit or '-'} per s]",
         ),
