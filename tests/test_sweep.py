@@ -378,3 +378,29 @@ def test_sampling_margin_bisects_the_linear_loops_zoh_stability_limit():
     b = sweep.sampling_margin(cfg, gains, [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], 1, 150, rounds=5)
     assert b.status == "found" and b.bad - b.good == 1
     assert h_star - 0.03 <= b.margin * dt <= h_star, (b, h_star)
+
+
+def test_sampling_margins_are_bisected_only_when_the_study_asks(tmp_path):
+    """A held-sampling study with 3+ periods bisects its margins with metrics.sampling_margin
+    on (one row per held combination and design) and not at all without it."""
+    from hyperjax.studies.plan import plan
+
+    path = tmp_path / "held.yaml"
+    path.write_text(
+        TINY.replace(
+            "controllers: [linear, finite_time, hyperexponential]", "controllers: [linear]"
+        )
+        .replace(
+            "simulation: {dt: 0.001, horizon: 0.2}",
+            "simulation: {dt: 0.01, horizon: 0.5, sampling: zoh}",
+        )
+        .replace("sampling_period: [0.001, 0.01]", "sampling_period: [0.01, 0.02, 0.04]")
+        .replace("  v_min: [1.0e-6, 1.0e-9]   # Remark 1's floor (paper solver rows only)\n", "")
+        .replace("metrics: {tail_window: 0.05}", "metrics: {tail_window: 0.1}")
+    )
+    off = load_config(path)
+    assert sweep.sampling_margins(plan(off), log=quiet).empty
+    on = load_config(path, ["metrics.sampling_margin=true"])
+    rows = sweep.sampling_margins(plan(on), log=quiet)
+    assert list(rows["sampling"]) == ["zoh"] and list(rows["controller"]) == ["linear"]
+    assert rows["rollouts"].iloc[0] > 0  # the bisection ran (its answer is another test's)
