@@ -404,3 +404,31 @@ def test_sampling_margins_are_bisected_only_when_the_study_asks(tmp_path):
     rows = sweep.sampling_margins(plan(on), log=quiet)
     assert list(rows["sampling"]) == ["zoh"] and list(rows["controller"]) == ["linear"]
     assert rows["rollouts"].iloc[0] > 0  # the bisection ran (its answer is another test's)
+
+
+def test_upgrade_section_tabulates_the_unperturbed_rows(tmp_path):
+    """The upgraded-law table's entries are medians over the rows with every perturbation axis
+    at its baseline (here: no noise), per design and controller, read back from results.csv."""
+    from hyperjax.studies.report import _upgrade_section
+
+    path = tmp_path / "upgrade.yaml"
+    path.write_text(
+        TINY.replace(
+            "design: {preset: paper, mu: 0.2}", "design: {upgrade: {K: [[-1, -3, -3]]}, mu: 0.5}"
+        )
+        .replace("  - {kind: paper, steps_per_update: 1}\n", "")
+        .replace("  v_min: [1.0e-6, 1.0e-9]   # Remark 1's floor (paper solver rows only)\n", "")
+        .replace("  delay: [0, 0.01]\n", "")
+        .replace("  sampling_period: [0.001, 0.01]\n", "")
+    )
+    result = run(path, tmp_path / "out")
+    text = "\n".join(_upgrade_section(result))
+    res = pd.read_csv(tmp_path / "out" / "results.csv")
+    base = res[res["noise_power"] == 0]
+    for ctrl, short in (("linear", "linear"), ("hyperexponential", "HE, exact")):
+        want = np.median(base[base["controller"] == ctrl]["max_abs_u"])
+        row = next(line for line in text.splitlines() if f"| {short} |" in line)
+        assert row.split("|")[-3].strip() == f"{want:.3g}", (row, want)
+    # the gain table: the ILF law is u = K x on V = 1, so its ratio to |K| is 1 there
+    gain_row = next(line for line in text.splitlines() if "| HE | 1 |" in line)
+    assert len(gain_row.split("|")) == 2 + 2 + 5
