@@ -173,3 +173,22 @@ def test_local_slopes_widen_the_interval():
     assert fit.spread_low <= 1.0 and fit.spread_high >= 2.0
     np.testing.assert_allclose(mg.predicted_exponents("held_input", 3, 0.2), [7.0, 6.0, 5.0])
     np.testing.assert_allclose(mg.predicted_exponents("linear", 3, 0.2), [1.0, 1.0, 1.0])
+
+
+def test_integral_action_has_no_homogeneity_prediction(tmp_path):
+    """loop.integral: the noise exponents of a PI loop are fitted but compared with nothing
+    (the predictions are the proportional law's); the regime says why."""
+    text = CONFIG.format(
+        horizon=1.0, tail=0.4, x0=0.01, levels="[1.0e-8, 1.0e-6]", hold=0.004, seeds=1
+    )
+    path = tmp_path / "wc.yaml"
+    path.write_text(textwrap.dedent(text).replace("  x0: [", "  integral: true\n  x0: ["))
+    cfg = study.load_worstcase_config(path)
+    assert cfg.loop.integral
+    rows = study.run_exponents(
+        study._Loop(cfg, "finite_time", SolverSpec(kind="exact")), log=lambda *_: None
+    )["rows"]
+    (regime,) = [r["regime"] for r in rows if "_raw" in r]
+    assert regime["regime"] == "not applicable" and "integral action" in regime["why"]
+    fits = [r for r in rows if "_raw" not in r]
+    assert fits and all(np.isnan(r["predicted"]) for r in fits)

@@ -997,6 +997,15 @@ def _regime(loop: _Loop, obs: _Observed) -> _Regime:
         return _Regime(
             "not applicable", None, "", "a linear loop converges below its margin: no residual"
         )
+    if cfg.loop.integral:
+        return _Regime(
+            "not applicable",
+            None,
+            "",
+            "integral action: the homogeneity predictions are derived for the proportional "
+            "law; the PI loop's augmented state (x, v) carries other weights, and no "
+            "prediction is derived for it",
+        )
     lv = np.unique(obs.levels[obs.ok])
     if lv.size == 0:
         return _Regime("not applicable", None, "", "every run diverged")
