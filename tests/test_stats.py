@@ -146,6 +146,28 @@ def test_implementation_section_keeps_other_axes_apart():
     assert len(rows) == 2  # one curve per jitter level, never pooled
 
 
+def test_implementation_section_leaves_integral_action_rows_out():
+    """The explicit scheme's prediction is the proportional law's: PI rows (here with slope 0,
+    which would pool into a mixed verdict) are left out, and the section says so."""
+    from hyperjax.studies.report import _implementation_section
+
+    p_rows = _held_results(2.0).assign(integral=False)
+    pi_rows = _held_results(0.0).assign(integral=True)
+    both = pd.concat([p_rows, pi_rows], ignore_index=True)
+    text = "\n".join(_implementation_section(both)[0])
+    alone = "\n".join(_implementation_section(p_rows)[0])
+    assert "Rows with integral action are left out" in text
+    assert (
+        "2: matches" in text
+        and text.replace(
+            " Rows with integral action are left out (the predictions are the proportional "
+            "laws'; the integral section has them).",
+            "",
+        )
+        == alone
+    )
+
+
 @pytest.mark.parametrize("v", [1.0, 1e-2, 1e-6])
 def test_upgrade_gain_ratio_is_the_finite_time_closed_form(v):
     """FT: u = l^(mu - 1) K D(l) x with l = 1/V and D(l) = diag(l^(1 + (n - j) mu)), so the

@@ -669,6 +669,10 @@ def _implementation_section(
     period per implementation (held inputs), the chattering table, the log-log figure and the
     bisected sampling margins."""
     held = results[results["sampling"].isin(HELD)]
+    # the predictions are the proportional laws': rows with integral action are left out
+    with_integral = "integral" in held.columns and held["integral"].astype(bool).any()
+    if with_integral:
+        held = held[~held["integral"].astype(bool)]
     if held.empty or held["sampling_period"].nunique() < 3:
         return [], []
     ok = held[~held["diverged"].astype(bool)]
@@ -751,7 +755,13 @@ def _implementation_section(
         "0.05 of the interval; 'indeterminate' when the levels straddle a change of regime; "
         "'differs' when one regime holds another slope (a noise floor, about 0.5 here, or a "
         "transient that has not settled within the horizon, about 0). No prediction is derived "
-        "here for the implicit schemes; the linear law is shown once (zoh).",
+        "here for the implicit schemes; the linear law is shown once (zoh)."
+        + (
+            " Rows with integral action are left out (the predictions are the proportional "
+            "laws'; the integral section has them)."
+            if with_integral
+            else ""
+        ),
         "",
         markdown_table(header, rows),
         "",
