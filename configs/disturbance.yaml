@@ -8,9 +8,7 @@ description: >-
   feedback, with a matched input disturbance (constant 0 to 1, a 1 Hz sinusoid of amplitude 0
   to 1, band-limited noise of power 0 to 1e-3 with sample time 10 ms) and a 1 Hz state
   disturbance along x2 of amplitude 0 to 0.3; exact V and Remark 1's solver (Vmin = 1e-6).
-plant:
-  n: 3
-  state_disturbance_direction: [0.0, 1.0, 0.0]
+plant: {n: 3}
 design: {preset: paper, mu: 0.2}
 controllers: [linear, finite_time, hyperexponential]
 solvers:
@@ -27,6 +25,7 @@ grid:
   input_disturbance_noise_power: [0, 1.0e-4, 1.0e-3]
   input_disturbance_noise_sample_time: [0.01]
   state_disturbance_amplitude: [0, 0.1, 0.3]
+  state_disturbance_direction: [[0.0, 1.0, 0.0]]
   state_disturbance_frequency: [1.0]
 metrics: {tail_window: 2.0}
 outputs: {chunk_size: 648, traces: 3, trace_points: 500}

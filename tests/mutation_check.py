@@ -280,6 +280,25 @@ MUTANTS: tuple[Mutant, ...] = (
         "state disturbance pushed along every axis",
     ),
     Mutant(
+        "noise_weights_ignored",
+        C,
+        "noise = (std * weights) * block_normal(",
+        "noise = std * block_normal(",
+        ("tests/test_vector_axes.py::test_weighted_noise_is_the_same_stream_times_the_weights",),
+        "per-output noise weights dropped",
+    ),
+    Mutant(
+        "vector_levels_first_only",
+        B,
+        "params[leaf] = as_leaf(leaf, np.array(table[leaf].tolist(), dtype=np.float64))",
+        "params[leaf] = as_leaf(leaf, np.array([table[leaf][0]] * m, dtype=np.float64))",
+        (
+            "tests/test_vector_axes.py::"
+            "test_every_direction_level_settles_at_its_closed_form_in_one_program",
+        ),
+        "every trajectory given the first level of a vector axis",
+    ),
+    Mutant(
         "quantizer_floor",
         C,
         "return jnp.where(q > 0, safe * jnp.round(v / safe), v)",
@@ -731,8 +750,8 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "default_disturbance_direction",
         A,
-        'out["state_disturbance_direction"] = np.eye(n)[-1]',
-        'out["state_disturbance_direction"] = np.eye(n)[0]',
+        "vector_neutral=lambda n: np.eye(n)[-1],",
+        "vector_neutral=lambda n: np.eye(n)[0],",
         (
             f"{CH}::test_state_disturbance_with_direction_settles_at_closed_form",
             f"{RF}::test_reference_defaults_follow_leaf_defaults",

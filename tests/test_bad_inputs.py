@@ -317,9 +317,9 @@ SWEEP_CASES = [
     ),
     (
         "direction of the wrong length",
-        MINI + "plant: {state_disturbance_direction: [1, 0]}\n",
-        [],
-        "plant.state_disturbance_direction",
+        MINI,
+        ["--set", "grid.state_disturbance_direction=[[1, 0]]"],
+        "grid.state_disturbance_direction[0]",
     ),
     (
         "uncontrollable plant",
@@ -436,8 +436,8 @@ SWEEP_CASES = [
     ),
     (
         "all-zero state disturbance direction",
-        MINI + "plant: {state_disturbance_direction: [0, 0, 0]}\n",
-        [],
+        MINI,
+        ["--set", "grid.state_disturbance_direction=[[0, 0, 1], [0, 0, 0]]"],
         "is all zeros",
     ),
     (

@@ -311,6 +311,7 @@ def test_new_values_of_every_axis_leaf_do_not_recompile():
         "state_disturbance_noise_power": 1e-6,
         "state_disturbance_noise_hold_steps": 5,
         "state_disturbance_direction": [0.1, 0.2, 1.0],
+        "noise_weights": 1.0,  # the noise's factor: its channel is off here, like noise_power
         "delta_A": 0.01 * np.arange(9.0).reshape(3, 3),
         "input_gain": 0.9,
         "u_max": 5,

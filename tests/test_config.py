@@ -232,8 +232,13 @@ def test_override_errors(tmp_path, overrides, message):
             "plant.uncertainty.box[1][2] (line 2): Input should be a finite number",
         ),
         (
-            "plant: {state_disturbance_direction: [0, 1]}\n",
-            "plant.state_disturbance_direction (line 2): needs plant.n = 3 entries",
+            "grid: {state_disturbance_direction: [[0, 1]]}\n",
+            "grid.state_disturbance_direction[0] (line 2): needs 3 entries (plant.n), got 2",
+        ),
+        (
+            "plant: {state_disturbance_direction: [0, 1, 0]}\n",
+            "plant.state_disturbance_direction (line 2): plant.state_disturbance_"
+            "direction is now a grid axis: write grid.state_disturbance_direction",
         ),
         (
             "grid: {input_disturbance_noise_sample_time: [0.0015]}\n",

@@ -51,10 +51,10 @@ SWEEP = {
     "name": "noise_streams",
     "design": {"preset": "paper", "mu": 0.2},
     "controllers": ["linear"],
-    "plant": {"state_disturbance_direction": [1.0, 0.0, 0.0]},
     "simulation": {"dt": DT, "horizon": STEPS * DT},
     "grid": {
         "seeds": 2 * SEEDS,
+        "state_disturbance_direction": [[1.0, 0.0, 0.0]],
         "noise_power": [2e-3],
         "noise_sample_time": [DT],
         "input_disturbance_noise_power": [3e-3],

@@ -42,6 +42,27 @@ def test_every_implementation_is_in_the_schema_and_the_reference():
         assert np.isfinite(ref["final_norm"])
 
 
+def test_every_axis_is_in_the_schema_and_the_reference():
+    from hyperjax.analysis.reference import _scenario_params
+    from hyperjax.engine.axes import AXIS_LIST, leaf_defaults
+    from hyperjax.studies.config import GridConfig
+
+    leaves = set(leaf_defaults(3))
+    cfg = RolloutConfig(n=3, controller="finite_time", steps=20, tail_steps=5, noise=True)
+    for spec in AXIS_LIST:
+        assert spec.name in GridConfig.model_fields, spec.name
+        assert spec.leaf in leaves or spec.leaf == "gain_scale", spec.leaf
+    assert set(_scenario_params(cfg, {})) == leaves
+    # a vector leaf of the right shape goes through the reference; the wrong shape does not
+    vectors = {"state_disturbance_direction": [0.0, 1.0, 0.0], "noise_weights": [1.0, 2.0, 0.5]}
+    assert set(vectors) == {a.leaf for a in AXIS_LIST if a.is_vector}
+    got = _scenario_params(cfg, vectors)
+    for leaf, value in vectors.items():
+        np.testing.assert_array_equal(got[leaf], value)
+        with pytest.raises(ValueError, match=leaf):
+            _scenario_params(cfg, {leaf: [1.0, 2.0]})
+
+
 def test_every_solver_is_in_the_schema():
     for kind in SOLVERS:
         SweepConfig.model_validate(

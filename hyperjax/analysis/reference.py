@@ -90,7 +90,7 @@ import scipy.optimize
 
 from hyperjax.core.ilf import Family
 from hyperjax.core.solvers import PaperSolver
-from hyperjax.engine.axes import AXES_BY_LEAF, leaf_defaults
+from hyperjax.engine.axes import AXES_BY_LEAF, leaf_defaults, leaf_shapes, shape_matches
 from hyperjax.engine.channels import CHANNELS, OPTIONAL_CHANNELS
 from hyperjax.engine.estimators import ERROR_FLOOR
 from hyperjax.engine.metrics import (
@@ -146,14 +146,21 @@ def as_reference_gains(gains: Any) -> ReferenceGains:
 
 
 def band_limited_noise(
-    rng: np.random.Generator, steps: int, n: int, power: float, hold_steps: int, dt: float
+    rng: np.random.Generator,
+    steps: int,
+    n: int,
+    power: float,
+    hold_steps: int,
+    dt: float,
+    weights=1.0,
 ) -> np.ndarray:
-    """Return [steps, n] Simulink band-limited white noise: N(0, power / t_c) held t_c = hold dt.
+    """Return [steps, n] Simulink band-limited white noise: N(0, w_i^2 power / t_c) on
+    component i, held t_c = hold dt (``weights``: the ``noise_weights`` leaf, [] or [n]).
 
     Same statistics as the JAX rollout's noise (MATH.md point 7), not the same numbers.
     """
     blocks = -(-steps // hold_steps)
-    std = math.sqrt(power / (hold_steps * dt))
+    std = math.sqrt(power / (hold_steps * dt)) * np.asarray(weights, dtype=np.float64)
     draws = std * rng.standard_normal((blocks, n))
     return np.repeat(draws, hold_steps, axis=0)[:steps]
 
@@ -692,6 +699,8 @@ HOLDING_CHANNELS = tuple(c.name for c in CHANNELS if c.holds_input and c.name in
 def _scenario_params(config: RolloutConfig, params: Mapping[str, Any]) -> dict[str, Any]:
     """Merge the caller's leaves over ``leaf_defaults``; check names, shapes and switches."""
     n = config.n
+    outputs = n if config.plant.measures_state else len(np.asarray(config.plant.C))
+    shapes = leaf_shapes(n, outputs)
     values = leaf_defaults(n)
     neutral = dict(values)
     unknown = sorted(set(params) - set(values))
@@ -703,13 +712,10 @@ def _scenario_params(config: RolloutConfig, params: Mapping[str, Any]) -> dict[s
     out: dict[str, Any] = {}
     for name, value in values.items():
         arr = np.asarray(value, dtype=np.float64)
-        if name == "delta_A":
-            if arr.shape != (n, n):
-                raise ValueError(f"delta_A must have shape [n, n] = [{n}, {n}], got {arr.shape}")
-            out[name] = arr
-        elif name == "state_disturbance_direction":
-            if arr.shape != (n,):
-                raise ValueError(f"{name} must have shape [n] = [{n}], got {arr.shape}")
+        if name == "delta_A" or AXES_BY_LEAF[name].is_vector:
+            if not shape_matches(arr.shape, shapes[name]):
+                want = " or ".join(str(list(w)) for w in shapes[name])
+                raise ValueError(f"{name} must have shape {want}, got {list(arr.shape)}")
             out[name] = arr
         else:
             if arr.shape != ():
@@ -837,8 +843,9 @@ def reference_rollout(
         x0: [n] initial state.
         gains: P [n, n], K [n] (or [m, n] for an m-input plant), mu, nu, gain_scale (hyperjax
             Gains, mapping or object).
-        noise: [steps, n] measurement noise n_k (None: zero). Reproduce a JAX run by passing
-            its ``Trace.noise`` (trace_every=1).
+        noise: [steps, n] measurement noise n_k (None: zero), the per-output weights of
+            ``noise_weights`` included. Reproduce a JAX run by passing its ``Trace.noise``
+            (trace_every=1), or draw one with ``band_limited_noise(..., weights=...)``.
         sample_mask: update instants, a [steps] bool mask or a list of step indices (None:
             every ``sample_steps`` from k = 0). Needed for ``sampling_jitter`` > 0.
         input_disturbance_noise: [steps] (or [steps, m]) noise part of the input disturbance

@@ -12,6 +12,12 @@ CSV columns and the degradation tables (``hyperjax.studies.stats``) and the repo
 Adding an axis is one entry here plus the channel that reads its leaf
 (``hyperjax.engine.channels``).
 
+An axis may have a shape (``AxisSpec.shape``): each level is then a vector, one entry per
+state ('state', n entries) or per measured output ('output', the entries of y = C x, or of the
+state when the loop measures it). Its YAML levels are lists (``[[0, 1, 0], [0, 0, 1]]``), its
+leaf is [batch, length], and its CSV columns are ``<name>_1 .. <name>_length``. A vector axis
+is a context axis: its levels separate curves (a direction has no "larger").
+
 Example:
     >>> AXES["delay"].leaf, AXES["delay"].unit
     ('delay_steps', 's')
@@ -132,6 +138,11 @@ class AxisSpec:
         steps_column: CSV column of the leaf in steps (times only).
         solvers: solver kinds the axis applies to (None: every one); others get NaN.
         description: one line for the schema.
+        shape: None for a scalar axis; 'state' (a vector of n entries per level) or 'output'
+            (one entry per measured output). Bounds then hold entry by entry.
+        vector_neutral: the neutral level of a 'state' axis as a function of n; an 'output'
+            axis's neutral leaf is the scalar ``neutral`` (the same for every output).
+        nonzero: a vector level of all zeros is refused (a direction that points nowhere).
     """
 
     name: str
@@ -155,13 +166,43 @@ class AxisSpec:
     steps_column: str | None = None
     solvers: tuple[str, ...] | None = None
     description: str = ""
+    shape: str | None = None
+    vector_neutral: Callable[[int], np.ndarray] | None = None
+    nonzero: bool = False
+
+    def __post_init__(self):
+        if self.shape not in (None, "state", "output"):
+            raise ValueError(f"axis {self.name}: shape must be None, 'state' or 'output'")
+        if self.shape is not None and (self.time or self.integer or self.perturbation):
+            raise ValueError(
+                f"axis {self.name}: a vector axis is a real context axis (perturbation=False)"
+            )
+        if self.shape == "state" and self.vector_neutral is None:
+            raise ValueError(f"axis {self.name}: a 'state' axis needs its vector_neutral(n)")
+
+    @property
+    def is_vector(self) -> bool:
+        return self.shape is not None
+
+    def neutral_vector(self, length: int) -> tuple[float, ...]:
+        """The neutral level of a vector axis with ``length`` entries."""
+        if self.vector_neutral is not None:
+            return tuple(float(v) for v in self.vector_neutral(length))
+        return (float(self.neutral),) * length
+
+    def components(self, length: int) -> list[str]:
+        """CSV columns of a vector axis: ``<name>_1 .. <name>_length``."""
+        return [f"{self.name}_{i + 1}" for i in range(length)]
 
     def neutral_seconds(self, dt: float) -> float:
         """Return the neutral level in YAML units (times: None means dt)."""
         return dt if self.neutral is None else float(self.neutral)
 
-    def leaf_value(self, level: float, dt: float):
-        """Return the Scenario leaf value of one YAML level (times in steps)."""
+    def leaf_value(self, level, dt: float):
+        """Return the Scenario leaf value of one YAML level (times in steps; a vector level as
+        a tuple of floats)."""
+        if self.is_vector:
+            return tuple(float(v) for v in level)
         if self.time:
             return int(round(level / dt))
         return int(level) if self.integer else float(level)
@@ -170,16 +211,24 @@ class AxisSpec:
         """Return the leaf value of no perturbation (times: None means one step)."""
         if self.time:
             return 1 if self.neutral is None else int(round(self.neutral / dt))
+        if self.is_vector:  # a scalar for every entry ('output'); 'state': neutral_vector(n)
+            return float(self.neutral)
         return self.leaf_value(self.neutral, dt)
 
     def leaf_dtype(self) -> str:
         return "int32" if (self.time or self.integer) else "float"
 
-    def is_neutral(self, level: float, dt: float) -> bool:
+    def is_neutral(self, level, dt: float) -> bool:
+        if self.is_vector:
+            return self.leaf_value(level, dt) == self.neutral_vector(len(level))
         return self.leaf_value(level, dt) == self.neutral_leaf(dt)
 
-    def baseline_of(self, levels) -> float | None:
-        """Return the unperturbed level among ``levels`` (NaN entries ignored)."""
+    def baseline_of(self, levels) -> float | tuple | None:
+        """Return the unperturbed level among ``levels`` (NaN entries ignored; a vector
+        axis's first level, as a tuple)."""
+        if self.is_vector:
+            vals = [tuple(v) for v in levels if v is not None and not _isnan(v)]
+            return vals[0] if vals else None
         vals = [float(v) for v in levels if v is not None and not _isnan(v)]
         if not vals:
             return None
@@ -203,6 +252,8 @@ class AxisSpec:
 
 
 def _isnan(v) -> bool:
+    if isinstance(v, (tuple, list, np.ndarray)):
+        return False
     try:
         return math.isnan(float(v))
     except (TypeError, ValueError):
@@ -300,6 +351,19 @@ AXIS_LIST: tuple[AxisSpec, ...] = (
         description="measurement noise power (Simulink band-limited white noise)",
     ),
     AxisSpec(
+        "noise_weights",
+        "noise_weights",
+        "noise weight per output",
+        neutral=1.0,
+        ge=0,
+        le=MAX_GAIN_FACTOR,
+        perturbation=False,
+        shape="output",
+        channel="noise",
+        description="per-output factor on the measurement noise's standard deviation, one "
+        "entry per measured output (the state's n entries under state feedback; default 1)",
+    ),
+    AxisSpec(
         "noise_sample_time",
         "noise_hold_steps",
         "noise sample time",
@@ -376,6 +440,19 @@ AXIS_LIST: tuple[AxisSpec, ...] = (
     ),
     *_signal_axes("input_disturbance", "input disturbance", "input_disturbance", ""),
     *_signal_axes("state_disturbance", "state disturbance", "state_disturbance", ""),
+    AxisSpec(
+        "state_disturbance_direction",
+        "state_disturbance_direction",
+        "state disturbance direction",
+        ge=-MAX_SIGNAL,
+        le=MAX_SIGNAL,
+        perturbation=False,
+        shape="state",
+        vector_neutral=lambda n: np.eye(n)[-1],
+        nonzero=True,
+        description="direction of the state disturbance w in x' = ... + direction w, "
+        "n entries per level (default e_n)",
+    ),
     AxisSpec(
         "uncertainty_scale",
         "delta_A",
@@ -542,19 +619,58 @@ class UncertaintyModel:
 
 def leaf_defaults(n: int, dt: float = 1.0) -> dict[str, object]:
     """Return every Scenario parameter at its neutral value (a scenario with no perturbation)."""
-    out: dict[str, object] = {
-        a.leaf: a.neutral_leaf(dt) for a in AXIS_LIST if a.leaf not in ("gain_scale", "delta_A")
-    }
+    out: dict[str, object] = {}
+    for a in AXIS_LIST:
+        if a.leaf in ("gain_scale", "delta_A"):
+            continue
+        # an 'output' axis's neutral leaf is one scalar for every output (y's size is the
+        # estimator's, not known here); a 'state' one is its vector of n entries
+        out[a.leaf] = np.asarray(a.neutral_vector(n)) if a.shape == "state" else a.neutral_leaf(dt)
     out["delta_A"] = np.zeros((n, n))  # from uncertainty_scale and plant.uncertainty
-    out["state_disturbance_direction"] = np.eye(n)[-1]
     return out
 
 
-def axis_column_names(names) -> list[str]:
-    """CSV columns of the given axes: each axis, followed by its steps column for times."""
+def leaf_shapes(n: int, outputs: int | None = None) -> dict[str, tuple[tuple[int, ...], ...]]:
+    """The shapes a single scenario's leaf may have: () for scalars, (n,) for 'state' axes,
+    () or (outputs,) for 'output' axes (any length when ``outputs`` is None)."""
+    out: dict[str, tuple] = {}
+    for a in AXIS_LIST:
+        if a.shape == "state":
+            out[a.leaf] = ((n,),)
+        elif a.shape == "output":
+            out[a.leaf] = ((), (outputs if outputs is not None else -1,))
+        else:
+            out[a.leaf] = ((),)
+    out["delta_A"] = ((n, n),)
+    return out
+
+
+def shape_matches(shape: tuple[int, ...], allowed) -> bool:
+    """Whether ``shape`` is one of ``allowed`` (-1: any length)."""
+    return any(
+        len(shape) == len(a) and all(w in (-1, g) for g, w in zip(shape, a, strict=True))
+        for a in allowed
+    )
+
+
+def vector_columns(name: str, columns) -> list[str]:
+    """The component columns ``<name>_1 ..`` of a vector axis present in ``columns``."""
+    out, i = [], 1
+    while f"{name}_{i}" in columns:
+        out.append(f"{name}_{i}")
+        i += 1
+    return out
+
+
+def axis_column_names(names, lengths: dict[str, int] | None = None) -> list[str]:
+    """CSV columns of the given axes: each axis, followed by its steps column for times; a
+    vector axis is its components ``<name>_1 .. <name>_k`` (k from ``lengths``)."""
     cols = []
     for name in names:
         spec = AXES[name]
+        if spec.is_vector:
+            cols.extend(spec.components((lengths or {})[name]))
+            continue
         cols.append(name)
         if spec.steps_column:
             cols.append(spec.steps_column)
@@ -577,6 +693,9 @@ __all__ = [
     "axis_title",
     "context_axes",
     "leaf_defaults",
+    "leaf_shapes",
     "perturbation_axes",
+    "shape_matches",
+    "vector_columns",
     "worst_level",
 ]

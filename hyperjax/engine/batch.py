@@ -95,6 +95,11 @@ def _validate(config: RolloutConfig, scenarios: Scenario) -> None:
                 f"{leaf} has invalid values {np.unique(vals[bad])[:5]} (first at trajectory {i}); "
                 f"it must be {_valid_range(spec)} ({spec.description})"
             )
+        if spec.nonzero and vals.ndim == 2 and np.any(zero := ~np.any(vals != 0, axis=1)):
+            raise InvalidParameterError(
+                f"{leaf} is all zeros at trajectory {_first(zero)}{_count(zero, b)}: it would "
+                "act nowhere; give a non-zero vector"
+            )
         if spec.channel and np.any(vals != spec.neutral_leaf()) and not _switched(config, spec):
             raise InvalidParameterError(
                 f"{leaf} differs from its neutral value {spec.neutral_leaf()} but the channel "
@@ -300,6 +305,19 @@ def compiled_programs() -> int:
 MAX_GRID_SIZE = 2_000_000
 
 
+def _vector_levels(name: str, levels) -> list[tuple[float, ...]]:
+    """The levels of a vector axis: [k] (one level) or [levels, k], as tuples of floats."""
+    arr = as_real_array(name, levels)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[0] == 0 or arr.shape[1] == 0:
+        raise InvalidParameterError(
+            f"{name} is a vector axis: give one vector [k] or a list of them [levels, k], got "
+            f"shape {list(arr.shape)}"
+        )
+    return [tuple(float(v) for v in row) for row in arr]
+
+
 def _levels(name: str, levels, integer: bool) -> list:
     """The levels of one grid axis as a flat, non-empty list of Python numbers."""
     if integer:
@@ -322,7 +340,6 @@ def grid(
     seeds: Iterable[int] = (0,),
     table_axes: dict[str, Sequence[float]] | None = None,
     delta_A=None,
-    state_disturbance_direction=None,
     **axes_in: Iterable,
 ) -> tuple[Scenario, pd.DataFrame]:
     """Return the Cartesian product of the axes as a batched Scenario and a table of its axes.
@@ -334,12 +351,14 @@ def grid(
         table_axes: axes crossed into the grid that are no leaf themselves (the uncertainty
             scale, from which ``delta_A`` builds the leaf), {name: levels}.
         delta_A: optional function (row of the table) -> dA [n, n] (model uncertainty).
-        state_disturbance_direction: optional [n] direction of the state disturbance.
         **axes_in: levels of any Scenario leaf, by leaf name, in leaf units (steps for
             times): ``noise_power``, ``noise_hold_steps``, ``delay_steps``, ``sample_steps``,
-            ``v_min``, ``u_max``, ``gain_scale``, ...; the rest stay neutral.
+            ``v_min``, ``u_max``, ``gain_scale``, ...; the rest stay neutral. A vector axis
+            (``state_disturbance_direction`` [n], ``noise_weights`` [outputs]) takes one vector
+            or a list of them.
     Returns:
-        (Scenario with leading axis m * |seeds| * ..., DataFrame with one row per trajectory).
+        (Scenario with leading axis m * |seeds| * ..., DataFrame with one row per trajectory;
+        a vector axis is its columns ``<name>_1 ..``).
     """
     designs = [gains] if isinstance(gains, Gains) else list(gains)
     if not designs or not all(isinstance(g, Gains) for g in designs):
@@ -362,7 +381,15 @@ def grid(
     axes = {"design": list(range(len(designs))), "x0_index": list(range(x0.shape[0]))}
     axes["seed"] = _levels("seeds", list(seeds) if not np.isscalar(seeds) else seeds, True)
     for leaf, levels in axes_in.items():
-        axes[leaf] = _levels(leaf, levels, AXES_BY_LEAF[leaf].leaf_dtype() == "int32")
+        spec = AXES_BY_LEAF[leaf]
+        if spec.is_vector:
+            axes[leaf] = _vector_levels(leaf, levels)
+            if spec.shape == "state" and len(axes[leaf][0]) != n:
+                raise InvalidParameterError(
+                    f"{leaf} needs n = {n} entries per level, got {len(axes[leaf][0])}"
+                )
+        else:
+            axes[leaf] = _levels(leaf, levels, spec.leaf_dtype() == "int32")
     for name, levels in (table_axes or {}).items():
         axes[name] = _levels(name, levels, False)
     size = math.prod(len(v) for v in axes.values())
@@ -373,13 +400,6 @@ def grid(
             f"{MAX_GRID_SIZE:,} (its table alone would take about {size * 600 / 1e9:.1f} GB); "
             "use fewer levels, or build and simulate the grid in parts"
         )
-    if state_disturbance_direction is not None:
-        direction = as_real_array("state_disturbance_direction", state_disturbance_direction)
-        if direction.shape != (n,):
-            raise InvalidParameterError(
-                f"state_disturbance_direction must have shape [n] = [{n}], got "
-                f"{list(direction.shape)}"
-            )
     rows = list(itertools.product(*axes.values()))
     table = pd.DataFrame(rows, columns=list(axes))
     d_idx = table["design"].to_numpy()
@@ -391,17 +411,15 @@ def grid(
         )
     m = len(table)
     params = {}
+    vectors = [leaf for leaf in axes_in if AXES_BY_LEAF[leaf].is_vector]
     for leaf, value in defaults.items():
-        if leaf in axes_in:
+        if leaf in vectors:
+            params[leaf] = as_leaf(leaf, np.array(table[leaf].tolist(), dtype=np.float64))
+        elif leaf in axes_in:
             params[leaf] = as_leaf(leaf, table[leaf].to_numpy())
         else:
             arr = np.asarray(value)
             params[leaf] = as_leaf(leaf, np.broadcast_to(arr, (m, *arr.shape)))
-    if state_disturbance_direction is not None:
-        direction = np.asarray(state_disturbance_direction, dtype=np.float64)
-        params["state_disturbance_direction"] = as_leaf(
-            "state_disturbance_direction", np.broadcast_to(direction, (m, n))
-        )
     if delta_A is not None:
         dA = as_real_array("delta_A", [delta_A(row) for row in table.itertuples(index=False)])
         if dA.shape != (m, n, n):
@@ -417,6 +435,11 @@ def grid(
     )
     for i in range(n):
         table[f"x0_{i + 1}"] = x0[table["x0_index"].to_numpy(), i]
+    for leaf in vectors:
+        spec, values = AXES_BY_LEAF[leaf], np.asarray(params[leaf])
+        for i, col in enumerate(spec.components(values.shape[1])):
+            table[col] = values[:, i]
+        del table[leaf]
     return scen, table
 
 

@@ -20,8 +20,9 @@ plant          the simulated (A, B)                             uncertainty
 
 Timing conventions (the numpy reference ``hyperjax.analysis.reference`` implements the same ones):
 
-* noise: Simulink band-limited white noise, N(0, power / t_c) per component, redrawn every
-  ``noise_hold_steps`` from ``fold_in(PRNGKey(seed), k // hold)``;
+* noise: Simulink band-limited white noise, N(0, w_i^2 power / t_c) on output i (w: the
+  ``noise_weights`` axis, 1 by default), redrawn every ``noise_hold_steps`` from
+  ``fold_in(PRNGKey(seed), k // hold)``;
 * quantisers: ``q round(v / q)`` (q = 0: none), so the output is on the lattice q Z and the
   error is at most q / 2;
 * sampling: instants every ``sample_steps``; with jitter j each interval is
@@ -57,6 +58,8 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+
+from hyperjax.errors import InvalidParameterError
 
 MEASUREMENT, SAMPLING, ACTUATOR, PLANT_INPUT, PLANT = (
     "measurement",
@@ -179,7 +182,15 @@ class MeasurementNoise(Channel):
             return Measurement(signal.y + noise, noise), state
         key, std = state
         shape = jnp.shape(signal.y)  # [n], or [p] outputs y = C x
-        noise = std * block_normal(key, k, sc.params["noise_hold_steps"], shape, ctx.dtype)
+        weights = sc.params["noise_weights"]  # [] (every output alike) or [p]
+        if jnp.ndim(weights) and jnp.shape(weights) != shape:
+            raise InvalidParameterError(
+                f"noise_weights has {jnp.shape(weights)[0]} entries but the loop measures "
+                f"{shape[0]} outputs; give one weight per measured output"
+            )
+        noise = (std * weights) * block_normal(
+            key, k, sc.params["noise_hold_steps"], shape, ctx.dtype
+        )
         return Measurement(signal.y + noise, noise), state
 
 

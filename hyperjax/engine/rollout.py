@@ -64,7 +64,7 @@ from hyperjax.core.solvers import SOLVERS, ExactSolver, SolverState, VSolver
 from hyperjax.engine import channels as ch
 from hyperjax.engine import integrators as integ
 from hyperjax.engine import metrics as mt
-from hyperjax.engine.axes import AXES_BY_LEAF, leaf_defaults
+from hyperjax.engine.axes import AXES_BY_LEAF, leaf_defaults, leaf_shapes, shape_matches
 from hyperjax.engine.estimators import ESTIMATORS, Estimator, MeasuredState
 from hyperjax.engine.implementations import (
     IMPLEMENTATIONS,
@@ -303,7 +303,7 @@ class Scenario(NamedTuple):
     x0: [n] initial state; seed: [] int seed of every random stream of the trajectory;
     gains: Gains (P, K, mu, nu, gain_scale); params: {leaf name: array}, one leaf per axis of
     ``hyperjax.engine.axes`` (``noise_power``, ``delay_steps``, ``sample_steps``, ``v_min``,
-    ``u_max``, ...) plus ``delta_A`` [n, n] and ``state_disturbance_direction`` [n]. Every leaf
+    ``u_max``, ...; a vector axis's leaf is [n] or [outputs]) plus ``delta_A`` [n, n]. Every leaf
     is present (neutral when unused), so a scenario's structure does not depend on which
     channels are on. ``scenario.noise_power`` reads ``scenario.params["noise_power"]``.
     """
@@ -357,12 +357,13 @@ def make_scenario(x0, gains: Gains, *, seed=0, **params) -> Scenario:
         seed = as_integer_array("seed", seed, INT32_MIN, INT32_MAX)
         if seed.ndim != 0:
             raise InvalidParameterError(f"seed must be one whole number, got shape {seed.shape}")
+    shapes = leaf_shapes(int(x0.shape[-1]))
     for name, value in params.items():
-        want = tuple(np.shape(values[name]))
         got = tuple(np.shape(value))
-        if got != want:
+        if not shape_matches(got, shapes[name]):
+            want = " or ".join(str(list(w)).replace("-1", "outputs") for w in shapes[name])
             raise InvalidParameterError(
-                f"{name} must have shape {list(want)} for n = {x0.shape[-1]}, got {list(got)}"
+                f"{name} must have shape {want} for n = {x0.shape[-1]}, got {list(got)}"
             )
     values.update(params)
     return Scenario(

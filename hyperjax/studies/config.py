@@ -71,6 +71,7 @@ from pydantic import (
     Field,
     PrivateAttr,
     create_model,
+    field_validator,
     model_validator,
 )
 from pydantic import ValidationError as _ValidationError
@@ -206,9 +207,22 @@ class PlantConfig(_Section):
     B: Matrix | None = Field(None, description="input matrix [n, m], independent columns")
     C: Matrix | None = Field(None, description="output matrix [p, n] (recorded, optional)")
     uncertainty: UncertaintySection = Field(default_factory=UncertaintySection)
-    state_disturbance_direction: Annotated[list[Finite], Field(min_length=1)] | None = Field(
-        None, description="direction [n] of the state disturbance w in x' (default e_n)"
+    state_disturbance_direction: Any = Field(
+        None,
+        description="moved: the direction is the grid axis grid.state_disturbance_direction",
+        exclude=True,
     )
+
+    @field_validator("state_disturbance_direction")
+    @classmethod
+    def _moved(cls, value):
+        if value is not None:
+            raise ValueError(
+                f"plant.state_disturbance_direction is now a grid axis: write "
+                f"grid.state_disturbance_direction: [{value!r}] (a list of directions, one "
+                "level each)"
+            )
+        return value
 
     @model_validator(mode="after")
     def _order_from_a(self):
@@ -569,6 +583,13 @@ def _axis_level_type(spec: AxisSpec):
         if getattr(spec, k) is not None and hard.get(k) is None
     }
     level = Annotated[float, Field(allow_inf_nan=spec.allow_inf, **bounds)]
+    if spec.is_vector:  # one level is a vector; its bounds hold entry by entry
+        for key, limit in hard.items():
+            if limit is not None:
+                level = Annotated[
+                    level, AfterValidator(_hard_bound(limit, key == "le", spec.title))
+                ]
+        return Annotated[list[level], Field(min_length=1)]
     if spec.allow_inf:
         level = Annotated[level, AfterValidator(_not_nan)]
     for key, limit in hard.items():
@@ -616,11 +637,26 @@ def _grid_fields() -> dict:
         ),
     }
     for spec in AXIS_LIST:
+        kind = _vector_levels if spec.is_vector else _levels
         fields[spec.name] = (
-            _levels(_axis_level_type(spec)) | None,
+            kind(_axis_level_type(spec)) | None,
             Field(None, description=spec.description),
         )
     return fields
+
+
+def _one_vector(value: Any) -> Any:
+    """A vector axis given one vector (a list of numbers) has that one level."""
+    if isinstance(value, list) and value and not any(isinstance(v, list) for v in value):
+        return [value]
+    return value
+
+
+def _vector_levels(item):
+    """A vector axis: a list of vectors (one vector accepted), no duplicates."""
+    return Annotated[
+        list[item], BeforeValidator(_one_vector), Field(min_length=1), AfterValidator(_unique)
+    ]
 
 
 GridConfig = create_model(
@@ -907,6 +943,50 @@ def _check_given_design(
             problems.add((*where, key), str(exc).removeprefix("design: "))
 
 
+def _measured_sizes(cfg: SweepConfig) -> set[int]:
+    """The sizes of the measured vector over the observer levels (n under state feedback,
+    the rows of plant.C with an observer)."""
+    rows = len(cfg.plant.C) if cfg.plant.C is not None else cfg.plant.n
+    return {cfg.plant.n if o.kind == "state" else rows for o in cfg.observers}
+
+
+def _axis_length(cfg: SweepConfig, spec: AxisSpec) -> int:
+    """Entries of one level of a vector axis: n, or the measured outputs (n if they differ)."""
+    sizes = _measured_sizes(cfg)
+    return sizes.pop() if spec.shape == "output" and len(sizes) == 1 else cfg.plant.n
+
+
+def _check_vector_axes(cfg: SweepConfig, problems: _Problems) -> None:
+    """Each level of a vector axis has the entries its shape asks for, and is not all zeros
+    where the axis is a direction."""
+    for spec in AXIS_LIST:
+        levels = getattr(cfg.grid, spec.name)
+        if not spec.is_vector or levels is None:
+            continue
+        sizes = _measured_sizes(cfg) if spec.shape == "output" else {cfg.plant.n}
+        if len(sizes) > 1:
+            problems.add(
+                ("grid", spec.name),
+                f"has one entry per measured output, but the observer levels measure "
+                f"{' and '.join(map(str, sorted(sizes)))} outputs; run them in separate studies",
+            )
+            continue
+        want = sizes.pop()
+        what = "plant.n" if spec.shape == "state" else "measured outputs"
+        for i, level in enumerate(levels):
+            if len(level) != want:
+                problems.add(
+                    ("grid", spec.name, i),
+                    f"needs {want} entries ({what}), got {len(level)}",
+                )
+            elif spec.nonzero and not any(level):
+                problems.add(
+                    ("grid", spec.name, i),
+                    "is all zeros: it would act nowhere; give a non-zero vector (or leave the "
+                    "axis out for its default)",
+                )
+
+
 def _check_observers(cfg: SweepConfig, problems: _Problems) -> None:
     """Check the observer levels: plant.C given, distinct labels, and each design solvable."""
     labels: dict[str, int] = {}
@@ -973,9 +1053,15 @@ def validate_cross_fields(
                 ("grid", "x0", i), f"an initial state needs plant.n = {n} entries, got {len(x0)}"
             )
     cfg._set_axes = frozenset(a.name for a in AXIS_LIST if getattr(grid, a.name) is not None)
+    _check_vector_axes(cfg, problems)
     for spec in AXIS_LIST:
         if getattr(grid, spec.name) is None:
-            setattr(grid, spec.name, [spec.neutral_seconds(dt)])
+            default = (
+                [list(spec.neutral_vector(_axis_length(cfg, spec)))]
+                if spec.is_vector
+                else [spec.neutral_seconds(dt)]
+            )
+            setattr(grid, spec.name, default)
     unc = cfg.plant.uncertainty
     for key in ("delta_A", "box"):
         m = getattr(unc, key)
@@ -1004,18 +1090,6 @@ def validate_cross_fields(
                 ("metrics", "optional", i),
                 f"{what}; the optional metrics are: {', '.join(OPTIONAL_METRIC_NAMES)}",
             )
-    direction = cfg.plant.state_disturbance_direction
-    if direction is not None and len(direction) != n:
-        problems.add(
-            ("plant", "state_disturbance_direction"),
-            f"needs plant.n = {n} entries, got {len(direction)}",
-        )
-    elif direction is not None and not any(direction):
-        problems.add(
-            ("plant", "state_disturbance_direction"),
-            "is all zeros: the state disturbance would act nowhere; give a non-zero direction "
-            "(or leave the key out for e_n)",
-        )
     x0_norm = max((math.hypot(*x) for x in grid.x0), default=0.0)
     msg = divergence_bound_problem(cfg.metrics.divergence_bound, x0_norm)
     if msg:

@@ -192,6 +192,7 @@ def _grid(cfg: SweepConfig, gains: list[Gains], labels: list[str], solver: str):
         spec = AXES[name]
         values = cfg.levels(name) if applies(name, solver) else [spec.neutral_seconds(dt)]
         levels[name] = values
+    lengths = {a: len(v[0]) for a, v in levels.items() if AXES[a].is_vector}
     # leaves (steps for times) keyed by leaf name; the table maps them back to the config's
     # own values in seconds (no rounding noise in the CSV)
     leaf_levels = {
@@ -203,19 +204,20 @@ def _grid(cfg: SweepConfig, gains: list[Gains], labels: list[str], solver: str):
         {"uncertainty_scale": levels["uncertainty_scale"]} if "uncertainty_scale" in levels else {}
     )
     model = cfg.uncertainty()
-    direction = cfg.plant.state_disturbance_direction
     scen, axes = grid(
         x0=cfg.grid.x0,
         gains=list(gains),
         seeds=cfg.grid.seeds,
         table_axes=extra,
         delta_A=(lambda row: model.sample(n, row.uncertainty_scale, row.seed)) if extra else None,
-        state_disturbance_direction=direction,
         **leaf_levels,
     )
     table = {}
     for name in levels:
         spec = AXES[name]
+        if spec.is_vector:  # its components, as the grid wrote them
+            table.update({c: axes[c] for c in spec.components(lengths[name])})
+            continue
         col = axes[spec.leaf] if spec.leaf in axes else axes[name]
         if not applies(name, solver):
             table[name] = np.nan
@@ -230,7 +232,7 @@ def _grid(cfg: SweepConfig, gains: list[Gains], labels: list[str], solver: str):
         {
             "design": np.asarray(labels, dtype=object)[d_index],
             "mu": np.asarray([float(g.mu) for g in gains])[d_index],
-            **{c: table[c] for c in axis_column_names(levels)},
+            **{c: table[c] for c in axis_column_names(levels, lengths)},
             "x0_index": axes["x0_index"],
             **{f"x0_{i + 1}": axes[f"x0_{i + 1}"] for i in range(n)},
             "seed": axes["seed"],

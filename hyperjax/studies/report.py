@@ -458,7 +458,10 @@ def _setup(result: SweepResult) -> str:
     n_div = int(result.results["diverged"].astype(bool).sum())
 
     def levels(values, unit=""):
-        return "{" + ", ".join(f"{v:g}" for v in values) + "}" + (f" {unit}" if unit else "")
+        def one(v):
+            return "[" + ", ".join(f"{c:g}" for c in v) + "]" if isinstance(v, list) else f"{v:g}"
+
+        return "{" + ", ".join(one(v) for v in values) + "}" + (f" {unit}" if unit else "")
 
     design_lines = []
     for _, d in p.designs:
@@ -566,9 +569,9 @@ def _channel_lines(cfg) -> list[str]:
             f"dA = uncertainty_scale x (delta_A = {unc.delta_A} + U(-box, box) per trajectory, "
             f"box = {unc.box}); the controller keeps the nominal design."
         )
-    if "state_disturbance" in on:
-        d = cfg.plant.state_disturbance_direction or [0.0] * (cfg.plant.n - 1) + [1.0]
-        lines.append(f"- **State disturbance direction**: {d}.")
+    if "state_disturbance" in on and "state_disturbance_direction" not in cfg.given_axes:
+        d = cfg.levels("state_disturbance_direction")[0]
+        lines.append(f"- **State disturbance direction**: {d} (e_n, the default).")
     return lines
 
 

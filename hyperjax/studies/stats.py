@@ -11,7 +11,14 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from hyperjax.engine.axes import AXES, axis_column_names, axis_spec, context_axes, perturbation_axes
+from hyperjax.engine.axes import (
+    AXES,
+    axis_column_names,
+    axis_spec,
+    context_axes,
+    perturbation_axes,
+    vector_columns,
+)
 from hyperjax.engine.metrics import (
     DEGRADATION_METRICS,
     ESTIMATION_METRICS,
@@ -55,16 +62,29 @@ def metric_columns(results: pd.DataFrame) -> list[str]:
     return out
 
 
+def _present_axes(results: pd.DataFrame) -> list[str]:
+    """The axes a results table has columns of (a vector axis: its components)."""
+    return [
+        a
+        for a in AXES
+        if a in results.columns or (AXES[a].is_vector and vector_columns(a, results.columns))
+    ]
+
+
+def _columns_of(axes, results: pd.DataFrame) -> list[str]:
+    lengths = {a: len(vector_columns(a, results.columns)) for a in axes if AXES[a].is_vector}
+    return axis_column_names(axes, lengths)
+
+
 def axis_columns(results: pd.DataFrame) -> list[str]:
     """Return the grid-point columns of a results table: static settings and axes present."""
-    present = [a for a in AXES if a in results.columns]
     return [
         *COMBO_KEYS,
         "sampling",
         "integrator",
         *_optional_static(results),
         *_design_keys(results),
-        *axis_column_names(present),
+        *_columns_of(_present_axes(results), results),
     ]
 
 
@@ -74,8 +94,11 @@ def context_keys(results: pd.DataFrame, extra=()) -> list[str]:
     The static contexts, the context axes present (sample times, frequencies, ...) and the
     ``extra`` perturbation axes a study asks to see as separate curves (outputs.context_axes).
     """
-    axes = [a for a in AXES if a in results.columns and (a in context_axes() or a in extra)]
-    return [*STATIC_CONTEXT_KEYS, *_optional_static(results), *_design_keys(results), *axes]
+    axes = [a for a in _present_axes(results) if a in context_axes() or a in extra]
+    cols = [
+        c for a in axes for c in (vector_columns(a, results.columns) if AXES[a].is_vector else [a])
+    ]
+    return [*STATIC_CONTEXT_KEYS, *_optional_static(results), *_design_keys(results), *cols]
 
 
 def curve_context(degr: pd.DataFrame) -> list[str]:

@@ -198,11 +198,11 @@ def _trace_frame(p: Plan) -> pd.DataFrame:
             continue
         parts, v_mins = [], []
         for _, values in points:
-            values = {a: v if applies(a, combo.solver) else np.nan for a, v in values.items()}
+            values = {a: v if applies(a, combo.solver) else None for a, v in values.items()}
             leaves = {
                 AXES[a].leaf: [AXES[a].leaf_value(v, dt)]
                 for a, v in values.items()
-                if AXES[a].leaf != "delta_A" and not np.isnan(v)
+                if AXES[a].leaf != "delta_A" and v is not None
             }
             scale = values.get("uncertainty_scale", 0.0)
             scen, _ = grid(
@@ -210,11 +210,11 @@ def _trace_frame(p: Plan) -> pd.DataFrame:
                 gains=p.gains[0],
                 seeds=[seed],
                 delta_A=(lambda row, s=scale: model.sample(n, s, seed)) if scale else None,
-                state_disturbance_direction=cfg.plant.state_disturbance_direction,
                 **leaves,
             )
             parts.append(scen)
-            v_mins.append(values.get("v_min", np.nan))
+            v_min = values.get("v_min")
+            v_mins.append(np.nan if v_min is None else v_min)
         scen = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *parts)
         if cfg.simulation.precision == "float32":
             scen = _cast(scen, jnp.float32)

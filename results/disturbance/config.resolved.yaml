@@ -6,7 +6,6 @@ description: 'Disturbances: the paper''s gains (mu = 0.2) under finite-time, hyp
 plant:
   n: 3
   uncertainty: {}
-  state_disturbance_direction: [0.0, 1.0, 0.0]
 design:
 - preset: paper
   mu: [0.2]
@@ -39,10 +38,12 @@ grid:
   input_disturbance_noise_sample_time: [0.01]
   state_disturbance_amplitude: [0.0, 0.1, 0.3]
   state_disturbance_frequency: [1.0]
+  state_disturbance_direction:
+  - [0.0, 1.0, 0.0]
 metrics:
   tail_window: 2.0
   eps: [0.01, 0.0001, 1.0e-06]
   divergence_bound: 1000000.0
 outputs: {chunk_size: 648, traces: 3, trace_points: 500}
-provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 7f7cdb41243cc910,
+provenance: {hyperjax_version: 0.1.0, jax_version: 0.10.2, device: 'cpu: cpu', x64: true, config_hash: 033fedcbebc939f0,
   source: configs/disturbance.yaml}

@@ -3,7 +3,7 @@
 # design: {stored: THIS_FILE} (certified again before use), or sweep --resume.
 kind: designs
 hyperjax_version: 0.1.0
-config_hash: 7f7cdb41243cc910
+config_hash: 033fedcbebc939f0
 blocks: null
 designs:
 - label: paper mu=0.2
