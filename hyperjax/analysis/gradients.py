@@ -24,7 +24,7 @@ from hyperjax.engine.metrics import KINKED_METRICS as _KINKED
 from hyperjax.engine.metrics import SMOOTH_METRICS as _SMOOTH
 from hyperjax.engine.metrics import Metrics
 from hyperjax.engine.rollout import RolloutConfig, Scenario
-from hyperjax.engine.simulator import program, rollouts
+from hyperjax.engine.simulator import program, rollouts, shard_batch
 from hyperjax.errors import InvalidParameterError, NotDifferentiableError
 
 PARAMETERS = ("K", "mu", "nu", "gain_scale", "P", "x0")
@@ -153,7 +153,7 @@ def objective_value(
     _check(config, metric, reduce, params)
     params = {k: jnp.asarray(v, dtype=jnp.result_type(float)) for k, v in params.items()}
     objective = _Objective(config, metric, reduce, eps_index)
-    value, diverged = program(config, objective)(params, scenarios)
+    value, diverged = program(config, objective)(params, shard_batch(scenarios))
     return float(value), int(diverged)
 
 
@@ -176,7 +176,7 @@ def value_and_grad(
     params = {k: jnp.asarray(v, dtype=jnp.result_type(float)) for k, v in params.items()}
     objective = _Objective(config, metric, reduce, eps_index)
     compiled = program(config, objective, gradient=True, has_aux=True)
-    (value, diverged), grads = compiled(params, scenarios)
+    (value, diverged), grads = compiled(params, shard_batch(scenarios))
     return float(value), dict(grads), int(diverged)
 
 

@@ -276,10 +276,7 @@ def simulate(
     devices = jax.devices()
     # every chunk is split evenly over the local devices (CPU host devices or GPUs)
     chunk = -(-chunk // len(devices)) * len(devices)
-    sharding = None
-    if len(devices) > 1:
-        mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
-        sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+    sharding = simulator.batch_sharding(devices)
     outs = []
     for start in range(0, b, chunk):
         stop = min(start + chunk, b)

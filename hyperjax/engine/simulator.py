@@ -13,8 +13,9 @@ figures, gradients, tune) asks ``program`` for its compiled function; nothing el
 ``objective`` is part of the key, so it must hash by content: a module-level function, or a
 bound method or ``__call__`` of a frozen dataclass / NamedTuple (a fresh lambda per call would
 compile anew every time). Like diffrax's ``diffeqsolve`` and optax's transformations, the
-compiled functions are pure; sharding over devices is the caller's (``batch.simulate`` splits
-each chunk over ``jax.devices()``; jit follows the input's sharding).
+compiled functions are pure, and jit follows the input's sharding: ``shard_batch`` splits a
+batch over ``jax.devices()`` (``batch.simulate`` does it for every chunk; the worst-case
+evaluators and the gradients for their batches), so that every program runs on every core.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import jax
+import numpy as np
 
 from hyperjax.engine.rollout import RolloutConfig, Scenario, rollout
 
@@ -86,9 +88,35 @@ def program(
     return compiled
 
 
+def batch_sharding(devices=None):
+    """The sharding that splits a leading batch axis over ``devices`` (default: all local
+    ones); None on a single device."""
+    devices = jax.devices() if devices is None else list(devices)
+    if len(devices) < 2:
+        return None
+    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+
+
+def shard_batch(tree):
+    """Place ``tree`` (leaves with one common leading batch axis) split over the local devices.
+
+    A batch the device count does not divide, or leaves without a common leading axis, stay
+    where they are (one device runs them): the values are the same either way.
+    """
+    sharding = batch_sharding()
+    leaves = jax.tree_util.tree_leaves(tree)
+    if sharding is None or not leaves:
+        return tree
+    sizes = {np.shape(a)[0] if np.ndim(a) else None for a in leaves}
+    if len(sizes) != 1 or None in sizes or sizes.pop() % len(jax.devices()):
+        return tree
+    return jax.device_put(tree, sharding)
+
+
 def compiled_programs() -> int:
     """Return how many compiled executables the entry point holds (to check reuse)."""
     return sum(p._cache_size() for p in _PROGRAMS.values())
 
 
-__all__ = ["compiled_programs", "program", "rollouts"]
+__all__ = ["batch_sharding", "compiled_programs", "program", "rollouts", "shard_batch"]

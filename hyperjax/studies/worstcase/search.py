@@ -47,7 +47,7 @@ import optax
 from hyperjax.engine import channels as ch
 from hyperjax.engine.metrics import Metrics
 from hyperjax.engine.rollout import RolloutConfig, Scenario
-from hyperjax.engine.simulator import program
+from hyperjax.engine.simulator import program, shard_batch
 from hyperjax.errors import InvalidParameterError, NotDifferentiableError
 
 OBJECTIVES = ("soft_tail_max_norm", "time_above_eps", "integral_norm2")
@@ -359,14 +359,23 @@ def evaluators(problem: Problem) -> Evaluators:
     """Return the compiled batched evaluators of a problem (one program each, per batch)."""
     if problem not in _EVALUATORS:
         config = problem.config
-        forward = program(config, _Bound(_batch_values, problem))
-        metrics = program(config, _Bound(_batch_metrics, problem))
+        values = program(config, _Bound(_batch_values, problem))
+        batch_metrics = program(config, _Bound(_batch_metrics, problem))
         gradient = None
+
+        # every batch of points is split over the devices (the points are independent, so a
+        # point's value and gradient do not depend on the split)
+        def forward(base, u, compiled=values):
+            return compiled(base, shard_batch(u))
+
+        def metrics(base, u, compiled=batch_metrics):
+            return compiled(base, shard_batch(u))
+
         if problem.differentiable:
             summed = program(config, _Bound(_summed_values, problem), gradient=True, has_aux=True)
 
             def gradient(base, u, summed=summed):
-                (_, values), grads = summed(u, base)
+                (_, values), grads = summed(shard_batch(u), base)
                 return values, grads
 
         _EVALUATORS[problem] = Evaluators(forward, gradient, metrics)

@@ -50,7 +50,7 @@ from hyperjax.core.ilf import make_gains
 from hyperjax.core.plant import chain_matrices, weights
 from hyperjax.core.solvers import make_solver
 from hyperjax.engine.rollout import RolloutConfig, make_scenario
-from hyperjax.engine.simulator import program
+from hyperjax.engine.simulator import program, shard_batch
 from hyperjax.errors import ConfigError, OutputFolderError
 from hyperjax.studies.arguments import add_override_argument
 from hyperjax.studies.config import (
@@ -565,7 +565,7 @@ def _trajectories(loop: _Loop, st: Study, points: dict):
     labels = list(points)
     u = {k: jnp.stack([jnp.asarray(points[lab][k]) for lab in labels]) for k in points[labels[0]]}
     sc = jax.vmap(lambda uu: problem.scenario(base, uu))(u)
-    metrics, trace = program(problem.config)(sc)
+    metrics, trace = program(problem.config)(shard_batch(sc))
     t = np.asarray(trace.t[0])
     norm = np.linalg.norm(np.asarray(trace.x), axis=-1)
     curves = {"t": t.tolist(), **{lab: norm[i].tolist() for i, lab in enumerate(labels)}}
@@ -662,7 +662,7 @@ def _batch(loop: _Loop, rows: list[dict]):
 
 
 def _simulate(config: RolloutConfig, scenarios):
-    return program(config)(scenarios)
+    return program(config)(shard_batch(scenarios))
 
 
 def _max_delay_steps(cfg: WorstcaseConfig) -> int:
@@ -933,7 +933,7 @@ def _worst_noise_observed(loop: _Loop) -> _Observed:
             base._replace(params={**base.params, srch.SIGNAL_SCALE: s}), uu
         )
     )(u, scale)
-    metrics, trace = program(traced.config)(sc)
+    metrics, trace = program(traced.config)(shard_batch(sc))
     axis = "worst_noise" + ("" if problem.differentiable else " (random search)")
     tail_max = _tail_stats(cfg, trace)["max"]  # the search's objective is a tail max
     ok = ~np.asarray(metrics.diverged)
