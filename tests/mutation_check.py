@@ -149,9 +149,9 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "noise_seed_shifted_copies",
         C,
-        'noise = std * block_normal(key, k, sc.params["noise_hold_steps"], shape, ctx.dtype)',
-        "noise = std * block_normal(jax.random.PRNGKey(0), k + sc.seed * "
-        'sc.params["noise_hold_steps"], sc.params["noise_hold_steps"], shape, ctx.dtype)',
+        'key, k, sc.params["noise_hold_steps"], shape, ctx.dtype',
+        "jax.random.PRNGKey(0), k + sc.seed * "
+        'sc.params["noise_hold_steps"], sc.params["noise_hold_steps"], shape, ctx.dtype',
         (NS,),
         "every seed's noise is one stream shifted by seed blocks",
     ),
@@ -192,9 +192,9 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "noise_block_shifted_by_seed",
         C,
-        'noise = std * block_normal(key, k, sc.params["noise_hold_steps"], shape, ctx.dtype)',
-        "noise = std * block_normal(key, k + sc.seed * sc.params["
-        '"noise_hold_steps"], sc.params["noise_hold_steps"], shape, ctx.dtype)',
+        'key, k, sc.params["noise_hold_steps"], shape, ctx.dtype',
+        "key, k + sc.seed * sc.params["
+        '"noise_hold_steps"], sc.params["noise_hold_steps"], shape, ctx.dtype',
         (NS,),
         "block index k // hold + seed (keys still per seed)",
     ),
