@@ -1,15 +1,17 @@
 # Output feedback on the chain of 3 integrators measured through y = x1: FT / HE / linear control
 # (the paper's P, K, mu = 0.5) fed the state (noise on every state) or the estimate of a linear
-# (Luenberger), homogeneous finite-time (explicit and implicit update) or nearly fixed-time
-# observer, against the output noise, an input delay and the controller's sampling period.
+# (Luenberger), homogeneous finite-time (explicit and implicit update), nearly fixed-time or
+# (experimental) hyperexponential observer, against the output noise, an input delay and the
+# controller's sampling period.
 #   hyperjax sweep configs/output_feedback.yaml --out results/output_feedback
 name: output_feedback
 description: >-
   Chain of 3 integrators observed from y = x1: finite-time, hyperexponential and linear
   control (the paper's P, K, mu = 0.5; explicit digital controller, zoh) fed the state or an
   observer's estimate (Luenberger, homogeneous finite-time nu = -0.2 with explicit and implicit
-  updates, nearly fixed-time nu = -0.2 / 0.2), all observers designed at rate 3 by the dual
-  LMI, under output noise (t_c = 1 ms), an input delay and two sampling periods.
+  updates, nearly fixed-time nu = -0.2 / 0.2, and the experimental hyperexponential one, the
+  dual of Theorem 5: nu = -0.2 inside |e| < 1, linear beyond), all observers designed at rate 3
+  by the dual LMI, under output noise (t_c = 1 ms), an input delay and two sampling periods.
 plant: {n: 3, C: [[1, 0, 0]]}
 design: {preset: paper, mu: 0.5}
 controllers: [linear, finite_time, hyperexponential]
@@ -19,6 +21,7 @@ observers:
   - {kind: homogeneous, nu: -0.2, rate: 3, update: explicit}
   - {kind: homogeneous, nu: -0.2, rate: 3, update: implicit}
   - {kind: fixed_time, nu: -0.2, nu_far: 0.2, rate: 3, update: implicit}
+  - {kind: hyperexponential, nu: -0.2, rate: 3, update: implicit}
 simulation: {dt: 0.001, horizon: 10.0, integrator: exact, sampling: zoh}
 grid:
   x0: [[1.0, 0.0, 0.0]]

@@ -33,6 +33,7 @@ def designs():
         "luenberger": design_observer(A3, C1, "luenberger", rate=3.0),
         "homogeneous": design_observer(A3, C1, "homogeneous", nu=-0.2, rate=3.0),
         "fixed_time": design_observer(A3, C1, "fixed_time", nu=-0.2, nu_far=0.2, rate=3.0),
+        "hyperexponential": design_observer(A3, C1, "hyperexponential", nu=-0.2, rate=3.0),
     }
 
 
@@ -212,6 +213,51 @@ def test_implicit_homogeneous_observer_error_collapses(designs):
     assert abs(t1 - np.exp(-d.nu * s) * t0) < 0.05 * t1, (t0, t1)
 
 
+def test_hyperexponential_observer_is_homogeneous_inside_and_linear_outside(designs):
+    """Theorem 5 dualised: one LMI (degree nu), so the same L0, L as the homogeneous design;
+    S(e) is the homogeneous gain for |e| < 1 and L0 + L (its value at |e| = 1) beyond; the
+    linear branch's error matrix is Hurwitz with the design's margin."""
+    he, hom = designs["hyperexponential"], designs["homogeneous"]
+    assert (he.nu, he.nu_far) == (-0.2, 0.0)
+    np.testing.assert_array_equal(he.L, hom.L)
+    np.testing.assert_array_equal(he.L0, hom.L0)
+    for e in (1e-9, 1e-3, 0.5, 1.0):
+        np.testing.assert_array_equal(he.gain(e), hom.gain(e))
+    for e in (1.0 + 1e-12, 2.0, 1e6):
+        np.testing.assert_array_equal(he.gain(e), he.linear_gain())
+        if e >= 2.0:  # the homogeneous gain goes on falling with |e|
+            assert not np.allclose(hom.gain(e), he.linear_gain(), rtol=0.05)
+    assert np.max(np.linalg.eigvals(error_matrix(he, A3, C1)).real) < -1.0
+    with pytest.raises(InvalidParameterError, match="drop nu_far"):
+        design_observer(A3, C1, "hyperexponential", nu=-0.2, nu_far=0.2)
+    with pytest.raises(InvalidParameterError, match="nu = -mu"):
+        design_observer(A3, C1, "hyperexponential", nu=0.1)
+
+
+def test_hyperexponential_observer_error_collapses_from_both_branches(designs):
+    """Implicit update, plant at rest (as above): from |e| = 3 (the linear branch first) and
+    from |e| = 0.3 and 0.6 (the homogeneous branch), |eps| falls below 1e-4 and stays below
+    1e-5; the two inner starts are d(ln 2) of one another and their settling times scale as
+    e^(-nu s) within 5 %, as the homogeneous branch predicts."""
+    d = designs["hyperexponential"]
+    dt, steps = 1e-3, 8000
+
+    def settle(x_start):
+        z = _observer_run(Observer(d, "implicit"), np.zeros(3), _free_chain(x_start), steps, dt)
+        ts = (np.arange(steps) + 1) * dt
+        err = np.array([np.linalg.norm(z[k] - _free_chain(x_start)(ts[k])) for k in range(steps)])
+        t_settle = ts[np.argmax(err < 1e-4)]
+        assert np.any(err < 1e-4) and np.all(err[ts > t_settle + 1.0] < 1e-5), x_start
+        return t_settle
+
+    settle(np.array([3.0, 0.0, 0.0]))
+    s = np.log(2.0)
+    x_in = np.array([0.3, 0.0, 0.0])
+    t0 = settle(x_in)
+    t1 = settle(scipy.linalg.expm(s * d.generator()) @ x_in)
+    assert abs(t1 - np.exp(-d.nu * s) * t0) < 0.05 * t1, (t0, t1)
+
+
 @pytest.fixture(scope="module")
 def loop_gains():
     return make_gains(PAPER_P, PAPER_K, 0.5, 0.5)
@@ -219,7 +265,12 @@ def loop_gains():
 
 @pytest.mark.parametrize(
     "kind,update",
-    [("luenberger", "exact"), ("homogeneous", "explicit"), ("fixed_time", "implicit")],
+    [
+        ("luenberger", "exact"),
+        ("homogeneous", "explicit"),
+        ("fixed_time", "implicit"),
+        ("hyperexponential", "implicit"),
+    ],
 )
 def test_observer_in_the_loop_matches_the_numpy_reference(designs, loop_gains, kind, update):
     cfg = RolloutConfig(
@@ -302,6 +353,17 @@ metrics: {tail_window: 0.1}
 """
 
 
+def test_yaml_takes_the_hyperexponential_observer(tmp_path):
+    from hyperjax.studies.config import load_config
+
+    path = tmp_path / "observed.yaml"
+    path.write_text(OBSERVER_SWEEP.replace("kind: homogeneous", "kind: hyperexponential"))
+    obs = load_config(path).observers[2]
+    assert obs.label == "hyperexponential nu=-0.2 implicit"
+    est = obs.estimator(load_config(path).plant_for(obs))
+    assert (est.design.kind, est.design.nu_far) == ("hyperexponential", 0.0)
+
+
 def test_yaml_observer_axis_plans_one_program_per_level(tmp_path):
     from hyperjax.studies.config import load_config, planned_size
     from hyperjax.studies.plan import plan
@@ -329,6 +391,11 @@ def test_yaml_observer_axis_plans_one_program_per_level(tmp_path):
         (("nu: -0.2, rate: 3", "nu: -0.9, rate: 3"), "degree nu in"),
         (("C: [[1, 0, 0]]", "C: [[0, 0, 1]]"), "not observable"),
         (("update: exact", "update: sideways"), "observers"),
+        (("kind: homogeneous, nu: -0.2", "kind: hyperexponential"), "needs its degree nu"),
+        (
+            ("kind: homogeneous, nu: -0.2", "kind: hyperexponential, nu: -0.2, nu_far: 0.1"),
+            "drop nu_far",
+        ),
     ],
 )
 def test_yaml_observer_errors_name_the_key(tmp_path, edit, message):
@@ -339,3 +406,29 @@ def test_yaml_observer_errors_name_the_key(tmp_path, edit, message):
     path.write_text(OBSERVER_SWEEP.replace(*edit))
     with pytest.raises(ConfigError, match=message):
         load_config(path)
+
+
+def test_report_intervals_do_not_move_when_an_observer_level_is_added():
+    """The bootstrap stream of each row of the estimate table is its own (seeded by the row's
+    key): dropping the hyperexponential observer's rows from the committed results leaves every
+    other row of the table as it was (a shared stream shifted them)."""
+    from pathlib import Path
+
+    import pandas as pd
+
+    from hyperjax.studies.config import load_config
+    from hyperjax.studies.report import _output_feedback_section
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = load_config(root / "configs" / "output_feedback.yaml")
+    results = pd.read_csv(root / "results" / "output_feedback" / "results.csv")
+    he = "hyperexponential nu=-0.2 implicit"
+    assert (results["observer"] == he).any()
+    full = "\n".join(_output_feedback_section(results, cfg)).splitlines()
+    fewer = "\n".join(_output_feedback_section(results[results["observer"] != he], cfg))
+    fewer = fewer.splitlines()
+    rows_full = [r for r in full if r.startswith("| ") and " | x" in r and he not in r]
+    assert any(he in r for r in full)
+    rows_fewer = [r for r in fewer if r.startswith("| ") and " | x" in r]
+    assert len(rows_full) == len(rows_fewer) > 20
+    assert rows_full == rows_fewer

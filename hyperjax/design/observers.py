@@ -37,6 +37,21 @@ nu) and the i-th error equation reads eps_i' = eps_(i+1) + S_i |e_1|^(i nu) e_1:
 nu in (-1/n, 0) Levant's continuous homogeneous differentiator, with noise accuracy
 |eps_i| ~ eta^(1 + (i - 1) nu) for output noise of size eta.
 
+Hyperexponential observer (experimental): the dual of Theorem 5. Theorem 5's law is
+``rho^(mu-1) K D(rho) x`` inside x'Px < 1 and ``K x`` outside, designed by LMIHypC, which is
+the decay LMI of step 3 with gamma = rho and one degree. Dualised as above, with the output
+error in the role of V's argument (``l = 1 / |e|``, as the HCS observers do): S(e) is the
+homogeneous observer's gain of degree nu = -mu for |e| < 1 and the constant L0 + L (its value
+at |e| = 1, degree 0) for |e| >= 1; one LMI, for nu. As a vector field it is therefore the
+homogeneous observer near the origin and the linear one far from it: "hyperexponential" names
+the Lyapunov function the controller's theorem attaches (V = (e - 1) / (e^l - 1)), as MATH.md
+point 1 says for the controllers. What is proven: the linear branch's error matrix
+A + (L0 + L) C is Hurwitz (the LMI; checked by its eigenvalues) and the inner branch is the
+homogeneous observer of the HCS theorem. Not proven: the switched combination; the dual ILF
+built from the design's P or X is no Lyapunov function of the output-injection error (it rises
+on about a quarter of the sampled instants of test trajectories), so convergence is checked
+numerically (tests/test_observers.py).
+
 Certificates (checked here, independently of the solver): the LMIs at the returned X, Y with
 their eigenvalues; for nu = 0 the eigenvalues of A + (L0 + L) C. What is proven for nu != 0 is
 the HCS Toolbox's theorem for its design (homogeneous observer, finite / nearly fixed time);
@@ -54,7 +69,7 @@ from hyperjax.core.canonical import block_chain, canonical_form
 from hyperjax.design.lmi import solve_with_fallback
 from hyperjax.errors import InvalidParameterError, LMIInfeasibleError
 
-OBSERVER_KINDS = ("luenberger", "homogeneous", "fixed_time")
+OBSERVER_KINDS = ("luenberger", "homogeneous", "fixed_time", "hyperexponential")
 DEFAULT_OBSERVER_RATE = 2.0
 # margin of the strict inequalities (H X + X H >= margin I, X >= I)
 _MARGIN = 1e-6
@@ -71,9 +86,10 @@ class ObserverDesign:
     """Gains of z' = A z + B u + S(e) e, S(e) = L0 + |e|^(nu - 1) d(ln |e|) L (hashable).
 
     Attributes:
-        kind: 'luenberger' (nu = 0), 'homogeneous' (one degree nu) or 'fixed_time' (nu for
-            |e| <= 1, nu_far for |e| >= 1).
-        nu, nu_far: homogeneity degrees (nu_far None but for 'fixed_time').
+        kind: 'luenberger' (nu = 0), 'homogeneous' (one degree nu), 'fixed_time' (nu for
+            |e| <= 1, nu_far for |e| >= 1) or 'hyperexponential' (nu for |e| <= 1, 0 beyond).
+        nu, nu_far: homogeneity degrees (nu_far None but for 'fixed_time' and
+            'hyperexponential', whose nu_far is 0).
         rate: the design's decay parameter rho.
         L0_rows, L_rows: L0, L [n, p].
         T_rows, T_inv_rows: the dual canonical form's T (d(s) = T^-T D_c(s) T').
@@ -175,8 +191,9 @@ def design_observer(
 
     Args:
         A: [n, n] the model's state matrix; C: [p, n] its output matrix ((A, C) observable).
-        kind: 'luenberger' (nu is 0), 'homogeneous' (degree nu < 0: finite time) or
-            'fixed_time' (nu < 0 near the origin, nu_far > 0 far from it).
+        kind: 'luenberger' (nu is 0), 'homogeneous' (degree nu < 0: finite time),
+            'fixed_time' (nu < 0 near the origin, nu_far > 0 far from it) or
+            'hyperexponential' (experimental: degree nu = -mu for |e| < 1, linear beyond).
         rate: decay parameter rho > 0 (for 'luenberger': every eigenvalue of A + L C has real
             part <= -rho).
     Raises:
@@ -205,6 +222,17 @@ def design_observer(
                 f"a finite-time homogeneous observer needs a degree nu in ({lower:g}, 0) for "
                 f"observability indices {cf.indices}, got {nu!r}"
             )
+    elif kind == "hyperexponential":
+        if nu_far is not None:
+            raise InvalidParameterError(
+                "the hyperexponential observer is linear for |e| >= 1 (Theorem 5's outer "
+                "branch): drop nu_far"
+            )
+        if not (lower < nu < 0.0):
+            raise InvalidParameterError(
+                f"the hyperexponential observer needs a degree nu = -mu in ({lower:g}, 0) for "
+                f"observability indices {cf.indices}, got {nu!r}"
+            )
     else:
         if not (lower < nu < 0.0):
             raise InvalidParameterError(
@@ -216,6 +244,8 @@ def design_observer(
                 f"{1.0 / max(longest - 1, 1):g}), got {nu_far!r}"
             )
     degrees = [nu] if nu_far is None else [nu, nu_far]
+    if kind == "hyperexponential":
+        nu_far = 0.0  # S(e) = L0 + L for |e| >= 1: the gain frozen at |e| = 1 (degree 0)
     n, p = A.shape[0], C.shape[0]
     A_c, B_c = block_chain(cf.indices)
     X = cp.Variable((n, n), symmetric=True)

@@ -515,7 +515,9 @@ class ObserverSection(_Section):
         None, description="label in tables (default: the kind, its degree and update)"
     )
     nu: Finite | None = Field(
-        None, description="homogeneity degree (homogeneous, fixed_time: near the origin, < 0)"
+        None,
+        description="homogeneity degree (homogeneous; fixed_time and hyperexponential: near "
+        "the origin, < 0)",
     )
     nu_far: Finite | None = Field(None, description="fixed_time: the degree for |e| >= 1 (> 0)")
     rate: Positive = Field(DEFAULT_OBSERVER_RATE, description="the design's decay parameter rho")
@@ -1007,7 +1009,7 @@ def _check_observers(cfg: SweepConfig, problems: _Problems) -> None:
                 f"an observer ({obs.kind}) estimates the state from y = C x: give plant.C",
             )
             continue
-        if obs.kind in ("homogeneous", "fixed_time") and obs.nu is None:
+        if obs.kind in ("homogeneous", "fixed_time", "hyperexponential") and obs.nu is None:
             problems.add((*where, "nu"), f"the {obs.kind} observer needs its degree nu (< 0)")
             continue
         if obs.kind == "luenberger" and (obs.nu or obs.nu_far):
