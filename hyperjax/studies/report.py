@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import io
 import math
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -28,7 +29,14 @@ from matplotlib.figure import Figure
 
 from hyperjax.core.canonical import COND_T_WARNING
 from hyperjax.core.controllers import CONTROLLERS
-from hyperjax.engine.axes import AXES, axis_spec, axis_title, perturbation_axes, worst_level
+from hyperjax.engine.axes import (
+    AXES,
+    axis_spec,
+    axis_title,
+    perturbation_axes,
+    vector_columns,
+    worst_level,
+)
 from hyperjax.engine.metrics import DEGRADATION_METRICS, METRIC_TITLES, ZERO_THRESHOLD
 from hyperjax.studies.io import to_csv, write_atomic
 from hyperjax.studies.plan import solver_label
@@ -73,6 +81,12 @@ def _level(axis: str, v) -> str:
     return f"{float(v):g}{' ' + unit if unit else ''}"
 
 
+def _stream(*key) -> np.random.Generator:
+    """The bootstrap stream of one row of a table, seeded by the row's own key: a row's
+    interval does not move when another row (a new level, observer or scheme) is added."""
+    return np.random.default_rng(zlib.crc32(repr(key).encode()))
+
+
 def _ratio(v) -> str:
     """Format a ratio with 3 significant digits, keeping zeros (1.00x, 0.989x)."""
     if v is None or v is pd.NA or (isinstance(v, float) and math.isnan(v)):
@@ -102,12 +116,20 @@ def _context_label(row, multi: dict[str, bool]) -> str:
         parts[0] += f" #{int(row['solver_spec'])}"
     if multi.get("design"):
         parts.insert(0, str(row["design"]))
+    if multi.get("observer"):
+        parts.append(f"estimator {row['observer']}")
+    if multi.get("integral"):
+        parts.append("integral action" if bool(row["integral"]) else "proportional")
     if multi.get("sampling"):
         parts.append(str(row["sampling"]))
     if multi.get("integrator"):
         parts.append(str(row["integrator"]))
     for k in AXES:
         if k != "v_min" and multi.get(k):
+            if AXES[k].is_vector:
+                vec = ", ".join(f"{float(row[c]):g}" for c in vector_columns(k, row.index))
+                parts.append(f"{AXES[k].title} = [{vec}]")
+                continue
             unit = f" {AXES[k].unit}" if AXES[k].unit else ""
             parts.append(f"{AXES[k].title} = {float(row[k]):g}{unit}")
     return ", ".join(parts)
@@ -116,8 +138,16 @@ def _context_label(row, multi: dict[str, bool]) -> str:
 def _multi(df: pd.DataFrame) -> dict[str, bool]:
     """Which context keys take several values (and so must appear in labels)."""
     out = {}
-    for k in ("sampling", "integrator", "design", *[a for a in AXES if a != "v_min"]):
+    for k in ("sampling", "integrator", "design", "observer", "integral"):
         out[k] = df[k].nunique(dropna=True) > 1 if k in df else False
+    for k in AXES:
+        if k == "v_min":
+            continue
+        if AXES[k].is_vector:
+            cols = vector_columns(k, df.columns)
+            out[k] = bool(cols) and len(df[cols].dropna().drop_duplicates()) > 1
+        else:
+            out[k] = df[k].nunique(dropna=True) > 1 if k in df else False
     paper = df[df["solver"] == "paper"] if "solver" in df else df.iloc[:0]
     exact = df[df["solver"] == "exact"] if "solver" in df else df.iloc[:0]
     out["solver_spec"] = paper["solver_spec"].nunique() > 1 or exact["solver_spec"].nunique() > 1
@@ -687,10 +717,10 @@ def _implementation_section(
         if a in ok.columns and a not in (*fixed, "sampling_period") and ok[a].nunique() > 1
     ]
     keys = ["controller", "solver", "steps_per_update", "sampling", "mu", *fixed, *extra]
-    rng = np.random.default_rng(0)
     rows = []
     for key, g in ok.groupby(keys, sort=False, dropna=False):
         k = dict(zip(keys, key, strict=True))
+        rng = _stream("tail", key)
         by_h = sorted(g.groupby("sampling_period"), key=lambda kv: kv[0])
         h = np.array([v for v, _ in by_h])
         tails = [np.asarray(d["tail_max_norm"], dtype=float) for _, d in by_h]
@@ -787,7 +817,6 @@ def _explicit_prediction(mu: float, n: int) -> list[float]:
 def _figure_curves(ok: pd.DataFrame):
     """Yield (implementation, controller, mu, column, h [k], medians [k], curve) of the
     noise-free, undelayed trajectories: tail |x_i| per component and the chattering index."""
-    rng = np.random.default_rng(2)  # its own stream: the tables' intervals stay
     clean = ok[(ok["noise_power"] == 0) & (ok["delay"] == 0)]
     columns = sorted(c for c in ok.columns if c.startswith("tail_amplitude_x"))
     columns.append("chattering_index")
@@ -800,7 +829,7 @@ def _figure_curves(ok: pd.DataFrame):
                 continue
             h = np.array([v for v, _ in by_h])
             for col in columns:
-                c = _curve(by_h, col, rng)
+                c = _curve(by_h, col, _stream("figure", impl, ctrl, mu, col))
                 if c is not None:
                     yield impl, ctrl, float(mu), col, h, c
 
@@ -1020,11 +1049,11 @@ def _chattering_lines(ok: pd.DataFrame, keys: list[str], extra: list[str]) -> li
     """Markdown lines: chattering index, tail max |u| and tail |x_i| against h per held
     implementation (the optional metrics chattering_index, tail_max_abs_u, tail_amplitude),
     with fitted slopes beside the explicit scheme's homogeneity predictions."""
-    rng = np.random.default_rng(1)  # its own stream: the tail |x| table's intervals stay
     states = [c for c in ok.columns if c.startswith("tail_amplitude_x")]
     rows, curves = [], {}
     for key, g in ok.groupby(keys, sort=False, dropna=False):
         k = dict(zip(keys, key, strict=True))
+        rng = _stream("implementation", key)
         homogeneous = CONTROLLERS[k["controller"]].uses_v
         if not homogeneous and k["sampling"] != "zoh":
             continue  # the linear law: one row (zoh), as in the tail |x| table
@@ -1207,7 +1236,6 @@ def _output_feedback_section(results: pd.DataFrame, cfg) -> list[str]:
         "",
     ]
     # 2. noise amplification exponents of the estimate, per component
-    rng = np.random.default_rng(0)
     rows = []
     for (ctrl, obs), g in nom.groupby(["controller", "observer"], sort=False):
         o = observers.get(obs)
@@ -1237,6 +1265,7 @@ def _output_feedback_section(results: pd.DataFrame, cfg) -> list[str]:
                 fit, local, verdict = "too few levels above the floor", "", "indeterminate"
             else:
                 eta = np.array([e for e, _ in levels])
+                rng = _stream("estimate", ctrl, obs, i)
                 slope, lo, hi = _slope_fit(eta, [v for _, v in levels], rng)
                 med = np.array([np.median(v) for _, v in levels])
                 loc = np.diff(np.log(med)) / np.diff(np.log(eta))

@@ -3,7 +3,7 @@
 # design: {stored: THIS_FILE} (certified again before use), or sweep --resume.
 kind: designs
 hyperjax_version: 0.1.0
-config_hash: 63e6617e1b105ec9
+config_hash: b9784a13750baf81
 blocks: null
 designs:
 - label: paper mu=0.5

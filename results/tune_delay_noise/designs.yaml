@@ -3,7 +3,7 @@
 # design: {stored: THIS_FILE} (certified again before use), or sweep --resume.
 kind: designs
 hyperjax_version: 0.1.0
-config_hash: 9204a2c56583fcb7
+config_hash: 8cabeaff7a0138c4
 blocks: null
 designs:
 - label: design
