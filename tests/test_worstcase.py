@@ -400,3 +400,70 @@ def test_integral_action_reaches_every_worst_case_loop(tmp_path):
     assert float(a.integral_norm2[0]) == float(b.integral_norm2[0])
     p_loop = loops[False].rollout_config(channels=("input_disturbance",))
     assert float(simulate(p_loop, batch)[0].integral_norm2[0]) != float(a.integral_norm2[0])
+
+
+OBSERVED = (
+    CONFIG.replace("controllers: [linear]", "controllers: [finite_time]")
+    .replace("solvers: [{kind: paper, steps_per_update: 1}]", "solvers: [{kind: exact}]")
+    .replace(
+        "  x0: [0.5, 0.0, 0.0]\n",
+        "  x0: [0.5, 0.0, 0.0]\n  observer: {kind: luenberger, rate: 3, update: exact}\n"
+        "  output: [[1, 0, 0]]\n",
+    )
+    .replace(
+        "    - name: x0\n      x0: {radius: 0.5}\n",
+        "    - name: noise\n      noise: {bound: linf, level: 1.0e-3, sample_time: 0.02}\n",
+    )
+)
+
+
+def test_an_observer_reaches_every_worst_case_loop(tmp_path):
+    """loop.observer feeds the controller the estimate from y = C x in every program: the
+    worst-noise space has one component per measured output (p = 1 here), the loop's rollout
+    equals a direct output-feedback rollout bit for bit, and the exponents are 'not
+    applicable' (the predictions are state feedback's); an observer without C is refused."""
+    from hyperjax.design.observers import design_observer
+    from hyperjax.engine.batch import simulate
+    from hyperjax.engine.estimators import Observer
+    from hyperjax.studies.worstcase.study import (
+        _Loop,
+        load_worstcase_config,
+        study_problem,
+    )
+
+    path = _write(tmp_path, OBSERVED)
+    cfg = load_worstcase_config(path)
+    loop = _Loop(cfg, "finite_time", cfg.loop.solvers[0])
+    problem, _ = study_problem(loop, cfg.search.studies[0])
+    assert [s.shape for s in problem.spaces] == [(10, 1)]
+    C = np.array([[1.0, 0.0, 0.0]])
+    direct = RolloutConfig(
+        n=3,
+        controller="finite_time",
+        solver=loop.solver,
+        dt=0.01,
+        steps=20,
+        integrator="rk4",
+        eps=(cfg.search.eps,),
+        tail_steps=10,
+        plant=chain(3).with_output(C),
+        estimator=Observer(design_observer(chain(3).A, C, "luenberger", rate=3.0), "exact"),
+    )
+    batch = jax.tree_util.tree_map(lambda a: a[None], loop.scenario())
+    a, b = simulate(direct, batch)[0], simulate(loop.rollout_config(), batch)[0]
+    assert float(a.integral_norm2[0]) == float(b.integral_norm2[0])
+    state_cfg = load_worstcase_config(_write(tmp_path, CONFIG, "s.yaml"))
+    state = _Loop(state_cfg, "finite_time", cfg.loop.solvers[0])
+    assert float(simulate(state.rollout_config(), batch)[0].integral_norm2[0]) != float(
+        a.integral_norm2[0]
+    )
+    out = tmp_path / "out"
+    assert main(["worstcase", path, "--out", str(out)]) == 0
+    report = (out / "report.md").read_text()
+    assert "fed by the luenberger exact observer of y = C x" in report
+    rows = (out / "exponents.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    regimes = {r.split(",")[header.index("regime")] for r in rows[1:]}
+    assert len(rows) > 1 and regimes == {"not applicable"}
+    no_c = OBSERVED.replace("  output: [[1, 0, 0]]\n", "")
+    assert main(["worstcase", _write(tmp_path, no_c, "noc.yaml")]) == 2

@@ -279,7 +279,14 @@ def write_outputs(
         ),
         f"Loop: design {cfg.loop.design.source} mu = "
         f"{cfg.loop.design.mu[0]:g}; controllers {', '.join(cfg.loop.controllers)}"
-        f"{' with integral action' if cfg.loop.integral else ''}; dt "
+        f"{' with integral action' if cfg.loop.integral else ''}"
+        + (
+            f", fed by the {cfg.loop.observer.label} observer of y = C x, C = {cfg.loop.output} "
+            "(the measurement noise acts on y)"
+            if cfg.loop.observer.kind != "state"
+            else ""
+        )
+        + f"; dt "
         f"{cfg.loop.dt:g} s, horizon {cfg.loop.horizon:g} s, tail window "
         f"{cfg.loop.tail_window:g} s, integrator {cfg.loop.integrator}, x0 {cfg.loop.x0}, "
         f"Vmin {cfg.loop.v_min:g} (paper solver).",

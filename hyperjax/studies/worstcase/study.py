@@ -47,7 +47,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validat
 from hyperjax import __version__
 from hyperjax.analysis import margins as mg
 from hyperjax.core.ilf import make_gains
-from hyperjax.core.plant import chain_matrices, weights
+from hyperjax.core.plant import LinearPlant, chain, chain_matrices, weights
 from hyperjax.core.solvers import make_solver
 from hyperjax.engine.rollout import RolloutConfig, make_scenario
 from hyperjax.engine.simulator import program, shard_batch
@@ -60,6 +60,7 @@ from hyperjax.studies.config import (
     DesignConfig,
     Finite,
     NonNegative,
+    ObserverSection,
     Positive,
     SolverSpec,
     _plain_name,
@@ -117,6 +118,14 @@ class LoopSection(_Model):
     divergence_bound: Positive = 1e6
     # integral action (hyperjax.core.integral) in every loop: the worst cases of the PI law
     integral: bool = False
+    # what the controller is fed: the state, or an observer of y = C x (C: ``output``); the
+    # measurement noise a study searches then lives on y (p components per block)
+    observer: ObserverSection = ObserverSection()
+    output: (
+        Annotated[list[Annotated[list[Finite], Field(min_length=1)]], Field(min_length=1)] | None
+    ) = Field(
+        None, description="the output matrix C of y = C x (rows of n entries), for an observer"
+    )
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -133,6 +142,14 @@ class LoopSection(_Model):
         for s in self.solvers:
             if s.kind == "paper" and len(s.steps_per_update) != 1:
                 problems.append("a paper solver entry takes one steps_per_update here")
+        n = len(self.x0)
+        if self.observer.kind != "state" and self.output is None:
+            problems.append(
+                f"observer: {self.observer.kind} observes y = C x: give loop.output: [[...]] "
+                "(C, one row per measured output)"
+            )
+        if self.output is not None and any(len(row) != n for row in self.output):
+            problems.append(f"output: every row of C needs n = {n} entries, got {self.output}")
         if problems:
             raise ValueError("; ".join(problems))
         return self
@@ -387,6 +404,8 @@ def resolved_dict(cfg: WorstcaseConfig) -> dict:
     data = {"kind": "worstcase", **cfg.model_dump(mode="json", exclude_none=True)}
     if not data["loop"].get("integral"):
         data["loop"].pop("integral", None)
+    if cfg.loop.observer.kind == "state":  # state feedback: keys of older configs' hashes
+        data["loop"].pop("observer", None)
     return data
 
 
@@ -459,8 +478,23 @@ class _Loop:
             tail_steps=self.tail,
             divergence_bound=loop.divergence_bound,
             integral=loop.integral,
+            plant=self.plant,
+            estimator=loop.observer.estimator(self.plant),
             **kw,
         )
+
+    @property
+    def plant(self) -> LinearPlant:
+        """The simulated chain, with its output C when an observer is fed."""
+        plant = chain(self.n)
+        if self.cfg.loop.observer.kind == "state":
+            return plant
+        return plant.with_output(np.asarray(self.cfg.loop.output, dtype=float))
+
+    @property
+    def measured(self) -> int:
+        """Components of the measurement the noise acts on (n, or the rows of C)."""
+        return self.plant.p if self.cfg.loop.observer.kind != "state" else self.n
 
     def scenario(self, **params):
         return make_scenario(self.cfg.loop.x0, self.gains, v_min=self.cfg.loop.v_min, **params)
@@ -475,7 +509,8 @@ def study_problem(loop: _Loop, st: Study, trace_every: int = 0):
         spaces.append(srch.initial_state_space(axes))
     if st.noise is not None:
         hold = steps_of(st.noise.sample_time, dt)
-        spaces.append(srch.noise_space(st.noise.bound, st.noise.level, loop.steps // hold, loop.n))
+        blocks = loop.steps // hold
+        spaces.append(srch.noise_space(st.noise.bound, st.noise.level, blocks, loop.measured))
         params["noise_hold_steps"] = hold
         noise = True
     if st.disturbance is not None:
@@ -991,6 +1026,17 @@ def _regime(loop: _Loop, obs: _Observed) -> _Regime:
             "held over h (zoh, axis sampling_period_zoh)",
         )
     noise = obs.axis == "noise" or obs.axis.startswith("worst_noise")
+    observer = cfg.loop.observer
+    linear_loop = loop.controller == "linear" and observer.kind in ("state", "luenberger")
+    if observer.kind != "state" and not linear_loop:
+        return _Regime(
+            "not applicable",
+            None,
+            "",
+            f"output feedback ({observer.label} observer): the homogeneity predictions are "
+            "derived for state feedback; the loop with an observer carries the estimation "
+            "error's own weights, and no prediction is derived for it",
+        )
     if loop.controller == "linear":
         if noise:
             return _Regime("linear", "linear", "tail max vs eps", "a linear loop: p_i = 1")
