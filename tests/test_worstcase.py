@@ -421,12 +421,15 @@ def test_an_observer_reaches_every_worst_case_loop(tmp_path):
     """loop.observer feeds the controller the estimate from y = C x in every program: the
     worst-noise space has one component per measured output (p = 1 here), the loop's rollout
     equals a direct output-feedback rollout bit for bit, and the exponents are 'not
-    applicable' (the predictions are state feedback's); an observer without C is refused."""
+    applicable' (the predictions are state feedback's) but for the linear law with a Luenberger
+    observer (a linear loop); an observer without C is refused."""
     from hyperjax.design.observers import design_observer
     from hyperjax.engine.batch import simulate
     from hyperjax.engine.estimators import Observer
     from hyperjax.studies.worstcase.study import (
         _Loop,
+        _Observed,
+        _regime,
         load_worstcase_config,
         study_problem,
     )
@@ -457,13 +460,17 @@ def test_an_observer_reaches_every_worst_case_loop(tmp_path):
     assert float(simulate(state.rollout_config(), batch)[0].integral_norm2[0]) != float(
         a.integral_norm2[0]
     )
-    out = tmp_path / "out"
-    assert main(["worstcase", path, "--out", str(out)]) == 0
-    report = (out / "report.md").read_text()
-    assert "fed by the luenberger exact observer of y = C x" in report
-    rows = (out / "exponents.csv").read_text().splitlines()
-    header = rows[0].split(",")
-    regimes = {r.split(",")[header.index("regime")] for r in rows[1:]}
-    assert len(rows) > 1 and regimes == {"not applicable"}
+    # the exponents' regime: no prediction with an observer, the linear one for a linear loop
+    noisy = _Observed(
+        "noise",
+        np.array([1e-4, 1e-3]),
+        {"max": np.full((2, 3), 1e-3), "rms": np.full((2, 3), 1e-3)},
+        np.array([True, True]),
+        hold=0.02,
+    )
+    regime = _regime(loop, noisy)
+    assert regime.kind is None and regime.label == "not applicable"
+    assert "output feedback (luenberger exact observer)" in regime.why
+    assert _regime(_Loop(cfg, "linear", cfg.loop.solvers[0]), noisy).kind == "linear"
     no_c = OBSERVED.replace("  output: [[1, 0, 0]]\n", "")
     assert main(["worstcase", _write(tmp_path, no_c, "noc.yaml")]) == 2
