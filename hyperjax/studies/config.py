@@ -549,6 +549,26 @@ class ObserverSection(_Section):
         )
         return Observer(design, self.update)
 
+    def output_problems(self, output: list | None, n: int, key: str) -> list[str]:
+        """Why ``output`` (C, its YAML key ``key``) does not go with this observer on a chain
+        of n: an observer needs C, and every row of C has n entries."""
+        problems = []
+        if self.kind != "state" and output is None:
+            problems.append(
+                f"observer: {self.kind} observes y = C x: give {key}: [[...]] (C, rows of {n} "
+                "entries, one per measured output)"
+            )
+        if output is not None and any(len(row) != n for row in output):
+            problems.append(f"{key}: every row of C needs n = {n} entries, got {output}")
+        return problems
+
+    def observed_chain(self, n: int, output: list | None) -> LinearPlant:
+        """The simulated chain of n, with its output C when an observer is fed."""
+        plant = chain(n)
+        if self.kind == "state":
+            return plant
+        return plant.with_output(output)
+
 
 class SimulationConfig(_Section):
     """simulation: time step, horizon, integration and sampling (static axes), precision."""

@@ -39,7 +39,6 @@ from hyperjax.analysis.gradients import (  # noqa: E402
     with_parameters,
 )
 from hyperjax.core.ilf import make_gains  # noqa: E402
-from hyperjax.core.plant import chain  # noqa: E402
 from hyperjax.design.certify import certify  # noqa: E402
 from hyperjax.engine.batch import grid, metrics_frame, simulate  # noqa: E402
 from hyperjax.engine.rollout import RolloutConfig  # noqa: E402
@@ -51,6 +50,7 @@ from hyperjax.studies.config import (  # noqa: E402
     MAX_TRAJECTORIES,
     DesignConfig,
     Finite,
+    Matrix,
     NonNegative,
     ObserverSection,
     Positive,
@@ -200,9 +200,7 @@ class TuneConfig(_Model):
     integral: bool = False
     # what the controller is fed: the state, or an observer of y = C x (C: ``output``)
     observer: ObserverSection = ObserverSection()
-    output: (
-        Annotated[list[Annotated[list[Finite], Field(min_length=1)]], Field(min_length=1)] | None
-    ) = Field(
+    output: Matrix | None = Field(
         None, description="the output matrix C of y = C x (rows of n entries), for an observer"
     )
     parameters: list[str] = ["gain_scale", "mu"]
@@ -212,22 +210,14 @@ class TuneConfig(_Model):
 
     @model_validator(mode="after")
     def _observed(self):
-        n = len(self.scenarios.x0[0])
-        if self.observer.kind != "state" and self.output is None:
-            raise ValueError(
-                f"observer: {self.observer.kind} observes y = C x: give output: [[...]] (C, "
-                f"rows of {n} entries)"
-            )
-        if self.output is not None and any(len(row) != n for row in self.output):
-            raise ValueError(f"output: every row of C needs n = {n} entries, got {self.output}")
+        problems = self.observer.output_problems(self.output, len(self.scenarios.x0[0]), "output")
+        if problems:
+            raise ValueError("; ".join(problems))
         return self
 
     def plant(self):
         """The simulated chain, with its output C when an observer is fed."""
-        plant = chain(len(self.scenarios.x0[0]))
-        if self.observer.kind == "state":
-            return plant
-        return plant.with_output(np.asarray(self.output, dtype=float))
+        return self.observer.observed_chain(len(self.scenarios.x0[0]), self.output)
 
     @field_validator("design")
     @classmethod
@@ -262,6 +252,7 @@ def build_problem(cfg: TuneConfig):
     """Return (RolloutConfig, Scenario batch, table of scenario axes) for the config."""
     s = cfg.scenarios
     delays = [_steps(d, s.dt, "delay") for d in s.delay]
+    plant = cfg.plant()
     rc = RolloutConfig(
         n=len(s.x0[0]),
         controller=cfg.controller,
@@ -274,8 +265,8 @@ def build_problem(cfg: TuneConfig):
         checkpoint_every=s.checkpoint_every,
         channels=("input_disturbance",) if any(d != 0 for d in s.input_disturbance) else (),
         integral=cfg.integral,
-        plant=cfg.plant(),
-        estimator=cfg.observer.estimator(cfg.plant()),
+        plant=plant,
+        estimator=cfg.observer.estimator(plant),
     )
     d = _design(cfg)
     gains = make_gains(d.P, d.K, d.mu, nu=cfg.design.nu or d.nu or 1.0)

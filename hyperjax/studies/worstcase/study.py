@@ -47,7 +47,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validat
 from hyperjax import __version__
 from hyperjax.analysis import margins as mg
 from hyperjax.core.ilf import make_gains
-from hyperjax.core.plant import LinearPlant, chain, chain_matrices, weights
+from hyperjax.core.plant import chain_matrices, weights
 from hyperjax.core.solvers import make_solver
 from hyperjax.engine.rollout import RolloutConfig, make_scenario
 from hyperjax.engine.simulator import program, shard_batch
@@ -59,6 +59,7 @@ from hyperjax.studies.config import (
     MAX_STEPS,
     DesignConfig,
     Finite,
+    Matrix,
     NonNegative,
     ObserverSection,
     Positive,
@@ -121,9 +122,7 @@ class LoopSection(_Model):
     # what the controller is fed: the state, or an observer of y = C x (C: ``output``); the
     # measurement noise a study searches then lives on y (p components per block)
     observer: ObserverSection = ObserverSection()
-    output: (
-        Annotated[list[Annotated[list[Finite], Field(min_length=1)]], Field(min_length=1)] | None
-    ) = Field(
+    output: Matrix | None = Field(
         None, description="the output matrix C of y = C x (rows of n entries), for an observer"
     )
 
@@ -142,14 +141,7 @@ class LoopSection(_Model):
         for s in self.solvers:
             if s.kind == "paper" and len(s.steps_per_update) != 1:
                 problems.append("a paper solver entry takes one steps_per_update here")
-        n = len(self.x0)
-        if self.observer.kind != "state" and self.output is None:
-            problems.append(
-                f"observer: {self.observer.kind} observes y = C x: give loop.output: [[...]] "
-                "(C, one row per measured output)"
-            )
-        if self.output is not None and any(len(row) != n for row in self.output):
-            problems.append(f"output: every row of C needs n = {n} entries, got {self.output}")
+        problems += self.observer.output_problems(self.output, len(self.x0), "loop.output")
         if problems:
             raise ValueError("; ".join(problems))
         return self
@@ -456,6 +448,10 @@ class _Loop:
         self.gains = make_gains(d.P, d.K, d.mu, nu=loop.design.nu or d.nu or 1.0)
         self.steps = steps_of(loop.horizon, loop.dt)
         self.tail = steps_of(loop.tail_window, loop.dt)
+        # the simulated chain (with C when an observer is fed) and the estimator, built once:
+        # an observer's design is an LMI solve, and every program of the loop shares it
+        self.plant = loop.observer.observed_chain(self.n, loop.output)
+        self.estimator = loop.observer.estimator(self.plant)
 
     @property
     def key(self) -> str:
@@ -479,22 +475,9 @@ class _Loop:
             divergence_bound=loop.divergence_bound,
             integral=loop.integral,
             plant=self.plant,
-            estimator=loop.observer.estimator(self.plant),
+            estimator=self.estimator,
             **kw,
         )
-
-    @property
-    def plant(self) -> LinearPlant:
-        """The simulated chain, with its output C when an observer is fed."""
-        plant = chain(self.n)
-        if self.cfg.loop.observer.kind == "state":
-            return plant
-        return plant.with_output(np.asarray(self.cfg.loop.output, dtype=float))
-
-    @property
-    def measured(self) -> int:
-        """Components of the measurement the noise acts on (n, or the rows of C)."""
-        return self.plant.p if self.cfg.loop.observer.kind != "state" else self.n
 
     def scenario(self, **params):
         return make_scenario(self.cfg.loop.x0, self.gains, v_min=self.cfg.loop.v_min, **params)
@@ -510,7 +493,8 @@ def study_problem(loop: _Loop, st: Study, trace_every: int = 0):
     if st.noise is not None:
         hold = steps_of(st.noise.sample_time, dt)
         blocks = loop.steps // hold
-        spaces.append(srch.noise_space(st.noise.bound, st.noise.level, blocks, loop.measured))
+        # the noise acts on what is measured: y = C x (p outputs), or the state (p = n)
+        spaces.append(srch.noise_space(st.noise.bound, st.noise.level, blocks, loop.plant.p))
         params["noise_hold_steps"] = hold
         noise = True
     if st.disturbance is not None:
