@@ -90,7 +90,13 @@ import scipy.optimize
 
 from hyperjax.core.ilf import Family
 from hyperjax.core.solvers import PaperSolver
-from hyperjax.engine.axes import AXES_BY_LEAF, leaf_defaults, leaf_shapes, shape_matches
+from hyperjax.engine.axes import (
+    AXES_BY_LEAF,
+    leaf_defaults,
+    leaf_shapes,
+    shape_matches,
+    shapes_text,
+)
 from hyperjax.engine.channels import CHANNELS, OPTIONAL_CHANNELS
 from hyperjax.engine.estimators import ERROR_FLOOR
 from hyperjax.engine.metrics import (
@@ -699,8 +705,7 @@ HOLDING_CHANNELS = tuple(c.name for c in CHANNELS if c.holds_input and c.name in
 def _scenario_params(config: RolloutConfig, params: Mapping[str, Any]) -> dict[str, Any]:
     """Merge the caller's leaves over ``leaf_defaults``; check names, shapes and switches."""
     n = config.n
-    outputs = n if config.plant.measures_state else len(np.asarray(config.plant.C))
-    shapes = leaf_shapes(n, outputs)
+    shapes = leaf_shapes(n, config.plant.p)
     values = leaf_defaults(n)
     neutral = dict(values)
     unknown = sorted(set(params) - set(values))
@@ -714,8 +719,9 @@ def _scenario_params(config: RolloutConfig, params: Mapping[str, Any]) -> dict[s
         arr = np.asarray(value, dtype=np.float64)
         if name == "delta_A" or AXES_BY_LEAF[name].is_vector:
             if not shape_matches(arr.shape, shapes[name]):
-                want = " or ".join(str(list(w)) for w in shapes[name])
-                raise ValueError(f"{name} must have shape {want}, got {list(arr.shape)}")
+                raise ValueError(
+                    f"{name} must have shape {shapes_text(shapes[name])}, got {list(arr.shape)}"
+                )
             out[name] = arr
         else:
             if arr.shape != ():

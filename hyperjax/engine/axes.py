@@ -653,6 +653,11 @@ def shape_matches(shape: tuple[int, ...], allowed) -> bool:
     )
 
 
+def shapes_text(allowed) -> str:
+    """``allowed`` (from ``leaf_shapes``) for an error message: '[3] or [outputs]'."""
+    return " or ".join(str(list(a)).replace("-1", "outputs") for a in allowed)
+
+
 def vector_columns(name: str, columns) -> list[str]:
     """The component columns ``<name>_1 ..`` of a vector axis present in ``columns``."""
     out, i = [], 1
@@ -660,6 +665,14 @@ def vector_columns(name: str, columns) -> list[str]:
         out.append(f"{name}_{i}")
         i += 1
     return out
+
+
+def own_columns(name: str, columns) -> list[str]:
+    """The columns of one axis present in ``columns``: a vector axis's components, a scalar
+    axis's own column (without its steps column), or none."""
+    if AXES[name].is_vector:
+        return vector_columns(name, columns)
+    return [name] if name in columns else []
 
 
 def axis_column_names(names, lengths: dict[str, int] | None = None) -> list[str]:
@@ -694,8 +707,10 @@ __all__ = [
     "context_axes",
     "leaf_defaults",
     "leaf_shapes",
+    "own_columns",
     "perturbation_axes",
     "shape_matches",
+    "shapes_text",
     "vector_columns",
     "worst_level",
 ]

@@ -64,7 +64,13 @@ from hyperjax.core.solvers import SOLVERS, ExactSolver, SolverState, VSolver
 from hyperjax.engine import channels as ch
 from hyperjax.engine import integrators as integ
 from hyperjax.engine import metrics as mt
-from hyperjax.engine.axes import AXES_BY_LEAF, leaf_defaults, leaf_shapes, shape_matches
+from hyperjax.engine.axes import (
+    AXES_BY_LEAF,
+    leaf_defaults,
+    leaf_shapes,
+    shape_matches,
+    shapes_text,
+)
 from hyperjax.engine.estimators import ESTIMATORS, Estimator, MeasuredState
 from hyperjax.engine.implementations import (
     IMPLEMENTATIONS,
@@ -361,9 +367,9 @@ def make_scenario(x0, gains: Gains, *, seed=0, **params) -> Scenario:
     for name, value in params.items():
         got = tuple(np.shape(value))
         if not shape_matches(got, shapes[name]):
-            want = " or ".join(str(list(w)).replace("-1", "outputs") for w in shapes[name])
             raise InvalidParameterError(
-                f"{name} must have shape {want} for n = {x0.shape[-1]}, got {list(got)}"
+                f"{name} must have shape {shapes_text(shapes[name])} for n = {x0.shape[-1]}, "
+                f"got {list(got)}"
             )
     values.update(params)
     return Scenario(

@@ -102,7 +102,9 @@ def shard_batch(tree):
     """Place ``tree`` (leaves with one common leading batch axis) split over the local devices.
 
     A batch the device count does not divide, or leaves without a common leading axis, stay
-    where they are (one device runs them): the values are the same either way.
+    where they are (one device runs them). Each trajectory's values are the same either way;
+    a reduction over the batch (a mean objective) may differ in its last bits, its sum being
+    taken in another order.
     """
     sharding = batch_sharding()
     leaves = jax.tree_util.tree_leaves(tree)

@@ -33,6 +33,7 @@ from hyperjax.engine.axes import (
     AXES,
     axis_spec,
     axis_title,
+    own_columns,
     perturbation_axes,
     vector_columns,
     worst_level,
@@ -143,11 +144,11 @@ def _multi(df: pd.DataFrame) -> dict[str, bool]:
     for k in AXES:
         if k == "v_min":
             continue
+        cols = own_columns(k, df.columns)
         if AXES[k].is_vector:
-            cols = vector_columns(k, df.columns)
             out[k] = bool(cols) and len(df[cols].dropna().drop_duplicates()) > 1
         else:
-            out[k] = df[k].nunique(dropna=True) > 1 if k in df else False
+            out[k] = bool(cols) and df[k].nunique(dropna=True) > 1
     paper = df[df["solver"] == "paper"] if "solver" in df else df.iloc[:0]
     exact = df[df["solver"] == "exact"] if "solver" in df else df.iloc[:0]
     out["solver_spec"] = paper["solver_spec"].nunique() > 1 or exact["solver_spec"].nunique() > 1

@@ -16,6 +16,7 @@ from hyperjax.engine.axes import (
     axis_column_names,
     axis_spec,
     context_axes,
+    own_columns,
     perturbation_axes,
     vector_columns,
 )
@@ -64,11 +65,7 @@ def metric_columns(results: pd.DataFrame) -> list[str]:
 
 def _present_axes(results: pd.DataFrame) -> list[str]:
     """The axes a results table has columns of (a vector axis: its components)."""
-    return [
-        a
-        for a in AXES
-        if a in results.columns or (AXES[a].is_vector and vector_columns(a, results.columns))
-    ]
+    return [a for a in AXES if own_columns(a, results.columns)]
 
 
 def _columns_of(axes, results: pd.DataFrame) -> list[str]:
@@ -95,9 +92,7 @@ def context_keys(results: pd.DataFrame, extra=()) -> list[str]:
     ``extra`` perturbation axes a study asks to see as separate curves (outputs.context_axes).
     """
     axes = [a for a in _present_axes(results) if a in context_axes() or a in extra]
-    cols = [
-        c for a in axes for c in (vector_columns(a, results.columns) if AXES[a].is_vector else [a])
-    ]
+    cols = [c for a in axes for c in own_columns(a, results.columns)]
     return [*STATIC_CONTEXT_KEYS, *_optional_static(results), *_design_keys(results), *cols]
 
 
