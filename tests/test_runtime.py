@@ -1,8 +1,13 @@
-"""Process settings: where the persistent compilation cache goes, and when it is off."""
+"""Process settings: where the persistent compilation cache goes, and when it is off; what
+making the programs cost (compile_times)."""
 
 import os
 
+import jax
+import jax.numpy as jnp
+
 from hyperjax import runtime
+from hyperjax.engine.simulator import compile_times
 
 
 def test_cache_dir_follows_the_environment(monkeypatch, tmp_path):
@@ -25,3 +30,24 @@ def test_an_unwritable_cache_folder_leaves_the_cache_off(monkeypatch, tmp_path):
     blocker.write_text("not a folder")
     monkeypatch.setenv("HYPERJAX_CACHE_DIR", str(blocker / "xla"))
     assert runtime.enable_compilation_cache() is None
+
+
+def test_compile_times_sees_a_new_program_once_and_in_every_open_block():
+    def fresh(x):  # a function no other test compiles
+        return jnp.cumsum(jnp.sin(x) * 1.25) - 0.125
+
+    f = jax.jit(fresh)
+    x = jnp.arange(13.0)
+    with compile_times() as outer:
+        with compile_times() as inner:
+            f(x).block_until_ready()
+        assert inner.executables >= 1 and inner.trace_s > 0 and inner.compile_s > 0
+        assert inner.total_s == inner.trace_s + inner.lower_s + inner.compile_s
+        with compile_times() as again:
+            f(x).block_until_ready()  # the in-memory executable: nothing is made
+        assert (again.executables, again.trace_s, again.compile_s) == (0, 0.0, 0.0)
+    assert outer.executables == inner.executables and outer.compile_s == inner.compile_s
+    with compile_times() as closed:
+        pass
+    jax.jit(lambda y: y * 3.5 + 1)(x).block_until_ready()
+    assert closed.executables == 0  # a closed block adds nothing

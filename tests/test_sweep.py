@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+import yaml
 from sweep_fixtures import CSVS, TINY
 
 import hyperjax.studies.sweep as sweep  # noqa: I001
@@ -228,6 +229,14 @@ def test_write_atomic_replaces_or_keeps(tmp_path, monkeypatch):
 def test_sweep_outputs_resume_and_determinism(tiny, tmp_path, monkeypatch):
     full = run(tiny, tmp_path / "full")
     assert full.computed_chunks == len(full.plan.chunks) and full.reused_chunks == 0
+    # one row of compile and run seconds per combination, in chunks/environment.yaml too
+    assert [(r["combination"], r["trajectories"]) for r in full.programs] == [
+        (combo.label, len(table))
+        for combo, table in zip(full.plan.combos, full.plan.tables, strict=True)
+    ]
+    env = yaml.safe_load((tmp_path / "full" / "chunks" / "environment.yaml").read_text())
+    assert env["programs"] == full.programs
+    assert all(r[k] >= 0 for r in full.programs for k in ("trace_s", "compile_s", "run_s"))
     res = pd.read_csv(tmp_path / "full" / "results.csv")
     assert len(res) == full.plan.trajectories
     for col in (
@@ -288,6 +297,8 @@ def test_sweep_outputs_resume_and_determinism(tiny, tmp_path, monkeypatch):
     (tmp_path / "cut" / "chunks" / "c002-00003.csv").unlink()
     again = run(tiny, tmp_path / "cut", resume=True)
     assert again.computed_chunks == 1
+    assert [r["combination"] for r in again.programs] == [again.plan.combos[2].label]
+    assert run(tiny, tmp_path / "cut", resume=True).programs == []  # nothing ran
     assert csv_bytes(tmp_path / "cut") == csv_bytes(tmp_path / "full")
 
     # determinism: a fresh run gives the same bytes

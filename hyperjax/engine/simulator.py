@@ -20,7 +20,10 @@ evaluators and the gradients for their batches), so that every program runs on e
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+import threading
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 
 import jax
 import numpy as np
@@ -116,9 +119,94 @@ def shard_batch(tree):
     return jax.device_put(tree, sharding)
 
 
+@dataclass(eq=False)  # identity: an open block is removed by identity, not by equal times
+class CompileTimes:
+    """Seconds JAX spent making executables while a ``compile_times()`` block was open.
+
+    Attributes:
+        trace_s: tracing the Python functions to jaxprs.
+        lower_s: lowering the jaxprs to StableHLO modules.
+        compile_s: XLA's backend compile, or loading from the persistent compilation cache.
+        executables: executables made (every jit program, small ones such as a gather
+            included).
+        loaded: of those, the ones loaded from the persistent compilation cache (only
+            programs that took at least its minimum compile time to compile are stored).
+    """
+
+    trace_s: float = 0.0
+    lower_s: float = 0.0
+    compile_s: float = 0.0
+    executables: int = 0
+    loaded: int = 0
+
+    @property
+    def total_s(self) -> float:
+        """Tracing, lowering and compiling (or loading) together."""
+        return self.trace_s + self.lower_s + self.compile_s
+
+
+_TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"
+_LOWER_EVENT = "/jax/core/compile/jaxpr_to_mlir_module_duration"
+_COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+_CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
+_OPEN: list[CompileTimes] = []  # the open compile_times() blocks, innermost last
+_LISTENING = threading.Lock()
+_listeners: list = []
+
+
+def _on_duration(event: str, seconds: float, **_kw) -> None:
+    field = {_TRACE_EVENT: "trace_s", _LOWER_EVENT: "lower_s", _COMPILE_EVENT: "compile_s"}.get(
+        event
+    )
+    if field is None:
+        return
+    for times in _OPEN:
+        setattr(times, field, getattr(times, field) + seconds)
+        times.executables += event == _COMPILE_EVENT
+
+
+def _on_event(event: str, **_kw) -> None:
+    if event == _CACHE_HIT_EVENT:
+        for times in _OPEN:
+            times.loaded += 1
+
+
+@contextlib.contextmanager
+def compile_times() -> Iterator[CompileTimes]:
+    """Measure what this process spends making executables inside the block (nestable).
+
+    JAX reports each trace, lowering and backend compile through ``jax.monitoring``; every open
+    block adds them up. Work done in other processes (Dask workers) is not seen.
+
+    Example:
+        >>> with compile_times() as times:                                   # doctest: +SKIP
+        ...     program(cfg)(scenarios)
+        >>> times.compile_s, times.loaded                                    # doctest: +SKIP
+    """
+    with _LISTENING:
+        if not _listeners:
+            jax.monitoring.register_event_duration_secs_listener(_on_duration)
+            jax.monitoring.register_event_listener(_on_event)
+            _listeners.extend([_on_duration, _on_event])
+    times = CompileTimes()
+    _OPEN.append(times)
+    try:
+        yield times
+    finally:
+        _OPEN.remove(times)
+
+
 def compiled_programs() -> int:
     """Return how many compiled executables the entry point holds (to check reuse)."""
     return sum(p._cache_size() for p in _PROGRAMS.values())
 
 
-__all__ = ["batch_sharding", "compiled_programs", "program", "rollouts", "shard_batch"]
+__all__ = [
+    "CompileTimes",
+    "batch_sharding",
+    "compile_times",
+    "compiled_programs",
+    "program",
+    "rollouts",
+    "shard_batch",
+]

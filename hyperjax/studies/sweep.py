@@ -48,6 +48,7 @@ from hyperjax.analysis import margins as mg
 from hyperjax.engine.axes import AXES, perturbation_axes, worst_level
 from hyperjax.engine.batch import grid, simulate
 from hyperjax.engine.implementations import IMPLEMENTATIONS
+from hyperjax.engine.simulator import CompileTimes, compile_times
 from hyperjax.errors import IncompleteResultsError, OutputFolderError
 from hyperjax.studies.config import (
     SweepConfig,
@@ -366,6 +367,8 @@ class SweepResult:
     warnings: list[str] = field(default_factory=list)  # levels not to be trusted (the report)
     # the held implementations' sampling margins (empty unless the study varies h)
     margins: pd.DataFrame = field(default_factory=pd.DataFrame)
+    # per computed static combination, what making and running its program took here
+    programs: list[dict] = field(default_factory=list)
 
 
 def provenance(cfg: SweepConfig, source: str | None = None) -> dict:
@@ -406,13 +409,50 @@ def _canonical_provenance(cfg: SweepConfig) -> dict:
     }
 
 
-def run_environment() -> dict:
+def _program_rows(p: Plan, times: dict[int, CompileTimes], wall: dict[int, float]) -> list[dict]:
+    """Per static combination computed in this process: its compile and run seconds."""
+    rows = []
+    for c in sorted(times):
+        t = times[c]
+        rows.append(
+            {
+                "combination": p.combos[c].label,
+                "trajectories": len(p.tables[c]),
+                "trace_s": round(t.trace_s, 3),
+                "lower_s": round(t.lower_s, 3),
+                "compile_s": round(t.compile_s, 3),
+                "loaded_from_cache": t.loaded > 0,
+                "run_s": round(max(wall[c] - t.total_s, 0.0), 3),
+            }
+        )
+    return rows
+
+
+def _programs_line(rows: list[dict]) -> str:
+    """One log line summing ``_program_rows``."""
+    if not rows:
+        return "every chunk was reused, no program ran"
+    total = {k: sum(r[k] for r in rows) for k in ("trace_s", "lower_s", "compile_s", "run_s")}
+    loaded = sum(r["loaded_from_cache"] for r in rows)
+    slowest = max(rows, key=lambda r: r["compile_s"])
+    return (
+        f"{len(rows)} programs: tracing {total['trace_s']:.1f} s, lowering "
+        f"{total['lower_s']:.1f} s, compiling {total['compile_s']:.1f} s ({loaded} loaded from "
+        f"the compilation cache; slowest {slowest['compile_s']:.2f} s, "
+        f"{slowest['combination']}), running {total['run_s']:.1f} s"
+    )
+
+
+def run_environment(programs: list[dict] | None = None) -> dict:
     """Return what changes from run to run or machine to machine: date, device count, Python."""
-    return {
+    env = {
         "date": _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat(),
         "devices": jax.device_count(),
         "python": sys.version.split()[0],
     }
+    if programs is not None:
+        env["programs"] = programs
+    return env
 
 
 def _default_log(msg: str) -> None:
@@ -545,6 +585,8 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
     prog = _Progress(p.trajectories, cfg.name, bar, log)
     computed = reused = 0
     todo = []
+    times: dict[int, CompileTimes] = {}  # per combination computed here
+    wall: dict[int, float] = {}
     try:
         for c, k, start, stop in p.chunks:
             header = _chunk_header(p, c, k, stop - start)
@@ -553,9 +595,21 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
                 prog.advance(stop - start, p.combos[c].label, True, reused, len(p.chunks))
             else:
                 todo.append((c, k, start, stop))
-        # chunks may finish in any order (Dask); each is written as soon as it is back
-        with contextlib.closing(executor.map_chunks(p, todo, log)) as finished:
+        # chunks may finish in any order (Dask); each is written as soon as it is back. What
+        # this process compiled and ran since the last chunk came back is that chunk's (a
+        # local executor computes one chunk per step; Dask workers compile out of sight)
+        with (
+            contextlib.closing(executor.map_chunks(p, todo, log)) as finished,
+            compile_times() as since,
+        ):
+            tick = time.perf_counter()
             for (c, k, start, stop), rows in finished:
+                now = time.perf_counter()
+                acc = times.setdefault(c, CompileTimes())
+                for name in ("trace_s", "lower_s", "compile_s", "executables", "loaded"):
+                    setattr(acc, name, getattr(acc, name) + getattr(since, name))
+                    setattr(since, name, type(getattr(since, name))())
+                wall[c] = wall.get(c, 0.0) + now - tick
                 header = _chunk_header(p, c, k, stop - start)
                 body = to_csv(rows)
                 write_atomic(
@@ -565,6 +619,7 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
                 done = reused + computed
                 prog.advance(stop - start, p.combos[c].label, False, done, len(p.chunks))
                 raise_if_interrupted()
+                tick = time.perf_counter()
     finally:
         prog.close()
     parts, missing = [], []
@@ -599,14 +654,30 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
         write_atomic(out / "sampling_margins.csv", to_csv(margins))
     else:
         (out / "sampling_margins.csv").unlink(missing_ok=True)
-    wall = time.perf_counter() - t0
+    # a Dask executor's workers compile and run out of this process's sight
+    local = executor.name == "local"
+    programs = _program_rows(p, times, wall) if local else []
+    write_atomic(chunk_dir / "environment.yaml", dump_yaml(run_environment(programs)))
+    elapsed = time.perf_counter() - t0
     n_div = int(results["diverged"].astype(bool).sum())
     log(
-        f"{cfg.name}: {p.trajectories} trajectories ({n_div} diverged) in {wall:.1f} s; "
+        f"{cfg.name}: {p.trajectories} trajectories ({n_div} diverged) in {elapsed:.1f} s; "
         f"{computed} chunks computed, {reused} reused"
+        + (f"; {_programs_line(programs)}" if local else "")
     )
     return SweepResult(
-        out, p, results, summary, degr, traces, computed, reused, wall, warnings, margins
+        out,
+        p,
+        results,
+        summary,
+        degr,
+        traces,
+        computed,
+        reused,
+        elapsed,
+        warnings,
+        margins,
+        programs,
     )
 
 
