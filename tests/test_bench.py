@@ -447,3 +447,54 @@ def test_chain_designs_exist_for_every_order_of_the_scaling_axis():
         A = np.eye(n, k=1)
         A[-1] += K
         assert np.max(np.linalg.eigvals(A).real) < 0
+
+
+# ------------------------------------------------------------------ programs per study
+
+ONE_PROGRAM = """\
+name: one_program
+design: {preset: paper, mu: 0.2}
+controllers: [linear]
+simulation: {dt: 0.001, horizon: 0.01}
+grid: {x0: [[0.5, 0, 0], [1.0, 0, 0]], seeds: 1}
+metrics: {tail_window: 0.005}
+outputs: {chunk_size: 4, traces: 0}
+"""
+
+
+def test_hlo_ops_counts_the_operations_of_a_lowered_module():
+    x = jnp.ones(3)
+    one = jax.jit(lambda v: jnp.sin(v)).lower(x).as_text()
+    three = jax.jit(lambda v: jnp.sin(jnp.cos(jnp.tanh(v)))).lower(x).as_text()
+    assert bench.hlo_ops(three) - bench.hlo_ops(one) == 2
+    assert bench.hlo_ops("module {\n}\n") == 0
+
+
+def test_programs_section_times_each_static_combination(tmp_path, capsys):
+    cfg = tmp_path / "one.yaml"
+    cfg.write_text(ONE_PROGRAM)
+    out = tmp_path / "programs.csv"
+    assert bench.main(["--programs", str(cfg), "--out", str(out)]) == 0
+    with out.open() as fh:
+        (row,) = list(csv.DictReader(fh))
+    assert (
+        row["section"] == "programs"
+        and row["case"] == "one_program: linear / none / lyapunov / euler"
+    )
+    assert int(row["steps"]) == 10 and int(row["batch"]) % jax.device_count() == 0
+    assert float(row["trace_s"]) > 0 and float(row["lower_s"]) > 0 and float(row["compile_s"]) > 0
+    assert int(row["hlo_ops"]) > 100 and "1 programs in one.yaml" in row["notes"]
+    assert "one_program: 1 programs" in capsys.readouterr().out
+    assert jax.config.jax_enable_compilation_cache  # the cache is on again afterwards
+
+
+def test_programs_section_refuses_missing_configs_before_any_work(tmp_path, monkeypatch, capsys):
+    assert (
+        bench.main(["--programs", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "a.csv")])
+        == 2
+    )
+    assert "no such config file" in capsys.readouterr().err
+    monkeypatch.chdir(tmp_path)  # no configs/ here
+    assert bench.main(["--programs", "--out", str(tmp_path / "b.csv")]) == 2
+    assert "no sweep config in ./configs" in capsys.readouterr().err
+    assert not list(tmp_path.glob("*.csv"))

@@ -41,7 +41,9 @@ the measured time (``floor_ns`` column). Other modes, each replacing only its ow
 standard case's speed, a study grid's metrics), ``--device-check`` (the standard case at
 ``--device-batch``: throughput, compile time, peak device memory or process RSS),
 ``--scaling`` (throughput against plant order, number of inputs, horizon, batch; Dask's overhead
-per chunk).
+per chunk), ``--programs [CONFIG ...]`` (per sweep study and static combination: the seconds
+to trace, lower and compile its program with the persistent cache off, and its StableHLO op
+count; default every sweep study of configs/).
 
 Run ``python -m hyperjax.studies.bench`` (full, about 2.5 minutes on 2 cores; writes
 ``results/bench.csv``) or ``--quick`` (CI size; prints the table and writes a CSV only with an
@@ -60,8 +62,9 @@ Example:
 Modules: ``cases`` (the columns, sizes and rollout cases), ``baselines`` (naive and honest
 JAX), ``cost_model`` (HLO counts priced at measured op costs), ``measure`` (timing and memory
 of one case, the baselines, numpy, isolated workers), ``device`` (the device check),
-``precision`` (float32 against float64), ``scaling`` (cost against work) and ``cli`` (the
-arguments, the runs of each mode, the table and the CSV).
+``precision`` (float32 against float64), ``programs`` (the programs per study), ``scaling``
+(cost against work) and ``cli`` (the arguments, the runs of each mode, the table and the
+CSV).
 """
 
 # The public names, re-exported: hyperjax.studies.bench.NAME keeps working.
@@ -127,6 +130,13 @@ from hyperjax.studies.bench.precision import (  # noqa: F401
     format_precision,
     pd_concat,
     precision_study,
+)
+from hyperjax.studies.bench.programs import (  # noqa: F401
+    OTHER_COMMANDS,
+    format_programs,
+    hlo_ops,
+    program_rows,
+    shipped_studies,
 )
 from hyperjax.studies.bench.scaling import (  # noqa: F401
     BATCH_SWEEP_STEPS,

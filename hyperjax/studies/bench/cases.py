@@ -22,7 +22,10 @@ COLUMNS = (
     "batch",
     "steps",
     "dtype",
+    "trace_s",  # the programs section: tracing and lowering apart from compile_s
+    "lower_s",
     "compile_s",
+    "hlo_ops",
     "run_s_median",
     "traj_steps_per_s",
     "ns_per_step_core",

@@ -47,6 +47,7 @@ from hyperjax.studies.bench.measure import (
     measure_numpy,
 )
 from hyperjax.studies.bench.precision import PRECISION_CONFIG, format_precision, precision_study
+from hyperjax.studies.bench.programs import format_programs, program_rows, shipped_studies
 from hyperjax.studies.bench.scaling import BATCHES, INPUT_BLOCKS, ORDERS, scaling_rows
 from hyperjax.studies.io import write_atomic
 from hyperjax.studies.outputs import staged_output
@@ -161,6 +162,16 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
         help=f"only cost against the work: plant order n = {ORDERS[0]}..{ORDERS[-1]}, "
         f"1 to {len(INPUT_BLOCKS[-1])} inputs at n = {sum(INPUT_BLOCKS[0])}, horizon, "
         f"batch up to {BATCHES[-1]:.0e}, Dask's overhead per chunk",
+    )
+    mode.add_argument(
+        "--programs",
+        metavar="CONFIG",
+        nargs="*",
+        type=Path,
+        default=None,
+        help="only the compiled programs of sweep studies: per static combination, the "
+        "seconds to trace, lower and compile its program (persistent cache off) and its "
+        "StableHLO op count (default: every sweep study in configs/, from the repository root)",
     )
     parser.add_argument(
         "--device-batch",
@@ -295,6 +306,17 @@ def run(args: argparse.Namespace) -> int:
     budget = args.max_case_seconds
     if not (isinstance(budget, (int, float)) and math.isfinite(budget) and budget > 0):
         return _usage_error(f"--max-case-seconds must be a finite number > 0, got {budget!r}")
+    if getattr(args, "programs", None) is not None:
+        configs = [Path(c) for c in args.programs] or shipped_studies()
+        if not configs:
+            return _usage_error(
+                "--programs found no sweep config in ./configs; run it from the repository "
+                "root or name the configs (hyperjax bench --programs configs/default.yaml)"
+            )
+        missing = [str(c) for c in configs if not c.is_file()]
+        if missing:
+            return _usage_error(f"--programs: no such config file: {', '.join(missing)}")
+        args.programs = configs
     quick = args.quick
     out = Path(args.out) if args.out is not None else (None if quick else Path(DEFAULT_OUT))
     if out is not None:
@@ -315,6 +337,7 @@ def run(args: argparse.Namespace) -> int:
 def _measure(args: argparse.Namespace, names, out: Path | None, stage: Path | None) -> int:
     """Time the cases, print the table, write the CSV to ``stage`` (for ``out``)."""
     quick, budget = args.quick, args.max_case_seconds
+    programs = getattr(args, "programs", None)
     steps = QUICK_STEPS if quick else STEPS
     batch = QUICK_BATCH if quick else BATCH
     sweep = QUICK_SWEEP if quick else SWEEP
@@ -338,10 +361,12 @@ def _measure(args: argparse.Namespace, names, out: Path | None, stage: Path | No
         rows = _precision_rows(args, quick, batch, steps, repeats, budget)
     elif args.scaling:
         rows = scaling_rows(quick, repeats, budget, isolate)
+    elif programs is not None:
+        rows = program_rows(programs, log=lambda m: print(m, flush=True))
     else:
         rows = _standard_rows(args, names, quick, batch, steps, sweep, repeats, isolate, rss0)
 
-    print(format_table(rows))
+    print(format_programs(rows) if programs is not None else format_table(rows))
     date = datetime.date.today().isoformat()
     machine = f"{os.cpu_count()} cores, load {load0[0]:.2f}"
     for r in rows:

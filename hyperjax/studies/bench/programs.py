@@ -1,0 +1,121 @@
+"""``hyperjax bench --programs``: the compiled programs of each shipped study and their cost.
+
+A sweep compiles one program per static combination (``hyperjax.studies.plan``), for its chunk
+shape. For each study this section plans the config, builds each combination's first chunk as
+the sweep does (padded to the chunk size, split over the local devices) and times, with the
+persistent compilation cache off, the three stages of making its program:
+
+- ``trace_s``: Python to jaxpr (``jit(...).trace``);
+- ``lower_s``: jaxpr to a StableHLO module (``.lower()``);
+- ``compile_s``: XLA's optimisation and code generation (``.compile()``);
+
+and counts the module's operations (``hlo_ops``: StableHLO ops in the lowered text, loops'
+bodies once), the size that compile time grows with. Nothing is run.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from hyperjax.engine import simulator
+from hyperjax.studies.config import load_config
+from hyperjax.studies.plan import plan
+
+# configs/ holds the shipped sweep studies and three configs of other commands
+OTHER_COMMANDS = ("paper", "tune_delay_noise", "worstcase")
+
+
+def shipped_studies(folder: str | Path = "configs") -> list[Path]:
+    """The sweep configs of ``folder`` (run from the repository root), by name."""
+    return [p for p in sorted(Path(folder).glob("*.yaml")) if p.stem not in OTHER_COMMANDS]
+
+
+_OP = re.compile(r"\b(?:stablehlo|chlo|mhlo|func)\.[a-z_]+")
+
+
+def hlo_ops(text: str) -> int:
+    """Count the operations of a lowered module's text (``stablehlo.add`` and the like)."""
+    return sum(1 for line in text.splitlines() if _OP.search(line))
+
+
+def _first_chunk(p, c: int):
+    """Combination c's first chunk as ``run_chunk`` and ``simulate`` build it."""
+    size = min(p.chunk_size, len(p.tables[c]))
+    devices = len(jax.devices())
+    size = -(-size // devices) * devices
+    idx = np.arange(size) % len(p.tables[c])
+    part = jax.tree_util.tree_map(lambda a: a[idx], p.scenarios[c])
+    return simulator.shard_batch(part)
+
+
+def program_rows(configs, log=print) -> list[dict]:
+    """Per shipped study and static combination: trace, lower and compile seconds, ops.
+
+    Args:
+        configs: sweep config paths.
+        log: where a line per study goes.
+    Returns:
+        rows for the bench CSV (section ``programs``).
+    """
+    configs = [(path, load_config(path)) for path in configs]  # every config, before any work
+    before = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)  # compile, never load
+    rows = []
+    try:
+        for path, cfg in configs:
+            p = plan(cfg)
+            study = []
+            for c, combo in enumerate(p.combos):
+                part = _first_chunk(p, c)
+                fn = simulator.program(combo.rollout)  # the sweep's own program
+                t0 = time.perf_counter()
+                traced = fn.trace(part)
+                t1 = time.perf_counter()
+                lowered = traced.lower()
+                t2 = time.perf_counter()
+                lowered.compile()
+                t3 = time.perf_counter()
+                study.append(
+                    {
+                        "section": "programs",
+                        "case": f"{p.config.name}: {combo.label}",
+                        "batch": int(part.x0.shape[0]),
+                        "steps": p.config.steps,
+                        "dtype": p.config.simulation.precision,
+                        "trace_s": round(t1 - t0, 3),
+                        "lower_s": round(t2 - t1, 3),
+                        "compile_s": round(t3 - t2, 3),
+                        "hlo_ops": hlo_ops(lowered.as_text()),
+                        "notes": f"{len(p.combos)} programs in {Path(path).name}",
+                    }
+                )
+            rows += study
+            total = sum(r["trace_s"] + r["lower_s"] + r["compile_s"] for r in study)
+            worst = max(study, key=lambda r: r["compile_s"])
+            log(
+                f"  {p.config.name}: {len(study)} programs, {total:.1f} s to make them "
+                f"(slowest compile {worst['compile_s']:.2f} s, {worst['hlo_ops']} ops)"
+            )
+    finally:
+        jax.config.update("jax_enable_compilation_cache", before)
+    return rows
+
+
+def format_programs(rows: list[dict]) -> str:
+    """The programs section as a table: per study, its programs and their seconds."""
+    head = f"{'program':<72}{'trace_s':>8}{'lower_s':>8}{'compile_s':>10}{'hlo_ops':>8}"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r['case'][:72]:<72}{r['trace_s']:>8.2f}{r['lower_s']:>8.2f}"
+            f"{r['compile_s']:>10.2f}{r['hlo_ops']:>8}"
+        )
+    return "\n".join(lines)
+
+
+__all__ = ["OTHER_COMMANDS", "format_programs", "hlo_ops", "program_rows", "shipped_studies"]
