@@ -368,11 +368,14 @@ def test_precision_study_compares_float32_with_float64():
     ]
     rows, seconds = bench.precision_study(bench.PRECISION_CONFIG, overrides)
     by = {r["metric"]: r for r in rows}
-    assert set(seconds) == {"float64", "float32"}
+    assert set(seconds) == {"float64", "float32", bench.PERTURBED}
     for metric in ("final_norm", "tail_max_norm", "integral_norm2"):
         # float32 really ran (rounding shows) and stays within its precision over 20 steps
         assert 0 < by[metric]["max_rel_err"] < 1e-4, (metric, by[metric])
         assert by[metric]["trajectories"] == 2 and by[metric]["mismatch"] == 0
+        # the conditioning run moved x0 by 2^-24: a well-conditioned metric moves about as much
+        assert 1e-9 < by[metric]["perturbed_max_rel_err"] < 1e-6, (metric, by[metric])
+        assert by[metric]["perturbed_mismatch"] == 0
     assert any(m.startswith("first_hit_time") for m in by)
 
 
@@ -474,9 +477,15 @@ def test_programs_section_times_each_static_combination(tmp_path, capsys):
     cfg = tmp_path / "one.yaml"
     cfg.write_text(ONE_PROGRAM)
     out = tmp_path / "programs.csv"
-    assert bench.main(["--programs", str(cfg), "--out", str(out)]) == 0
+    assert bench.main(["--programs", str(cfg), "--quick", "--out", str(out)]) == 0
     with out.open() as fh:
-        (row,) = list(csv.DictReader(fh))
+        *parts, row = list(csv.DictReader(fh))
+    # the standard case, then one part changed at a time: the linear law is the smallest
+    labels = [label for label, _ in bench.STANDARD_PARTS]
+    assert [r["case"] for r in parts] == [f"standard case: {label}" for label in labels]
+    standard, ft, linear, noisy = (int(r["hlo_ops"]) for r in parts)
+    assert linear < ft < standard < noisy
+    assert all(r["section"] == "programs" and float(r["compile_s"]) > 0 for r in parts)
     assert (
         row["section"] == "programs"
         and row["case"] == "one_program: linear / none / lyapunov / euler"

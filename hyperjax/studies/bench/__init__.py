@@ -126,6 +126,8 @@ from hyperjax.studies.bench.measure import (  # noqa: F401
     measure_numpy,
 )
 from hyperjax.studies.bench.precision import (  # noqa: F401
+    PERTURBATION,
+    PERTURBED,
     PRECISION_CONFIG,
     format_precision,
     pd_concat,
@@ -133,10 +135,12 @@ from hyperjax.studies.bench.precision import (  # noqa: F401
 )
 from hyperjax.studies.bench.programs import (  # noqa: F401
     OTHER_COMMANDS,
+    STANDARD_PARTS,
     format_programs,
     hlo_ops,
     program_rows,
     shipped_studies,
+    standard_case_rows,
 )
 from hyperjax.studies.bench.scaling import (  # noqa: F401
     BATCH_SWEEP_STEPS,

@@ -47,7 +47,12 @@ from hyperjax.studies.bench.measure import (
     measure_numpy,
 )
 from hyperjax.studies.bench.precision import PRECISION_CONFIG, format_precision, precision_study
-from hyperjax.studies.bench.programs import format_programs, program_rows, shipped_studies
+from hyperjax.studies.bench.programs import (
+    format_programs,
+    program_rows,
+    shipped_studies,
+    standard_case_rows,
+)
 from hyperjax.studies.bench.scaling import BATCHES, INPUT_BLOCKS, ORDERS, scaling_rows
 from hyperjax.studies.io import write_atomic
 from hyperjax.studies.outputs import staged_output
@@ -169,8 +174,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
         nargs="*",
         type=Path,
         default=None,
-        help="only the compiled programs of sweep studies: per static combination, the "
-        "seconds to trace, lower and compile its program (persistent cache off) and its "
+        help="only the compiled programs: the standard case with one part changed at a time, "
+        "then per sweep study and static combination the seconds to trace, lower and "
+        "compile its program (persistent cache off) and its "
         "StableHLO op count (default: every sweep study in configs/, from the repository root)",
     )
     parser.add_argument(
@@ -362,7 +368,8 @@ def _measure(args: argparse.Namespace, names, out: Path | None, stage: Path | No
     elif args.scaling:
         rows = scaling_rows(quick, repeats, budget, isolate)
     elif programs is not None:
-        rows = program_rows(programs, log=lambda m: print(m, flush=True))
+        rows = standard_case_rows(QUICK_BATCH if quick else BATCH, steps)
+        rows += program_rows(programs, log=lambda m: print(m, flush=True))
     else:
         rows = _standard_rows(args, names, quick, batch, steps, sweep, repeats, isolate, rss0)
 
@@ -471,6 +478,8 @@ def _precision_rows(args, quick, batch, steps, repeats, budget) -> list[dict]:
                 "run_s_median": seconds["float32"],
                 "notes": f"{args.precision_study}: max rel err {e['max_rel_err']:.3g}, median "
                 f"{e['median_rel_err']:.3g}, finite in one precision only {e['mismatch']}; "
+                f"float64 with x0 moved by 2^-24: max rel err {e['perturbed_max_rel_err']:.3g}, "
+                f"finite in one run only {e['perturbed_mismatch']}; "
                 f"grid float64 {seconds['float64']:.1f} s, float32 {seconds['float32']:.1f} s",
             }
         )

@@ -10,19 +10,24 @@ persistent compilation cache off, the three stages of making its program:
 - ``compile_s``: XLA's optimisation and code generation (``.compile()``);
 
 and counts the module's operations (``hlo_ops``: StableHLO ops in the lowered text, loops'
-bodies once), the size that compile time grows with. Nothing is run.
+bodies once), the size that compile time grows with. Nothing is run. First, the benchmark's
+standard case and variants with one part changed (``STANDARD_PARTS``): what the V solver,
+the family and the noise channel add to a program.
 """
 
 from __future__ import annotations
 
 import re
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import jax
 import numpy as np
 
+from hyperjax.core.ilf import Family
 from hyperjax.engine import simulator
+from hyperjax.studies.bench.cases import BATCH, CASES, STEPS, scenarios
 from hyperjax.studies.config import load_config
 from hyperjax.studies.plan import plan
 
@@ -53,6 +58,62 @@ def _first_chunk(p, c: int):
     return simulator.shard_batch(part)
 
 
+def _make(fn, *args) -> dict:
+    """Trace, lower and compile the jitted ``fn`` for ``args``; the seconds and op count."""
+    t0 = time.perf_counter()
+    traced = fn.trace(*args)
+    t1 = time.perf_counter()
+    lowered = traced.lower()
+    t2 = time.perf_counter()
+    lowered.compile()
+    t3 = time.perf_counter()
+    return {
+        "section": "programs",
+        "trace_s": round(t1 - t0, 3),
+        "lower_s": round(t2 - t1, 3),
+        "compile_s": round(t3 - t2, 3),
+        "hlo_ops": hlo_ops(lowered.as_text()),
+    }
+
+
+# what the parts of the standard case's program cost: the case, then one part changed
+STANDARD_PARTS = (
+    ("hyperexponential, exact V (the standard case)", {}),
+    ("finite_time, exact V", {"controller": Family.FINITE_TIME}),
+    ("linear (no V solver)", {"controller": Family.LINEAR}),
+    ("hyperexponential, exact V, noise channel on", {"noise": True}),
+)
+
+
+def standard_case_rows(batch: int = BATCH, steps: int = STEPS) -> list[dict]:
+    """The benchmark's standard case and variants with one part changed: what each part adds
+    to the program's size and compile time (persistent cache off, every program new)."""
+    case = CASES["he_exact"]
+    base = case.config(steps)
+    sc = simulator.shard_batch(scenarios(case, batch))
+    rows = []
+    before = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)
+    try:
+        for label, change in STANDARD_PARTS:
+            # a fresh jit of the un-jitted rollouts: nothing is shared with another row
+            fn = jax.jit(simulator.rollouts, static_argnums=0)
+            made = _make(fn, replace(base, **change), sc)
+            rows.append(
+                {
+                    "case": f"standard case: {label}",
+                    "batch": batch,
+                    "steps": steps,
+                    "dtype": case.dtype,
+                    **made,
+                    "notes": case.description,
+                }
+            )
+    finally:
+        jax.config.update("jax_enable_compilation_cache", before)
+    return rows
+
+
 def program_rows(configs, log=print) -> list[dict]:
     """Per shipped study and static combination: trace, lower and compile seconds, ops.
 
@@ -72,25 +133,14 @@ def program_rows(configs, log=print) -> list[dict]:
             study = []
             for c, combo in enumerate(p.combos):
                 part = _first_chunk(p, c)
-                fn = simulator.program(combo.rollout)  # the sweep's own program
-                t0 = time.perf_counter()
-                traced = fn.trace(part)
-                t1 = time.perf_counter()
-                lowered = traced.lower()
-                t2 = time.perf_counter()
-                lowered.compile()
-                t3 = time.perf_counter()
                 study.append(
                     {
-                        "section": "programs",
                         "case": f"{p.config.name}: {combo.label}",
                         "batch": int(part.x0.shape[0]),
                         "steps": p.config.steps,
                         "dtype": p.config.simulation.precision,
-                        "trace_s": round(t1 - t0, 3),
-                        "lower_s": round(t2 - t1, 3),
-                        "compile_s": round(t3 - t2, 3),
-                        "hlo_ops": hlo_ops(lowered.as_text()),
+                        # the sweep's own program
+                        **_make(simulator.program(combo.rollout), part),
                         "notes": f"{len(p.combos)} programs in {Path(path).name}",
                     }
                 )
@@ -118,4 +168,12 @@ def format_programs(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["OTHER_COMMANDS", "format_programs", "hlo_ops", "program_rows", "shipped_studies"]
+__all__ = [
+    "OTHER_COMMANDS",
+    "STANDARD_PARTS",
+    "format_programs",
+    "hlo_ops",
+    "program_rows",
+    "shipped_studies",
+    "standard_case_rows",
+]
