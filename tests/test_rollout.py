@@ -13,6 +13,7 @@ from hyperjax.core.solvers import ExactSolver
 from hyperjax.design.presets import PAPER_K, PAPER_P
 from hyperjax.engine.batch import compiled_programs, grid, metrics_frame, simulate
 from hyperjax.engine.rollout import RolloutConfig, integrate_ode, make_scenario, rollout
+from hyperjax.studies.bench.programs import hlo_ops
 
 X0 = [[1.0, 0.0, 0.0]]
 
@@ -390,3 +391,35 @@ def test_non_finite_state_is_flagged_even_below_the_bound(paper_gains):
     sc = make_scenario([np.nan, 0.0, 0.0], paper_gains(0.5))
     m, _ = jax.jit(lambda s: rollout(cfg, s))(sc)
     assert bool(m.diverged) and float(m.divergence_time) == pytest.approx(1e-2)
+
+
+def test_traces_and_checkpoints_whose_period_leaves_a_remainder(paper_gains):
+    """steps = 103 with a trace every 10 or a checkpoint every 25 steps: the metrics are the
+    plain rollout's (to 1e-13: the padded program fuses differently, 1.3e-15 seen in the total
+    variation of u, 1 ulp in x), the trace is every 10th state of the step-by-step trace, and
+    the remainder adds no second copy of the step to the program (the last segment is padded
+    with steps that leave the carry as it was)."""
+    g = paper_gains(0.5)
+    base = dict(controller="hyperexponential", dt=0.01, steps=103, tail_steps=20, noise=True)
+    sc, _ = grid(x0=[[1.0, 0.0, 0.0], [0.0, -2.0, 0.5]], gains=g, noise_power=[1e-6], seeds=[3])
+    plain, _ = simulate(RolloutConfig(**base), sc)
+    every = simulate(RolloutConfig(**base, trace_every=1), sc)[1]
+    traces = {}
+    for extra in ({"trace_every": 10}, {"checkpoint_every": 25}):
+        metrics, traces[tuple(extra)] = simulate(RolloutConfig(**base, **extra), sc)
+        for name, value in plain._asdict().items():
+            np.testing.assert_allclose(getattr(metrics, name), value, rtol=1e-13, err_msg=name)
+    ten = traces[("trace_every",)]
+    assert ten.x.shape[1] == 10  # 103 // 10 full segments
+    np.testing.assert_allclose(ten.x, every.x[:, 9::10][:, :10], rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(ten.t, every.t[:, 9::10][:, :10])
+
+    def ops(**extra):
+        return hlo_ops(
+            jax.jit(lambda s: rollout(RolloutConfig(**base, **extra), s))
+            .lower(jax.tree_util.tree_map(lambda a: a[0], sc))
+            .as_text()
+        )
+
+    assert ops(trace_every=10) < 1.1 * ops(trace_every=103)  # 103 = one full segment
+    assert ops(checkpoint_every=25) < 1.1 * ops()

@@ -683,33 +683,45 @@ def rollout(config: RolloutConfig, scenario: Scenario) -> tuple[Metrics, Trace |
         else (),
     )
 
-    ks = jnp.arange(config.steps, dtype=jnp.int32)
+    def segments(every: int):
+        """The step indices in segments of ``every`` steps, the last one padded past the
+        horizon, and the step to scan them with: a padded step leaves the carry as it was. One
+        copy of the step in the program, where a separate scan of the remainder made two (a
+        trace program compiled about twice as long as the study's own)."""
+        count = -(-config.steps // every)
+        ks = jnp.arange(count * every, dtype=jnp.int32).reshape(count, every)
+        if count * every == config.steps:
+            return ks, step
+
+        def padded(c, k):
+            new, out = step(c, k)
+            inside = k < config.steps
+            return jax.tree_util.tree_map(lambda a, b: jnp.where(inside, a, b), new, c), out
+
+        return ks, padded
+
     if config.trace_every > 0:
-        m_out = config.steps // config.trace_every
-        head = m_out * config.trace_every
+        ks, body = segments(config.trace_every)
 
         def segment(c, ks_seg):
-            c, outs = jax.lax.scan(step, c, ks_seg)
+            c, outs = jax.lax.scan(body, c, ks_seg)
             return c, jax.tree_util.tree_map(lambda a: a[-1], outs)
 
-        carry, outs = jax.lax.scan(segment, carry, ks[:head].reshape(m_out, config.trace_every))
-        if head < config.steps:
-            carry, _ = jax.lax.scan(step, carry, ks[head:])
-        trace = Trace(*outs)
+        carry, outs = jax.lax.scan(segment, carry, ks)
+        # the full segments' last steps (a padded segment ends past the horizon)
+        m_out = config.steps // config.trace_every
+        trace = Trace(*jax.tree_util.tree_map(lambda a: a[:m_out], outs))
     elif config.checkpoint_every > 0:
-        seg = config.checkpoint_every
-        m_seg = config.steps // seg
-        head = m_seg * seg
+        ks, body = segments(config.checkpoint_every)
 
         @jax.checkpoint
         def segment(c, ks_seg):
-            return jax.lax.scan(lambda c, k: (step(c, k)[0], None), c, ks_seg)[0], None
+            return jax.lax.scan(lambda c, k: (body(c, k)[0], None), c, ks_seg)[0], None
 
-        carry, _ = jax.lax.scan(segment, carry, ks[:head].reshape(m_seg, seg))
-        if head < config.steps:
-            carry, _ = jax.lax.scan(lambda c, k: (step(c, k)[0], None), carry, ks[head:])
+        carry, _ = jax.lax.scan(segment, carry, ks)
         trace = None
     else:
+        ks = jnp.arange(config.steps, dtype=jnp.int32)
         carry, _ = jax.lax.scan(lambda c, k: (step(c, k)[0], None), carry, ks)
         trace = None
 
