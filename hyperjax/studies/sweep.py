@@ -637,7 +637,10 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
         raise IncompleteResultsError(
             f"{out}: assembled {len(results)} rows but {p.trajectories} trajectories were planned"
         )
-    traces = _traces(p, out, resume, log)
+    tick = time.perf_counter()
+    with compile_times() as traced:  # the example traces compile programs of their own
+        traces = _traces(p, out, resume, log)
+    traced_s = time.perf_counter() - tick
     margins = sampling_margins(p, log)
     summary = summarize(results)
     degr = degradation(results, cfg.outputs.context_axes)
@@ -657,13 +660,24 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
     # a Dask executor's workers compile and run out of this process's sight
     local = executor.name == "local"
     programs = _program_rows(p, times, wall) if local else []
-    write_atomic(chunk_dir / "environment.yaml", dump_yaml(run_environment(programs)))
+    environment = run_environment(programs)
+    environment["example_traces"] = {
+        "seconds": round(traced_s, 3),
+        "compile_s": round(traced.total_s, 3),
+        "loaded_from_cache": traced.loaded,
+    }
+    write_atomic(chunk_dir / "environment.yaml", dump_yaml(environment))
     elapsed = time.perf_counter() - t0
     n_div = int(results["diverged"].astype(bool).sum())
     log(
         f"{cfg.name}: {p.trajectories} trajectories ({n_div} diverged) in {elapsed:.1f} s; "
         f"{computed} chunks computed, {reused} reused"
         + (f"; {_programs_line(programs)}" if local else "")
+        + (
+            f"; example traces {traced_s:.1f} s, {traced.total_s:.1f} s of it making their programs"
+            if traced_s >= 0.05
+            else ""
+        )
     )
     return SweepResult(
         out,
