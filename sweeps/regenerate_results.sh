@@ -16,3 +16,4 @@ hyperjax worstcase configs/worstcase.yaml --out results/worstcase --overwrite   
 hyperjax bench --out results/bench.csv --overwrite                    # throughput vs baselines
 hyperjax bench --scaling --out results/bench.csv --overwrite          # cost against n, horizon, batch, Dask
 hyperjax bench --precision-study --out results/bench.csv --overwrite  # float32 against float64
+hyperjax bench --programs --out results/bench.csv --overwrite          # programs per study: trace, lower, compile seconds, op counts
