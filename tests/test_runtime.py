@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 
 from hyperjax import runtime
-from hyperjax.engine.simulator import compile_times
+from hyperjax.engine.simulator import CompileTimes, compile_times
 
 
 def test_cache_dir_follows_the_environment(monkeypatch, tmp_path):
@@ -47,6 +47,11 @@ def test_compile_times_sees_a_new_program_once_and_in_every_open_block():
             f(x).block_until_ready()  # the in-memory executable: nothing is made
         assert (again.executables, again.trace_s, again.compile_s) == (0, 0.0, 0.0)
     assert outer.executables == inner.executables and outer.compile_s == inner.compile_s
+    total = CompileTimes().add(inner).add(inner)
+    assert (total.executables, total.compile_s) == (2 * inner.executables, 2 * inner.compile_s)
+    taken = outer.drain()
+    assert taken.executables == inner.executables and outer.executables == 0
+    assert outer.total_s == 0.0
     with compile_times() as closed:
         pass
     jax.jit(lambda y: y * 3.5 + 1)(x).block_until_ready()

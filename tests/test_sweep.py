@@ -236,8 +236,8 @@ def test_sweep_outputs_resume_and_determinism(tiny, tmp_path, monkeypatch):
     ]
     env = yaml.safe_load((tmp_path / "full" / "chunks" / "environment.yaml").read_text())
     assert env["programs"] == full.programs
-    assert set(env["example_traces"]) == {"seconds", "compile_s", "loaded_from_cache"}
-    assert env["example_traces"]["seconds"] >= env["example_traces"]["compile_s"] >= 0
+    assert set(env["example_traces"]) == {"seconds", "making_programs_s", "loaded_from_cache"}
+    assert env["example_traces"]["seconds"] >= env["example_traces"]["making_programs_s"] >= 0
     assert all(r[k] >= 0 for r in full.programs for k in ("trace_s", "compile_s", "run_s"))
     res = pd.read_csv(tmp_path / "full" / "results.csv")
     assert len(res) == full.plan.trajectories

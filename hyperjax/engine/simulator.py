@@ -144,6 +144,20 @@ class CompileTimes:
         """Tracing, lowering and compiling (or loading) together."""
         return self.trace_s + self.lower_s + self.compile_s
 
+    def add(self, other: CompileTimes) -> CompileTimes:
+        """Add ``other``'s seconds and counts to these; return self."""
+        for name in ("trace_s", "lower_s", "compile_s", "executables", "loaded"):
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+        return self
+
+    def drain(self) -> CompileTimes:
+        """Return what was added up so far and start again from zero (an open block keeps
+        adding)."""
+        taken = CompileTimes().add(self)
+        self.trace_s = self.lower_s = self.compile_s = 0.0
+        self.executables = self.loaded = 0
+        return taken
+
 
 _TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"
 _LOWER_EVENT = "/jax/core/compile/jaxpr_to_mlir_module_duration"

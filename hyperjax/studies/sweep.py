@@ -605,10 +605,7 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
             tick = time.perf_counter()
             for (c, k, start, stop), rows in finished:
                 now = time.perf_counter()
-                acc = times.setdefault(c, CompileTimes())
-                for name in ("trace_s", "lower_s", "compile_s", "executables", "loaded"):
-                    setattr(acc, name, getattr(acc, name) + getattr(since, name))
-                    setattr(since, name, type(getattr(since, name))())
+                times.setdefault(c, CompileTimes()).add(since.drain())
                 wall[c] = wall.get(c, 0.0) + now - tick
                 header = _chunk_header(p, c, k, stop - start)
                 body = to_csv(rows)
@@ -663,7 +660,7 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
     environment = run_environment(programs)
     environment["example_traces"] = {
         "seconds": round(traced_s, 3),
-        "compile_s": round(traced.total_s, 3),
+        "making_programs_s": round(traced.total_s, 3),
         "loaded_from_cache": traced.loaded,
     }
     write_atomic(chunk_dir / "environment.yaml", dump_yaml(environment))
