@@ -1243,6 +1243,22 @@ MUTANTS: tuple[Mutant, ...] = (
         "a sweep without traces keeps the traces.csv of an earlier run",
     ),
     Mutant(
+        "rollout_padded_step_runs_past_the_horizon",
+        R,
+        "inside = k < config.steps",
+        "inside = k <= config.steps",
+        ("tests/test_rollout.py",),
+        "a padded last segment takes one step past the horizon",
+    ),
+    Mutant(
+        "compile_times_counts_no_executables",
+        "hyperjax/engine/simulator.py",
+        "times.executables += event == _COMPILE_EVENT",
+        "times.executables += 0",
+        ("tests/test_runtime.py",),
+        "compile_times adds up seconds but never counts an executable",
+    ),
+    Mutant(
         "solver_cold_start_uses_warm_count",
         S,
         's = log_dilation_root(x, gains.P, w, COLD_NEWTON_ITERATIONS, "newton", state.a)',
