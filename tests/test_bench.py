@@ -507,3 +507,34 @@ def test_programs_section_refuses_missing_configs_before_any_work(tmp_path, monk
     assert bench.main(["--programs", "--out", str(tmp_path / "b.csv")]) == 2
     assert "no sweep config in ./configs" in capsys.readouterr().err
     assert not list(tmp_path.glob("*.csv"))
+
+
+def test_persistent_cache_off_really_compiles_after_the_cache_was_used():
+    """A program the persistent cache holds is loaded outside the block and compiled inside
+    it, and loaded again after it. Each call jits a new lambda: the same module, so the same
+    cache entry, and no in-memory reuse. (Whether the toggle alone would do depends on how
+    the process first met the cache: in a command-line process that had compiled before,
+    the default study's program was loaded with the toggle alone and compiled only after
+    ``reset_cache``.)"""
+    from hyperjax.engine.simulator import compile_times
+    from hyperjax.studies.bench.programs import persistent_cache_off
+
+    def unrolled(x):  # slow enough to compile (> the suite's 0.2 s) to be written to the cache
+        for i in range(400):
+            x = jnp.sin(x) * (1.0 + 1e-3 * i) + jnp.cos(x * x)
+        return x
+
+    x = jnp.arange(5.0)
+
+    def make():
+        with compile_times() as times:
+            jax.jit(lambda v: unrolled(v)).lower(x).compile()
+        return times
+
+    make()  # compiled and written to the session's persistent cache (or loaded from it)
+    outside = make()
+    with persistent_cache_off():
+        inside = make()
+    after = make()
+    assert (outside.loaded, inside.loaded, after.loaded) == (1, 0, 1)
+    assert inside.executables == 1 and jax.config.jax_enable_compilation_cache

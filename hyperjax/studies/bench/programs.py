@@ -17,6 +17,7 @@ the family and the noise channel add to a program.
 
 from __future__ import annotations
 
+import contextlib
 import re
 import time
 from dataclasses import replace
@@ -24,6 +25,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+from jax.experimental.compilation_cache import compilation_cache
 
 from hyperjax.core.ilf import Family
 from hyperjax.engine import simulator
@@ -58,22 +60,57 @@ def _first_chunk(p, c: int):
     return simulator.shard_batch(part)
 
 
+@contextlib.contextmanager
+def persistent_cache_off():
+    """Turn JAX's persistent compilation cache off inside the block, and on again after.
+
+    Setting ``jax_enable_compilation_cache`` is not enough once the process has compiled
+    something: JAX decides whether it uses the cache at its first compile and keeps that
+    answer until ``reset_cache`` (seen here: a run after the cache folder had been filled
+    loaded the default study's programs in 0.1-0.2 s instead of compiling them in 2-3 s).
+    """
+    before = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)
+    compilation_cache.reset_cache()
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_compilation_cache", before)
+        compilation_cache.reset_cache()
+
+
 def _make(fn, *args) -> dict:
-    """Trace, lower and compile the jitted ``fn`` for ``args``; the seconds and op count."""
-    t0 = time.perf_counter()
-    traced = fn.trace(*args)
-    t1 = time.perf_counter()
-    lowered = traced.lower()
-    t2 = time.perf_counter()
-    lowered.compile()
-    t3 = time.perf_counter()
+    """Trace, lower and compile the jitted ``fn`` for ``args``; the seconds and op count.
+
+    Raises if the persistent cache answered (the seconds would be a load, not a compile).
+    Where nothing was compiled, the process held an identical program already (the notes
+    say so)."""
+    with simulator.compile_times() as made:
+        t0 = time.perf_counter()
+        traced = fn.trace(*args)
+        t1 = time.perf_counter()
+        lowered = traced.lower()
+        t2 = time.perf_counter()
+        lowered.compile()
+        t3 = time.perf_counter()
+    if made.loaded:
+        raise RuntimeError(
+            "bench --programs: the persistent compilation cache answered although it was "
+            "turned off; its seconds would be a load, not a compile"
+        )
     return {
         "section": "programs",
         "trace_s": round(t1 - t0, 3),
         "lower_s": round(t2 - t1, 3),
         "compile_s": round(t3 - t2, 3),
         "hlo_ops": hlo_ops(lowered.as_text()),
+        "shared": made.executables == 0,
     }
+
+
+def _notes(made: dict, text: str) -> str:
+    shared = "; the executable of an identical program made earlier in this run"
+    return text + (shared if made.pop("shared") else "")
 
 
 # what the parts of the standard case's program cost: the case, then one part changed
@@ -92,13 +129,12 @@ def standard_case_rows(batch: int = BATCH, steps: int = STEPS) -> list[dict]:
     base = case.config(steps)
     sc = simulator.shard_batch(scenarios(case, batch))
     rows = []
-    before = jax.config.jax_enable_compilation_cache
-    jax.config.update("jax_enable_compilation_cache", False)
-    try:
+    with persistent_cache_off():
         for label, change in STANDARD_PARTS:
-            # a fresh jit of the un-jitted rollouts: nothing is shared with another row
             fn = jax.jit(simulator.rollouts, static_argnums=0)
             made = _make(fn, replace(base, **change), sc)
+            what = case.description if not change else f"{case.description}, one part changed"
+            notes = _notes(made, what)
             rows.append(
                 {
                     "case": f"standard case: {label}",
@@ -106,11 +142,9 @@ def standard_case_rows(batch: int = BATCH, steps: int = STEPS) -> list[dict]:
                     "steps": steps,
                     "dtype": case.dtype,
                     **made,
-                    "notes": case.description,
+                    "notes": notes,
                 }
             )
-    finally:
-        jax.config.update("jax_enable_compilation_cache", before)
     return rows
 
 
@@ -124,24 +158,23 @@ def program_rows(configs, log=print) -> list[dict]:
         rows for the bench CSV (section ``programs``).
     """
     configs = [(path, load_config(path)) for path in configs]  # every config, before any work
-    before = jax.config.jax_enable_compilation_cache
-    jax.config.update("jax_enable_compilation_cache", False)  # compile, never load
     rows = []
-    try:
+    with persistent_cache_off():
         for path, cfg in configs:
             p = plan(cfg)
             study = []
             for c, combo in enumerate(p.combos):
                 part = _first_chunk(p, c)
+                made = _make(simulator.program(combo.rollout), part)  # the sweep's own program
+                notes = _notes(made, f"{len(p.combos)} programs in {Path(path).name}")
                 study.append(
                     {
                         "case": f"{p.config.name}: {combo.label}",
                         "batch": int(part.x0.shape[0]),
                         "steps": p.config.steps,
                         "dtype": p.config.simulation.precision,
-                        # the sweep's own program
-                        **_make(simulator.program(combo.rollout), part),
-                        "notes": f"{len(p.combos)} programs in {Path(path).name}",
+                        **made,
+                        "notes": notes,
                     }
                 )
             rows += study
@@ -151,8 +184,6 @@ def program_rows(configs, log=print) -> list[dict]:
                 f"  {p.config.name}: {len(study)} programs, {total:.1f} s to make them "
                 f"(slowest compile {worst['compile_s']:.2f} s, {worst['hlo_ops']} ops)"
             )
-    finally:
-        jax.config.update("jax_enable_compilation_cache", before)
     return rows
 
 
