@@ -519,7 +519,7 @@ def test_persistent_cache_off_really_compiles_after_the_cache_was_used():
     from hyperjax.engine.simulator import compile_times
     from hyperjax.studies.bench.programs import persistent_cache_off
 
-    def unrolled(x):  # slow enough to compile (> the suite's 0.2 s) to be written to the cache
+    def unrolled(x):
         for i in range(400):
             x = jnp.sin(x) * (1.0 + 1e-3 * i) + jnp.cos(x * x)
         return x
@@ -531,10 +531,16 @@ def test_persistent_cache_off_really_compiles_after_the_cache_was_used():
             jax.jit(lambda v: unrolled(v)).lower(x).compile()
         return times
 
-    make()  # compiled and written to the session's persistent cache (or loaded from it)
-    outside = make()
-    with persistent_cache_off():
-        inside = make()
-    after = make()
+    # every executable is written, however fast this machine compiles it
+    min_time = jax.config.jax_persistent_cache_min_compile_time_secs
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    try:
+        make()  # compiled and written to the session's persistent cache (or loaded from it)
+        outside = make()
+        with persistent_cache_off():
+            inside = make()
+        after = make()
+    finally:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", min_time)
     assert (outside.loaded, inside.loaded, after.loaded) == (1, 0, 1)
     assert inside.executables == 1 and jax.config.jax_enable_compilation_cache
