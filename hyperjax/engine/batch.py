@@ -249,6 +249,23 @@ def _switched(config: RolloutConfig, spec) -> bool:
     return spec.channel in config.channels
 
 
+def device_chunk(size: int) -> int:
+    """The chunk ``simulate`` runs for at most ``size`` trajectories at once: rounded up to a
+    multiple of the local devices, so that every chunk splits evenly over them."""
+    devices = len(jax.devices())
+    return -(-size // devices) * devices
+
+
+def chunk_of(scenarios: Scenario, start: int, chunk: int, sharding=None) -> Scenario:
+    """Trajectories [start, start + chunk) of ``scenarios``, the ones past the batch padded
+    with the first trajectory (every chunk has one shape, so one program), placed with
+    ``sharding`` (``simulator.batch_sharding()``; None: where they are)."""
+    idx = np.arange(start, start + chunk)
+    idx[idx >= batch_size(scenarios)] = 0
+    part = jax.tree_util.tree_map(lambda a: a[idx], scenarios)
+    return part if sharding is None else jax.device_put(part, sharding)
+
+
 def simulate(
     config: RolloutConfig, scenarios: Scenario, *, chunk_size: int | None = None, on_chunk=None
 ) -> tuple[Metrics, Trace | None]:
@@ -272,19 +289,12 @@ def simulate(
     """
     _validate(config, scenarios)
     b = batch_size(scenarios)
-    chunk = b if chunk_size is None else max(1, min(int(chunk_size), b))
-    devices = jax.devices()
-    # every chunk is split evenly over the local devices (CPU host devices or GPUs)
-    chunk = -(-chunk // len(devices)) * len(devices)
-    sharding = simulator.batch_sharding(devices)
+    chunk = device_chunk(b if chunk_size is None else max(1, min(int(chunk_size), b)))
+    sharding = simulator.batch_sharding()
     outs = []
     for start in range(0, b, chunk):
         stop = min(start + chunk, b)
-        idx = np.arange(start, start + chunk)
-        idx[idx >= b] = 0  # pad the last chunk to the common shape
-        part = jax.tree_util.tree_map(lambda a, idx=idx: a[idx], scenarios)
-        if sharding is not None:
-            part = jax.device_put(part, sharding)
+        part = chunk_of(scenarios, start, chunk, sharding)
         result = jax.device_get(_run_chunk(config, part))
         outs.append(jax.tree_util.tree_map(lambda a, n=stop - start: np.asarray(a)[:n], result))
         if on_chunk is not None:
@@ -440,4 +450,13 @@ def grid(
     return scen, table
 
 
-__all__ = ["MAX_GRID_SIZE", "batch_size", "compiled_programs", "grid", "metrics_frame", "simulate"]
+__all__ = [
+    "MAX_GRID_SIZE",
+    "batch_size",
+    "chunk_of",
+    "compiled_programs",
+    "device_chunk",
+    "grid",
+    "metrics_frame",
+    "simulate",
+]

@@ -23,7 +23,7 @@ from __future__ import annotations
 import contextlib
 import threading
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import jax
 import numpy as np
@@ -146,16 +146,16 @@ class CompileTimes:
 
     def add(self, other: CompileTimes) -> CompileTimes:
         """Add ``other``'s seconds and counts to these; return self."""
-        for name in ("trace_s", "lower_s", "compile_s", "executables", "loaded"):
-            setattr(self, name, getattr(self, name) + getattr(other, name))
+        for f in fields(self):
+            setattr(self, f.name, getattr(self, f.name) + getattr(other, f.name))
         return self
 
     def drain(self) -> CompileTimes:
         """Return what was added up so far and start again from zero (an open block keeps
         adding)."""
         taken = CompileTimes().add(self)
-        self.trace_s = self.lower_s = self.compile_s = 0.0
-        self.executables = self.loaded = 0
+        for f in fields(self):
+            setattr(self, f.name, f.default)
         return taken
 
 
@@ -165,7 +165,7 @@ _COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 _CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
 _OPEN: list[CompileTimes] = []  # the open compile_times() blocks, innermost last
 _LISTENING = threading.Lock()
-_listeners: list = []
+_listening = False  # the two listeners are registered (once per process)
 
 
 def _on_duration(event: str, seconds: float, **_kw) -> None:
@@ -197,11 +197,12 @@ def compile_times() -> Iterator[CompileTimes]:
         ...     program(cfg)(scenarios)
         >>> times.compile_s, times.loaded                                    # doctest: +SKIP
     """
+    global _listening
     with _LISTENING:
-        if not _listeners:
+        if not _listening:
             jax.monitoring.register_event_duration_secs_listener(_on_duration)
             jax.monitoring.register_event_listener(_on_event)
-            _listeners.extend([_on_duration, _on_event])
+            _listening = True
     times = CompileTimes()
     _OPEN.append(times)
     try:

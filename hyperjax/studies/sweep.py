@@ -443,8 +443,9 @@ def _programs_line(rows: list[dict]) -> str:
     )
 
 
-def run_environment(programs: list[dict] | None = None) -> dict:
-    """Return what changes from run to run or machine to machine: date, device count, Python."""
+def run_environment(programs: list[dict] | None = None, traces: dict | None = None) -> dict:
+    """Return what changes from run to run or machine to machine: date, device count, Python;
+    after a run, what its programs (``_program_rows``) and example traces took."""
     env = {
         "date": _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat(),
         "devices": jax.device_count(),
@@ -452,6 +453,8 @@ def run_environment(programs: list[dict] | None = None) -> dict:
     }
     if programs is not None:
         env["programs"] = programs
+    if traces is not None:
+        env["example_traces"] = traces
     return env
 
 
@@ -657,13 +660,12 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
     # a Dask executor's workers compile and run out of this process's sight
     local = executor.name == "local"
     programs = _program_rows(p, times, wall) if local else []
-    environment = run_environment(programs)
-    environment["example_traces"] = {
+    traces_took = {
         "seconds": round(traced_s, 3),
         "making_programs_s": round(traced.total_s, 3),
         "loaded_from_cache": traced.loaded,
     }
-    write_atomic(chunk_dir / "environment.yaml", dump_yaml(environment))
+    write_atomic(chunk_dir / "environment.yaml", dump_yaml(run_environment(programs, traces_took)))
     elapsed = time.perf_counter() - t0
     n_div = int(results["diverged"].astype(bool).sum())
     log(
@@ -672,7 +674,7 @@ def _run_locked(cfg, out, t0, resume, overwrite, progress, log, source, design, 
         + (f"; {_programs_line(programs)}" if local else "")
         + (
             f"; example traces {traced_s:.1f} s, {traced.total_s:.1f} s of it making their programs"
-            if traced_s >= 0.05
+            if cfg.outputs.traces
             else ""
         )
     )

@@ -24,11 +24,11 @@ from dataclasses import replace
 from pathlib import Path
 
 import jax
-import numpy as np
 from jax.experimental.compilation_cache import compilation_cache
 
 from hyperjax.core.ilf import Family
 from hyperjax.engine import simulator
+from hyperjax.engine.batch import chunk_of, device_chunk
 from hyperjax.studies.bench.cases import BATCH, CASES, STEPS, scenarios
 from hyperjax.studies.config import load_config
 from hyperjax.studies.plan import plan
@@ -53,11 +53,8 @@ def hlo_ops(text: str) -> int:
 def _first_chunk(p, c: int):
     """Combination c's first chunk as ``run_chunk`` and ``simulate`` build it."""
     size = min(p.chunk_size, len(p.tables[c]))
-    devices = len(jax.devices())
-    size = -(-size // devices) * devices
-    idx = np.arange(size) % len(p.tables[c])
-    part = jax.tree_util.tree_map(lambda a: a[idx], p.scenarios[c])
-    return simulator.shard_batch(part)
+    first = jax.tree_util.tree_map(lambda a: a[:size], p.scenarios[c])  # run_chunk's rows
+    return chunk_of(first, 0, device_chunk(size), simulator.batch_sharding())
 
 
 @contextlib.contextmanager
@@ -131,6 +128,8 @@ def standard_case_rows(batch: int = BATCH, steps: int = STEPS) -> list[dict]:
     rows = []
     with persistent_cache_off():
         for label, change in STANDARD_PARTS:
+            # not simulator.program: the benchmark's own runs in this process may hold the
+            # standard case's program there already, and it would not be compiled again
             fn = jax.jit(simulator.rollouts, static_argnums=0)
             made = _make(fn, replace(base, **change), sc)
             what = case.description if not change else f"{case.description}, one part changed"
