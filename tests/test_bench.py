@@ -503,6 +503,10 @@ def test_programs_section_refuses_missing_configs_before_any_work(tmp_path, monk
         == 2
     )
     assert "no such config file" in capsys.readouterr().err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(ONE_PROGRAM.replace("controllers: [linear]", "controllers: [linearr]"))
+    assert bench.main(["--programs", str(bad), "--out", str(tmp_path / "c.csv")]) == 2
+    assert "linearr" in capsys.readouterr().err  # refused before anything compiles
     monkeypatch.chdir(tmp_path)  # no configs/ here
     assert bench.main(["--programs", "--out", str(tmp_path / "b.csv")]) == 2
     assert "no sweep config in ./configs" in capsys.readouterr().err

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import jax
 
-from hyperjax.errors import OutputFolderError
+from hyperjax.errors import ConfigError, OutputFolderError
 from hyperjax.studies.arguments import positive_int, positive_seconds
 from hyperjax.studies.bench.cases import (
     _RESULT_TAG,
@@ -54,6 +54,7 @@ from hyperjax.studies.bench.programs import (
     standard_case_rows,
 )
 from hyperjax.studies.bench.scaling import BATCHES, INPUT_BLOCKS, ORDERS, scaling_rows
+from hyperjax.studies.config import load_config
 from hyperjax.studies.io import write_atomic
 from hyperjax.studies.outputs import staged_output
 
@@ -322,6 +323,11 @@ def run(args: argparse.Namespace) -> int:
         missing = [str(c) for c in configs if not c.is_file()]
         if missing:
             return _usage_error(f"--programs: no such config file: {', '.join(missing)}")
+        for c in configs:  # a bad config is refused before the standard case compiles
+            try:
+                load_config(c)
+            except ConfigError as exc:
+                return _usage_error(f"--programs: {exc}")
         args.programs = configs
     quick = args.quick
     out = Path(args.out) if args.out is not None else (None if quick else Path(DEFAULT_OUT))
