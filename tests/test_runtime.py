@@ -6,6 +6,7 @@ import os
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from conftest import SUITE_XLA_FLAG
 
 from hyperjax import runtime
@@ -80,7 +81,12 @@ EMITTER_PROGRAMS = (
 )
 
 
-def test_the_suites_emitters_agree_with_the_default_ones(paper_gains):
+def _program_id(parts):
+    return f"{parts['controller']}-{parts['sampling']}"
+
+
+@pytest.mark.parametrize("parts", EMITTER_PROGRAMS, ids=_program_id)
+def test_the_suites_emitters_agree_with_the_default_ones(parts, paper_gains):
     """The suite's programs (loop emitters) compute what the command line's (XLA's default
     fusion emitters) compute, to rounding: the suite's checks hold for the product.
 
@@ -103,25 +109,24 @@ def test_the_suites_emitters_agree_with_the_default_ones(paper_gains):
         v_min=[1e-9],
     )
     nudged = scen._replace(x0=jnp.nextafter(scen.x0, jnp.inf))
+    config = RolloutConfig(steps=600, max_delay_steps=8, noise=True, **parts)
+    fn = simulator._Batched(config)
+    suite = jax.jit(fn).lower(scen).compile()
+    default = jax.jit(fn, compiler_options={DEFAULT_EMITTERS: True}).lower(scen).compile()
+    # the two really are different compilations (the option reaches XLA)
+    assert suite.as_text() != default.as_text()
+    ours, theirs, moved = suite(scen)[0], default(scen)[0], default(nudged)[0]
     differed, ratio = 0, 0.0
-    for parts in EMITTER_PROGRAMS:
-        config = RolloutConfig(steps=600, max_delay_steps=8, noise=True, **parts)
-        fn = simulator._Batched(config)
-        suite = jax.jit(fn).lower(scen).compile()
-        default = jax.jit(fn, compiler_options={DEFAULT_EMITTERS: True}).lower(scen).compile()
-        ours, theirs, moved = suite(scen)[0], default(scen)[0], default(nudged)[0]
-        for name, a, b, c in zip(ours._fields, ours, theirs, moved, strict=True):
-            a, b, c = np.asarray(a), np.asarray(b), np.asarray(c)
-            differed += not np.array_equal(a, b, equal_nan=True)
-            if a.dtype.kind != "f":
-                np.testing.assert_array_equal(a, b, err_msg=f"{parts} {name}")
-                continue
-            np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=f"{parts} {name}")
-            a, b, c = (np.nan_to_num(v) for v in (a, b, c))
-            response = np.max(np.abs(c - b))
-            bound = np.maximum(10 * response, 1e-13 * np.abs(b))
-            assert np.all(np.abs(a - b) <= bound), (parts, name, a - b, response)
-            ratio = max(ratio, float(np.max(np.abs(a - b)) / max(response, 1e-300)))
-        # the two really are different compilations (the option reaches XLA)
-        assert suite.as_text() != default.as_text()
+    for name, a, b, c in zip(ours._fields, ours, theirs, moved, strict=True):
+        a, b, c = np.asarray(a), np.asarray(b), np.asarray(c)
+        differed += not np.array_equal(a, b, equal_nan=True)
+        if a.dtype.kind != "f":
+            np.testing.assert_array_equal(a, b, err_msg=name)
+            continue
+        np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=name)
+        a, b, c = (np.nan_to_num(v) for v in (a, b, c))
+        response = np.max(np.abs(c - b))
+        bound = np.maximum(10 * response, 1e-13 * np.abs(b))
+        assert np.all(np.abs(a - b) <= bound), (name, a - b, response)
+        ratio = max(ratio, float(np.max(np.abs(a - b)) / max(response, 1e-300)))
     print(f"{differed} metric arrays differ; at most {ratio:.2g} x a one-ulp move of x0")
