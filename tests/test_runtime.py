@@ -2,6 +2,7 @@
 making the programs cost (compile_times); the suite's XLA emitters against the default ones."""
 
 import os
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -110,7 +111,7 @@ def test_the_suites_emitters_agree_with_the_default_ones(parts, paper_gains):
     )
     nudged = scen._replace(x0=jnp.nextafter(scen.x0, jnp.inf))
     config = RolloutConfig(steps=600, max_delay_steps=8, noise=True, **parts)
-    fn = simulator._Batched(config)
+    fn = partial(simulator.rollouts, config)
     suite = jax.jit(fn).lower(scen).compile()
     default = jax.jit(fn, compiler_options={DEFAULT_EMITTERS: True}).lower(scen).compile()
     # the two really are different compilations (the option reaches XLA)
