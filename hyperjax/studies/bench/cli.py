@@ -323,12 +323,10 @@ def run(args: argparse.Namespace) -> int:
         missing = [str(c) for c in configs if not c.is_file()]
         if missing:
             return _usage_error(f"--programs: no such config file: {', '.join(missing)}")
-        for c in configs:  # a bad config is refused before the standard case compiles
-            try:
-                load_config(c)
-            except ConfigError as exc:
-                return _usage_error(f"--programs: {exc}")
-        args.programs = configs
+        try:  # every config, loaded once: a bad one is refused before anything compiles
+            args.programs = [(c, load_config(c)) for c in configs]
+        except ConfigError as exc:
+            return _usage_error(f"--programs: {exc}")
     quick = args.quick
     out = Path(args.out) if args.out is not None else (None if quick else Path(DEFAULT_OUT))
     if out is not None:

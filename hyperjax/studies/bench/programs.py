@@ -30,7 +30,6 @@ from hyperjax.core.ilf import Family
 from hyperjax.engine import simulator
 from hyperjax.engine.batch import chunk_of, device_chunk
 from hyperjax.studies.bench.cases import BATCH, CASES, STEPS, scenarios
-from hyperjax.studies.config import load_config
 from hyperjax.studies.plan import plan
 
 # configs/ holds the shipped sweep studies and three configs of other commands
@@ -151,12 +150,11 @@ def program_rows(configs, log=print) -> list[dict]:
     """Per shipped study and static combination: trace, lower and compile seconds, ops.
 
     Args:
-        configs: sweep config paths.
+        configs: (path, SweepConfig) pairs, every one loaded before any work (``load_config``).
         log: where a line per study goes.
     Returns:
         rows for the bench CSV (section ``programs``).
     """
-    configs = [(path, load_config(path)) for path in configs]  # every config, before any work
     rows = []
     with persistent_cache_off():
         for path, cfg in configs:
