@@ -273,3 +273,102 @@ def test_interval_sentence_names_every_fall_of_the_rates():
     assert "grow at every sample from t = 3 s on" in text and "Proposition 1" in text
     up = _interval_sentence(iv.assign(measured_rate=np.arange(1.0, 10.0)), 0.01, 1e-20)
     assert "they grow at every sample (over the second half" in up
+
+
+def _claims_rows(rows):
+    """A claims table (start outside, exact V) from (axis, level, ratio_min, ratio_max)."""
+    return pd.DataFrame(
+        [
+            {
+                "start": "outside (x0 = (1.0, 0.0, 0.0), x0'Px0 = 3.31)",
+                "axis": axis,
+                "level": level,
+                "solver": "exact V",
+                "ratio_median": (lo + hi) / 2,
+                "ratio_min": lo,
+                "ratio_max": hi,
+                "seeds": 5,
+            }
+            for axis, level, lo, hi in rows
+        ]
+    )
+
+
+def test_claims_bullets_say_single_run_where_a_level_has_no_noise():
+    """The claims bullets: a level without noise (delay or sampling with a noiseless base run,
+    noise_power 0) is one deterministic run repeated per seed, so its bullet says "in the
+    single (deterministic) run", not "at every seed"; the ratio is read as which tail is the
+    smaller at that level, not as a degradation (it said "HE degrades less")."""
+    from hyperjax.studies.figures.report import _claims_lines
+
+    cfg = load_paper_config("configs/paper.yaml")
+    assert cfg.claims.base.noise_power == 0 and len(cfg.claims.base.seeds) == 5
+    claims = _claims_rows(
+        [
+            ("noise_power", 0.0, 0.5, 0.6),
+            ("noise_power", 1e-5, 0.5, 0.6),
+            ("delay", 0.02, 0.5, 0.5),
+            ("sampling_period", 0.1, 1.5, 1.5),
+        ]
+    )
+    text = "\n".join(_claims_lines(cfg, claims))
+    assert "degrades less" not in text
+    assert "< 1: HE's tail is the smaller one at that level" in text
+    one, every = "in the single (deterministic) run", "at every seed"
+    assert (
+        f"- outside, exact V, noise_power: HE better by more than 1% {one} for [0.0]; FT better "
+        f"for no level; HE better by more than 1% {every} for [1e-05]; FT better for no level."
+    ) in text
+    assert f"- outside, exact V, delay: HE better by more than 1% {one} for [0.02]; FT " in text
+    assert (
+        f"sampling_period: HE better by more than 1% {one} for no level; FT better for [0.1]."
+        in (text)
+    )
+    # the base run with noise: every axis but noise_power = 0 draws a run per seed
+    noisy = cfg.model_copy(
+        update={
+            "claims": cfg.claims.model_copy(
+                update={"base": cfg.claims.base.model_copy(update={"noise_power": 1e-6})}
+            )
+        }
+    )
+    text = "\n".join(_claims_lines(noisy, claims))
+    assert f"- outside, exact V, delay: HE better by more than 1% {every} for [0.02]; FT " in text
+    assert f"noise_power: HE better by more than 1% {one} for [0.0]" in text
+    assert f"{every} for [1e-05]" in text
+
+
+def test_fig2_3_interval_table_says_why_a_cell_is_empty():
+    """The per-interval table of Figs. 2-3 printed "nan" where |x| had reached 0 (no rate to
+    measure) and where an interval has no exact zero: each cell now says why."""
+    from hyperjax.studies.figures.report import _fig2_3_lines
+
+    t = np.arange(1, 401) * 0.01  # 4 intervals of 1 s, rates 1, 2, 4, 8; zero from t = 3.5
+    rates = 2.0 ** np.floor(t - 1e-9)
+    norm = np.where(t < 3.5 - 1e-9, np.exp(-np.cumsum(rates * 0.01)), 0.0)
+    iv = interval_rates(t, norm, np.log(2.0 ** -np.floor(t - 1e-9)), 1.0, 1.0)
+    assert np.isnan(iv.measured_rate.iloc[3]) and iv.zero_at.isna().sum() == 3
+    tag = "fig2_3"
+    m = {
+        f"{tag}_intervals": iv,
+        f"{tag}_fit": "a fit",
+        f"{tag}_pre_fit": "a fit",
+        f"{tag}_time_to_1e-12": 3.0,
+        f"{tag}_time_to_0": 3.5,
+        f"{tag}_smallest_positive_norm": 1e-20,
+        f"{tag}_worst_lyapunov_margin": 0.01,
+        f"{tag}_v_decreases_at_every_sample": True,
+        f"{tag}_pre_end": 3.0,
+        f"{tag}_pre_kind": "hyperexponential",
+        f"{tag}_pre_degree": 1,
+        f"{tag}_kind": "finite_time",
+        f"{tag}_degree": None,
+        f"{tag}_diverged": False,
+    }
+    cfg = load_paper_config("configs/paper.yaml")
+    lines = "\n".join(_fig2_3_lines(cfg.example1, m, "")).splitlines()
+    table = [line for line in lines if line.startswith("| ")]
+    assert table[0] == "| t_i | ln_v_i | measured_rate | loop_rate | zero_at |"
+    assert not any("nan" in line for line in lines)
+    assert table[-1] == "| 3 | -2.08 | n/a: \\|x\\| = 0 | 5.72 | 3.5 |", table[-1]
+    assert all(line.endswith("| none (no exact 0) |") for line in table[1:-1])

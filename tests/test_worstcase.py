@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+import re
 import textwrap
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pandas as pd
 import pytest
 import scipy.linalg as sla
 
@@ -474,3 +476,200 @@ def test_an_observer_reaches_every_worst_case_loop(tmp_path):
     assert _regime(_Loop(cfg, "linear", cfg.loop.solvers[0]), noisy).kind == "linear"
     no_c = OBSERVED.replace("  output: [[1, 0, 0]]\n", "")
     assert main(["worstcase", _write(tmp_path, no_c, "noc.yaml")]) == 2
+
+
+def _search_row(study, controller, solver, search, worst, to_worst, to_other, grad_cost):
+    return {
+        "study": study,
+        "controller": controller,
+        "solver": solver,
+        "search": search,
+        "gradient_cost": grad_cost,
+        "worst_value": worst,
+        "tail_max_norm_at_worst": worst,
+        "typical_value": worst / 2,
+        "budget_rollouts": 976.0,
+        "rollouts_to_worst": to_worst,
+        "rollouts_to_other_worst": to_other,
+        "restart_median": worst,
+        "restart_min": worst,
+    }
+
+
+def _margin_row(controller, solver, margin, value, status, kind, at, floor, check):
+    return {
+        "controller": controller,
+        "solver": solver,
+        "margin": margin,
+        "unit": "s" if margin == "delay" else "",
+        "value": value,
+        "bracket_low": value,
+        "bracket_high": value,
+        "status": status,
+        "rollouts": 17,
+        "search": "rollouts at each delay",
+        "kind": kind,
+        "level_at_threshold": at,
+        "floor_level": floor,
+        "linear_check_s": check,
+    }
+
+
+def test_worstcase_report_says_why_a_number_is_missing(tmp_path):
+    """report.md printed "nan" for the cost ratio of the paper-solver searches (random never
+    reached CMA-ES's worst, so no ratio exists), for the gradient cost of searches without a
+    gradient and for the margins columns a row has no use for; and "yes" for a prediction
+    that only the widening to drifting local slopes held. Each now says why."""
+    from hyperjax.studies.worstcase import study as wc
+    from hyperjax.studies.worstcase.report import write_outputs
+
+    nan = math.nan
+    cfg = wc.load_worstcase_config(Path(__file__).resolve().parents[1] / "configs/worstcase.yaml")
+    search = pd.DataFrame(
+        [
+            _search_row("noise", "finite_time", "exact", "gradient", 0.019, 168, 99, 3.0),
+            _search_row("noise", "finite_time", "exact", "random", 0.017, 512, math.inf, nan),
+            _search_row(
+                "noise", "finite_time", "paper(steps=1)", "random", 0.017, 512, math.inf, nan
+            ),
+            _search_row("noise", "finite_time", "paper(steps=1)", "cma", 0.018, 918, 385, nan),
+        ]
+    )
+    curves = pd.DataFrame(
+        [
+            {
+                "study": "noise",
+                "controller": "finite_time",
+                "solver": s,
+                "search": m,
+                "rollouts": c,
+                "worst_so_far": 0.01 + c * 1e-5,
+            }
+            for s, ms in (("exact", ("gradient", "random")), ("paper(steps=1)", ("random", "cma")))
+            for m in ms
+            for c in (16.0, 976.0)
+        ]
+    )
+    t = [0.0, 1.0, 2.0]
+    trajectories = {
+        ("noise", "finite_time", s): {"t": t, **{m: [0.5, 0.1, 0.01] for m in (*ms, "typical")}}
+        for s, ms in (("exact", ("gradient", "random")), ("paper(steps=1)", ("random", "cma")))
+    }
+    margins = pd.DataFrame(
+        [
+            _margin_row(
+                "finite_time",
+                "exact",
+                "delay",
+                0.092,
+                "found",
+                "amplitude threshold",
+                17.5,
+                nan,
+                nan,
+            ),
+            _margin_row(
+                "finite_time",
+                "paper(steps=1)",
+                "delay",
+                0.092,
+                "found",
+                "amplitude threshold",
+                17.5,
+                1e6,
+                nan,
+            ),
+            _margin_row(
+                "hyperexponential",
+                "paper(steps=1)",
+                "delay",
+                0.144,
+                "found",
+                "stability (floored linear loop)",
+                17.5,
+                14.4,
+                0.152,
+            ),
+            _margin_row(
+                "finite_time",
+                "exact",
+                "saturation u_max",
+                0.365,
+                "found",
+                "threshold test",
+                nan,
+                nan,
+                nan,
+            ),
+            _margin_row(
+                "finite_time",
+                "exact",
+                "uncertainty box scale",
+                nan,
+                "none",
+                "threshold test",
+                nan,
+                nan,
+                nan,
+            ),
+        ]
+    )
+    exps = pd.DataFrame(
+        [
+            {
+                "controller": "finite_time",
+                "solver": "exact",
+                "axis": "sampling_period_zoh",
+                "fit": "tail max vs h",
+                "component": f"x{i + 1}",
+                "p": p,
+                "p_low": lo,
+                "p_high": hi,
+                "local_slopes": slopes,
+                "log_c": 0.0,
+                "points": 8,
+                "regime": "homogeneous",
+                "predicted": pred,
+                "inside": inside,
+                "levels": "0.004;0.064",
+            }
+            for i, (p, lo, hi, slopes, pred, inside) in enumerate(
+                [
+                    (7.0, 7.0, 7.0, "7 7 7 7 7 7 7", 7.0, "yes"),
+                    (13.8, 5.71, 50.6, "50.6 5.71 6.41 6 6 6 6", 6.0, "indeterminate"),
+                    (nan, nan, nan, "", 5.0, "indeterminate"),
+                ]
+            )
+        ]
+    )
+    raw = [
+        {
+            "controller": "finite_time",
+            "solver": "exact",
+            "_raw": "sampling_period_zoh",
+            "levels": [0.004, 0.064],
+            "tail_max": [[1e-17, 1e-16, 1e-15], [1e-9, 1e-8, 1e-7]],
+        }
+    ]
+    tables = {"search": search, "curves": curves, "margins": margins, "exponents": exps}
+    write_outputs(cfg, tmp_path, tables, trajectories, raw)
+    text = (tmp_path / "report.md").read_text()
+    assert not re.search(r"\bnan\b", text), re.search(r".*\bnan\b.*", text).group(0)
+    summary = [line for line in text.splitlines() if line.startswith("| noise | finite_time")]
+    assert summary[0].endswith("| 1.118 | 5.172 |")  # 512 / 99: the ratio where one exists
+    assert summary[1].endswith("| n/a: random never reached cma's worst |")
+    rows = text.splitlines()
+    assert sum(line.endswith("| n/a: no gradient |") for line in rows) == 3
+    margin_rows = [line for line in rows if "| found |" in line or "| none |" in line]
+    assert margin_rows[0].endswith("| 17.5 | n/a: exact V, no floor | n/a: exact V, no floor |")
+    assert margin_rows[1].endswith("| 17.5 | 1e+06 | n/a: floor not reached |")
+    assert margin_rows[2].endswith("| 17.5 | 14.4 | 0.152 |")
+    assert margin_rows[3].endswith("| n/a: delay only | n/a: delay only | n/a: delay only |")
+    assert "| n/a: none passes | n/a: none passes | n/a: none passes | none |" in margin_rows[4]
+    assert "| 6 | indeterminate |" in text and "| 7 | yes |" in text
+    assert (
+        "- finite_time / exact / sampling_period_zoh / tail max vs h / x2: **indeterminate**: "
+        "local slopes from 5.71 to 50.6 (spread 44.9 > 0.5): not asymptotic, so p = 13.8 is "
+        "not compared with the prediction 6."
+    ) in text
+    assert "x3: **indeterminate**: no fit" in text and "| n/a: no fit |" in text

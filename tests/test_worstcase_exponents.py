@@ -192,3 +192,63 @@ def test_integral_action_has_no_homogeneity_prediction(tmp_path):
     assert regime["regime"] == "not applicable" and "integral action" in regime["why"]
     fits = [r for r in rows if "_raw" not in r]
     assert fits and all(np.isnan(r["predicted"]) for r in fits)
+
+
+# the zoh periods of configs/worstcase.yaml, and the local slopes of its x2 curve
+ZOH_H = np.array([0.004, 0.008, 0.012, 0.016, 0.024, 0.032, 0.048, 0.064])
+X2_SLOPES = [50.6, 5.71, 6.41, 6.0, 6.0, 6.0, 6.0]
+
+
+def _with_slopes(h, slopes, scale=1.0):
+    """A curve over h whose slopes between neighbouring levels in log-log are ``slopes``."""
+    return scale * np.exp(
+        np.concatenate([[0.0], np.cumsum(np.multiply(slopes, np.diff(np.log(h))))])
+    )
+
+
+def test_verdict_on_exact_and_drifting_power_laws():
+    """Known answers: an exact power law h^p is 'yes' at p and 'no' elsewhere; a curve whose
+    local slopes drift (50.6 then 5.7-6.4, then 6: the committed zoh x2 curve) is
+    'indeterminate' although its widened interval [5.71, 50.6] holds the prediction 6."""
+    from hyperjax.analysis.margins import SLOPE_SPREAD
+
+    h = ZOH_H
+    exact = mg.fit_power_law(np.repeat(h, 2), np.repeat(3.0 * h**6, 2), bootstrap=50)
+    np.testing.assert_allclose(exact.local, 6.0, rtol=1e-9)
+    assert exact.slope_spread < 1e-9 and exact.p == pytest.approx(6.0)
+    assert exact.verdict(6.0, SLOPE_SPREAD) == "yes"
+    assert exact.verdict(7.0, SLOPE_SPREAD) == exact.verdict(5.0, SLOPE_SPREAD) == "no"
+    assert exact.verdict(float("nan"), SLOPE_SPREAD) == ""
+    drift = mg.fit_power_law(h, _with_slopes(h, X2_SLOPES, 1e-80), bootstrap=50)
+    np.testing.assert_allclose(drift.local, X2_SLOPES, rtol=1e-9)
+    assert drift.p == pytest.approx(13.8, abs=0.05)  # the committed fit: p = 13.8
+    assert drift.spread_low <= 6.0 <= drift.spread_high  # the widening alone holds it
+    assert drift.slope_spread == pytest.approx(50.6 - 5.71) and SLOPE_SPREAD == 0.5
+    assert drift.verdict(6.0, SLOPE_SPREAD) == "indeterminate"
+    # slopes within the tolerance (a spread of 0.4 around 6): one regime, judged
+    mild = mg.fit_power_law(h, _with_slopes(h, np.linspace(5.8, 6.2, 7)), bootstrap=50)
+    assert 0 < mild.slope_spread <= SLOPE_SPREAD and mild.verdict(6.0, SLOPE_SPREAD) == "yes"
+
+
+def test_zoh_fit_rows_judge_drifting_slopes_indeterminate(tmp_path):
+    """The study's own rows (study._fit_rows) on synthetic zoh tails: x1 ~ h^7 and x3 ~ h^4.5
+    are exact power laws ('yes' for 7, 'no' for 5), x2 drifts like the committed x2 curve
+    (p = 13.8 in [5.71, 50.6] around the prediction 6): 'indeterminate', not 'yes'."""
+    text = CONFIG.format(
+        horizon=6.0, tail=2.0, x0=0.5, levels="[1.0e-4, 1.0e-3]", hold=0.004, seeds=1
+    )
+    path = tmp_path / "wc.yaml"
+    path.write_text(textwrap.dedent(text))
+    cfg = study.load_worstcase_config(path)
+    loop = study._Loop(cfg, "finite_time", SolverSpec(kind="exact"))
+    h = ZOH_H
+    tails = np.stack([1e3 * h**7, _with_slopes(h, X2_SLOPES, 1e-80), 1e2 * h**4.5], axis=1)
+    obs = study._Observed(
+        study.SAMPLING_AXES["zoh"], h, {"max": tails}, np.ones(h.size, bool), None, np.zeros(3)
+    )
+    rows, regime = study._fit_rows(loop, obs, np.zeros(3))
+    assert regime["regime"] == "homogeneous"
+    got = {r["component"]: r for r in rows if r["fit"] == "tail max vs h"}
+    np.testing.assert_allclose([got[c]["predicted"] for c in ("x1", "x2", "x3")], [7, 6, 5])
+    assert got["x2"]["p_low"] <= 6.0 <= got["x2"]["p_high"]
+    assert [got[c]["inside"] for c in ("x1", "x2", "x3")] == ["yes", "indeterminate", "no"]

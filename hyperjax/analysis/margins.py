@@ -44,6 +44,10 @@ import numpy as np
 
 from hyperjax.errors import InvalidParameterError
 
+# local slopes of one curve that differ by at most this are one asymptotic regime (the
+# reports' verdicts on fitted exponents: a larger spread makes them indeterminate)
+SLOPE_SPREAD = 0.5
+
 
 @dataclass(frozen=True)
 class Bracket:
@@ -288,6 +292,29 @@ class Exponent:
         """The bootstrap interval widened to the largest local slope."""
         return float(max(self.high, *self.local)) if self.local else self.high
 
+    @property
+    def slope_spread(self) -> float:
+        """The range of the local slopes (0 with fewer than two): how far the fit drifts."""
+        return float(np.ptp(self.local)) if len(self.local) > 1 else 0.0
+
+    def verdict(self, predicted: float, tolerance: float) -> str:
+        """Whether ``predicted`` lies in the widened interval: 'yes', 'no', or 'indeterminate'
+        where the local slopes spread by more than ``tolerance`` (the fit is not in one
+        asymptotic regime: the widened interval holds the drift, not an uncertainty of p) or
+        there is no fit; '' without a prediction (NaN).
+
+        Example:
+            >>> Exponent(2.0, 0.0, 1.9, 2.1, 8, (1.0, 3.0)).verdict(2.0, 0.5)
+            'indeterminate'
+            >>> Exponent(2.0, 0.0, 1.9, 2.1, 8, (2.0, 2.0)).verdict(2.0, 0.5)
+            'yes'
+        """
+        if math.isnan(predicted):
+            return ""
+        if math.isnan(self.p) or not self.slope_spread <= tolerance:
+            return "indeterminate"
+        return "yes" if self.spread_low <= predicted <= self.spread_high else "no"
+
 
 def fit_power_law(
     levels: np.ndarray,
@@ -420,6 +447,7 @@ def noise_regime(hold: float, times: LoopTimes) -> str:
 
 
 __all__ = [
+    "SLOPE_SPREAD",
     "Bracket",
     "Exponent",
     "LinearDelayMargin",

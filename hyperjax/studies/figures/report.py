@@ -73,6 +73,26 @@ def _run_line(run: Run) -> str:
     return "; ".join(parts)
 
 
+def _interval_view(iv: pd.DataFrame) -> pd.DataFrame:
+    """The per-interval table of Figs. 2-3 as printed: each empty cell says why it is empty.
+
+    measured_rate is NaN where the interval's second half holds fewer than two finite |x| > 0
+    (|x| = 0 there once it has underflowed), loop_rate where the held ln V_i is not finite,
+    zero_at where |x| has no exact zero in the interval (measurements.interval_rates).
+    """
+    view = iv.astype(object)
+    for i, row in iv.iterrows():
+        if np.isnan(row.measured_rate):
+            view.at[i, "measured_rate"] = (
+                "n/a: |x| = 0" if np.isfinite(row.zero_at) else "n/a: < 2 finite |x| > 0"
+            )
+        if np.isnan(row.loop_rate):
+            view.at[i, "loop_rate"] = "n/a: ln V_i not finite"
+        if np.isnan(row.zero_at):
+            view.at[i, "zero_at"] = "none (no exact 0)"
+    return view
+
+
 def _interval_sentence(iv: pd.DataFrame, dt: float, smallest: float) -> str:
     """What the per-interval rates of Figs. 2-3 show, in measured numbers."""
     finite = np.isfinite(iv.measured_rate.to_numpy())
@@ -328,7 +348,7 @@ def _fig2_3_lines(run: Run, m: dict, reduced: str) -> list[str]:
         "arithmetic. Per interval, the held ln V_i, the decay rate of |x| measured over the "
         "interval's second half and the linear loop's rate l_i^mu * (-max Re eig(A + BK)):",
         "",
-        frame_markdown(iv),
+        frame_markdown(_interval_view(iv)),
         "",
         _interval_sentence(iv, run.dt, m[f"{tag}_smallest_positive_norm"]),
         "",
@@ -475,23 +495,31 @@ def _claims_lines(cfg: PaperConfig, claims: pd.DataFrame) -> list[str]:
         "## Beyond the paper: HE/FT as the perturbation grows",
         "",
         f"Base settings: {_run_line(cfg.claims.base)}. One axis is varied at a time; the "
-        "metric is the RMS of |x| over the tail window, ratio HE/FT paired by seed (< 1: HE "
-        "degrades less; the axes without noise are deterministic, so their seeds repeat one "
-        f"run). Each level runs from x0 = {tuple(cfg.claims.base.x0)} and from "
+        "metric is the RMS of |x| over the tail window, ratio HE/FT of the two at the same "
+        "level, paired by seed (< 1: HE's tail is the smaller one at that level; the ratio "
+        "compares the controllers at one level, it does not measure how either degrades as "
+        "the level grows). A level without noise is deterministic: its seeds repeat one run. "
+        f"Each level runs from x0 = {tuple(cfg.claims.base.x0)} and from "
         f"{tuple(cfg.claims.inside_x0)} inside x'Px < 1, where HE and FT are one feedback "
         "with exact V.",
         "",
         frame_markdown(claims),
         "",
     ]
+    base = cfg.claims.base
     for (start, solver), part in claims.groupby(["start", "solver"], sort=False):
         for axis, sub in part.groupby("axis", sort=False):
-            better = sub[sub.ratio_max < 1 - TIE]["level"].tolist()
-            worse = sub[sub.ratio_min > 1 + TIE]["level"].tolist()
-            L.append(
-                f"- {start.split(' (')[0]}, {solver}, {axis}: HE better by more than {TIE:.0%} "
-                f"at every seed for {better or 'no level'}; FT better for {worse or 'no level'}."
-            )
+            words = [_every_seed(base, axis, v) for v in sub.level]
+            sides = []
+            for every in dict.fromkeys(words):
+                rows = sub[[w == every for w in words]]
+                better = rows[rows.ratio_max < 1 - TIE]["level"].tolist()
+                worse = rows[rows.ratio_min > 1 + TIE]["level"].tolist()
+                sides.append(
+                    f"HE better by more than {TIE:.0%} {every} for {better or 'no level'}; FT "
+                    f"better for {worse or 'no level'}"
+                )
+            L.append(f"- {start.split(' (')[0]}, {solver}, {axis}: " + "; ".join(sides) + ".")
     outer = outer_region_rows(claims)
     L += [
         "",
@@ -500,6 +528,15 @@ def _claims_lines(cfg: PaperConfig, claims: pd.DataFrame) -> list[str]:
     ]
     L += [frame_markdown(outer) if not outer.empty else "no level: both starts agree.", ""]
     return L
+
+
+def _every_seed(base: Run, axis: str, level: float) -> str:
+    """How many runs a claims level's verdict rests on, in words: with no noise at that level
+    (the noise_power axis sets it, the others keep the base run's) its seeds repeat one run."""
+    noise = level if axis == "noise_power" else base.noise_power
+    if noise == 0:
+        return "in the single (deterministic) run"
+    return "in the single run (one seed)" if len(base.seeds) == 1 else "at every seed"
 
 
 def _what_decides_lines() -> list[str]:

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from hyperjax.analysis import margins as mg
+from hyperjax.analysis.margins import SLOPE_SPREAD
 from hyperjax.studies.figures import frame_markdown
 from hyperjax.studies.io import write_atomic
 from hyperjax.studies.report import _save, subplots
@@ -120,6 +121,8 @@ def _exponents_section(cfg, exps: pd.DataFrame, raw: list[dict]) -> list[str]:
     view = exps.drop(columns=["levels", "log_c"])
     # no number where no prediction applies (the regime column says why)
     view["predicted"] = ["" if math.isnan(v) else f"{v:.3g}" for v in view.predicted]
+    for col in ("p", "p_low", "p_high"):  # NaN: fewer than two levels with |x_i| > 0
+        view[col] = ["n/a: no fit" if math.isnan(v) else v for v in view[col]]
     lines = [
         "## Accuracy exponents",
         "",
@@ -129,7 +132,8 @@ def _exponents_section(cfg, exps: pd.DataFrame, raw: list[dict]) -> list[str]:
         "`p_low`, `p_high`: the 95% pairs-bootstrap interval widened to the smallest and "
         "largest of `local_slopes`, the slopes between neighbouring levels (smallest levels "
         "first) of the mean ln s_i over seeds: where the local slopes drift, the fit is not "
-        "in its asymptotic regime and the interval says so. "
+        "in its asymptotic regime, the interval holds the drift and no prediction is judged "
+        "against it (`inside`, below). "
         + (
             f"Noise: Gaussian measurement noise in every component, standard deviation eps "
             f"(the level), held for t_c = {hold:g} s, {e.seeds} seeds per level. "
@@ -197,11 +201,15 @@ def _exponents_section(cfg, exps: pd.DataFrame, raw: list[dict]) -> list[str]:
         "printed only on the fit it is about and only where its regime holds at every level; "
         "a component whose tail at the smallest level is within "
         f"{mg.ABOVE_UNPERTURBED:g}x of the unperturbed loop's is `not applicable (unperturbed "
-        "tail)`. `inside`: the prediction lies in "
-        "[`p_low`, `p_high`].",
+        "tail)`. `inside`: `yes` where the prediction lies in [`p_low`, `p_high`], `no` where "
+        "it does not, `indeterminate` where the local slopes spread (largest minus smallest) "
+        f"by more than {SLOPE_SPREAD:g}: the fit is not in one asymptotic regime, p is no "
+        "estimate of the asymptotic exponent, and an interval widened to drifting slopes "
+        "neither confirms nor refutes the prediction.",
         "",
         frame_markdown(view, ".3g"),
         "",
+        *_indeterminate_notes(exps),
         "Regimes (unperturbed tail max |x_i| of each loop in brackets):",
         "",
     ]
@@ -218,6 +226,52 @@ def _exponents_section(cfg, exps: pd.DataFrame, raw: list[dict]) -> list[str]:
     return lines
 
 
+def _margin_gap(row, col: str) -> str:
+    """Why a cell of the margins table is empty (study._delay_meaning and _THRESHOLD_TEST)."""
+    if col in ("value", "bracket_low", "bracket_high"):
+        return "n/a: none passes" if row.status == "none" else "n/a"
+    if row.margin != "delay":
+        return "n/a: delay only"  # a threshold test has no level, floor or closed form
+    if row.controller == "linear":
+        return "n/a: linear law"
+    if row.solver == "exact":
+        return "n/a: exact V, no floor"
+    if col == "linear_check_s" and row.level_at_threshold <= row.floor_level:
+        return "n/a: floor not reached"
+    return "n/a"
+
+
+def _margins_view(margins: pd.DataFrame) -> pd.DataFrame:
+    """The margins table as printed: each empty cell says why it is empty."""
+    view = margins.astype(object)
+    for i, row in margins.iterrows():
+        for col in margins.columns:
+            v = row[col]
+            if isinstance(v, float) and math.isnan(v):
+                view.at[i, col] = _margin_gap(row, col)
+    return view
+
+
+def _indeterminate_notes(exps: pd.DataFrame) -> list[str]:
+    """One line per 'indeterminate' verdict of the exponents table: the printed local slopes
+    whose spread decides it."""
+    lines = []
+    for r in exps[exps.inside == "indeterminate"].itertuples():
+        local = [float(v) for v in r.local_slopes.split()]
+        why = (
+            f"local slopes from {min(local):.3g} to {max(local):.3g} (spread "
+            f"{max(local) - min(local):.3g} > {SLOPE_SPREAD:g}): not asymptotic, so p = "
+            f"{r.p:.3g} is not compared with the prediction {r.predicted:.3g}"
+            if not math.isnan(r.p)
+            else "no fit (fewer than two levels with |x_i| > 0)"
+        )
+        lines.append(
+            f"- {r.controller} / {r.solver} / {r.axis} / {r.fit} / {r.component}: "
+            f"**indeterminate**: {why}."
+        )
+    return [*lines, ""] if lines else []
+
+
 def _fmt_cost(v) -> str:
     return "never" if v is None or (isinstance(v, float) and math.isinf(v)) else f"{v:.0f}"
 
@@ -226,7 +280,8 @@ def _summary_table(search: pd.DataFrame) -> pd.DataFrame:
     """Per study, controller and solver: each search's worst value, and the cost ratio.
 
     cost_ratio: rollouts the second search needed to reach its own worst value over the
-    rollouts the first needed to reach that same value (> 1: the first got there cheaper).
+    rollouts the first needed to reach that same value (> 1: the first got there cheaper); in
+    words where the first never reached it within its budget (no ratio exists).
     """
     rows = []
     for (study, controller, solver), d in search.groupby(
@@ -234,7 +289,11 @@ def _summary_table(search: pd.DataFrame) -> pd.DataFrame:
     ):
         first, second = d.iloc[0], d.iloc[1]
         reach = first.rollouts_to_other_worst
-        ratio = second.rollouts_to_worst / reach if math.isfinite(reach) else math.nan
+        ratio = (
+            second.rollouts_to_worst / reach
+            if math.isfinite(reach)
+            else f"n/a: {first.search} never reached {second.search}'s worst"
+        )
         rows.append(
             {
                 "study": study,
@@ -336,6 +395,10 @@ def write_outputs(
             ].copy()
             for col in ("budget_rollouts", "rollouts_to_worst", "rollouts_to_other_worst"):
                 view[col] = [_fmt_cost(v) for v in view[col]]
+            # only a gradient search has a gradient evaluation to cost
+            view["gradient_cost"] = [
+                "n/a: no gradient" if math.isnan(v) else v for v in view.gradient_cost
+            ]
             text += [f"### Study `{study}`", "", frame_markdown(view, ".4g"), ""]
             curves = tables["curves"]
             text.append(f"![budget]({_plot_budget(out, study, curves[curves.study == study])})")
@@ -373,7 +436,7 @@ def write_outputs(
             "threshold test itself (`threshold test`: loss of stability, a limit cycle above "
             "the threshold or a slow transient are not told apart).",
             "",
-            frame_markdown(margins, ".4g"),
+            frame_markdown(_margins_view(margins), ".4g"),
             "",
             f"![margins]({_plot_margins(out, margins)})",
             "",

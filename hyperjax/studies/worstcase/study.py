@@ -1186,11 +1186,7 @@ def _fit_rows(loop: _Loop, obs: _Observed, unperturbed) -> tuple[list[dict], dic
             if masked[i]:
                 regime, applies = "not applicable (unperturbed tail)", False
             pred = float(predicted[i]) if applies else math.nan
-            inside = (
-                ""
-                if math.isnan(pred)
-                else ("yes" if fit.spread_low <= pred <= fit.spread_high else "no")
-            )
+            inside = fit.verdict(pred, mg.SLOPE_SPREAD)
             rows.append(
                 {
                     "controller": loop.controller,
@@ -1370,6 +1366,9 @@ def run_worstcase(
             if getattr(cfg, what) is None:
                 continue
             key, digest = f"{what}-{loop.key}", config_hash(cfg, (what,)) + gains
+            # an exponents part stores its verdicts: one judged under another slope tolerance
+            # (or before there was one) is recomputed
+            digest += f"-spread{mg.SLOPE_SPREAD:g}" if what == "exponents" else ""
             payload = parts.get(key, digest)
             if payload is None:
                 payload = fn(loop, log)
