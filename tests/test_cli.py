@@ -301,6 +301,11 @@ def test_sweep_end_to_end(tiny, tmp_path, capsys):
     for target in links:
         assert (out / target).exists(), target
     assert "Traceback" not in report
+    # the trace captions describe what the right panel draws: -ln V on a log scale where V < 1
+    assert (
+        "-ln V(t) as held by each controller's V solver (right, log scale, drawn where V < 1)"
+    ) in report
+    assert "symmetric log" not in report
 
     resolved = yaml.safe_load((out / "config.resolved.yaml").read_text())
     prov = resolved["provenance"]

@@ -98,19 +98,21 @@ def test_report_floor_section_counts_and_medians():
 
     rows = pd.DataFrame(
         {
-            "controller": ["hyperexponential"] * 3 + ["finite_time"] * 2 + ["linear"],
-            "solver": ["paper"] * 5 + ["none"],
-            "design": ["d"] * 6,
-            "v_min": [1e-6] * 5 + [np.nan],
-            "steps_per_update": pd.array([1] * 5 + [pd.NA], dtype="Int64"),
-            "diverged": [False, False, True, False, False, False],
-            "floor_time": [2.0, 4.0, 1.0, np.inf, np.inf, np.inf],
-            "floor_gain": [14.0, 16.0, 1.0, np.nan, np.nan, np.nan],
-            "floor_fraction": [0.5, 0.3, 0.9, 0.0, 0.0, 0.0],
+            "controller": ["hyperexponential"] * 4 + ["finite_time"] * 2 + ["linear"],
+            "solver": ["paper"] * 6 + ["none"],
+            "design": ["d"] * 7,
+            "v_min": [1e-6] * 6 + [np.nan],
+            "steps_per_update": pd.array([1] * 6 + [pd.NA], dtype="Int64"),
+            "diverged": [False, False, True, False, False, False, False],
+            "floor_time": [2.0, 4.0, 1.0, np.inf, np.inf, np.inf, np.inf],
+            "floor_gain": [14.0, 16.0, 1.0, np.nan, np.nan, np.nan, np.nan],
+            "floor_fraction": [0.5, 0.3, 0.9, 0.0, 0.0, 0.0, 0.0],
         }
     )
     text = "\n".join(_floor_section(rows))
-    assert "| HE | 1e-06 | paper (1 STEP) | 2/2 | 3 | 15 | 0.4 |" in text
-    assert "| FT | 1e-06 | paper (1 STEP) | 0/2 | - | - | 0 |" in text
+    # time, gain and fraction over the 2 of 3 that reach it (over all 3 the fraction's median
+    # would be 0.3, the run that never reaches it pulling it down beside their time and gain)
+    assert "| HE | 1e-06 | paper (1 STEP) | 2/3 | 3 | 15 | 0.4 |" in text
+    assert "| FT | 1e-06 | paper (1 STEP) | 0/2 | - | - | - |" in text
     assert "linear" not in text.split("|---|")[-1]  # no row for a controller without V
     assert _floor_section(rows[rows["solver"] == "none"]) == []

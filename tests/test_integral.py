@@ -329,3 +329,38 @@ def test_linear_pi_under_a_ramp_settles_at_the_closed_form_offset():
     a = -np.linalg.solve(M, B3) * s
     drift = a * T + np.linalg.solve(M, a)
     assert finals[False][0] == pytest.approx(drift[0], rel=1e-3)
+
+
+def test_integral_section_reports_per_level_medians_and_first_passage():
+    """The sweep report's integral-action section: first passage named for what it is, and
+    under noise one median tail RMS per disturbance level (two seeds per level whose spread
+    differs from the medians), not the extremes over trajectories called a noise floor."""
+    import pandas as pd
+
+    from hyperjax.studies.report import _integral_section
+
+    rows = []
+    for ctrl in ("linear", "finite_time"):
+        for integral in (False, True):
+            for d in (0.0, 0.5):
+                for noise in (0.0, 1e-8):
+                    for seed, spread in enumerate((0.5, 1.5)):
+                        rms = (1e-3 if ctrl == "linear" else 2e-3) * (1 + 10 * d) * spread
+                        rows.append(
+                            {
+                                "controller": ctrl,
+                                "integral": integral,
+                                "input_disturbance": d,
+                                "noise_power": noise,
+                                "seed": seed,
+                                "diverged": False,
+                                "tail_max_norm": 2 * rms,
+                                "tail_rms_norm": rms,
+                                "first_hit_time_0.0001": 1.5 + seed,
+                            }
+                        )
+    text = "\n".join(_integral_section(pd.DataFrame(rows)))
+    assert "First-passage time [s] to |x| <= 0.0001:" in text and "ettling" not in text
+    # medians over the two seeds at each level: 1e-3 and 6e-3 for the linear law
+    assert "linear 0.001 (d = 0), 0.006 (d = 0.5); FT 0.002 (d = 0), 0.012 (d = 0.5)" in text
+    assert "noise floor" not in text

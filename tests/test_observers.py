@@ -432,3 +432,43 @@ def test_report_intervals_do_not_move_when_an_observer_level_is_added():
     rows_fewer = [r for r in fewer if r.startswith("| ") and " | x" in r]
     assert len(rows_full) == len(rows_fewer) > 20
     assert rows_full == rows_fewer
+
+
+def test_a_linear_observer_matches_the_exponent_both_regimes_predict():
+    """A Luenberger observer (nu = 0) has one predicted noise exponent, 1, in both regimes:
+    its rows say it matches 1, not that the verdict is indeterminate between two (equal)
+    predictions. The committed output-feedback results: slopes 1.00 +- 0.06 for every
+    controller and component."""
+    from pathlib import Path
+
+    import pandas as pd
+
+    from hyperjax.studies.config import load_config
+    from hyperjax.studies.report import _output_feedback_section
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = load_config(root / "configs" / "output_feedback.yaml")
+    results = pd.read_csv(root / "results" / "output_feedback" / "results.csv")
+    text = "\n".join(_output_feedback_section(results, cfg)).splitlines()
+    rows = [r for r in text if "| luenberger exact | x" in r]
+    assert len(rows) == 9  # 3 controllers x 3 components
+    for row in rows:
+        assert row.endswith("| matches 1 (both regimes predict it) |"), row
+
+
+def test_divergence_table_tells_the_estimators_apart():
+    """The committed output-feedback servo study diverges under several estimators at the same
+    grid point: the divergence table names the estimator, so no two of its rows read alike."""
+    from pathlib import Path
+
+    import pandas as pd
+
+    from hyperjax.studies.report import _divergence_section
+
+    root = Path(__file__).resolve().parents[1]
+    summary = pd.read_csv(root / "results" / "output_feedback_servo" / "summary.csv")
+    lines = _divergence_section(summary)
+    table = [r for r in lines[4].splitlines() if r.startswith("| ")]
+    assert "| estimator |" in table[0]
+    body = table[1:]  # the separator row starts "|---"
+    assert len(body) == 20 and len(set(body)) == len(body)

@@ -99,7 +99,11 @@ def test_implementation_section_fits_the_slope_and_says_when_it_matches():
     text = "\n".join(_implementation_section(_held_results(2.0))[0])
     assert "| 2 [" in text and "2: matches" in text
     text = "\n".join(_implementation_section(_held_results(0.5))[0])
-    assert "2: differs" in text
+    assert "2: differs (not the residual set)" in text
+    # with noise in the loop the noise-free prediction does not apply: no verdict, no cause
+    noisy = _held_results(0.5).assign(noise_power=1e-8)
+    text = "\n".join(_implementation_section(noisy)[0])
+    assert "2: n/a (noise or delay in the loop)" in text and ": differs" not in text
 
 
 def _chattering_results(tail_slope):

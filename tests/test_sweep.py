@@ -192,6 +192,35 @@ def test_degradation_relative_and_he_over_ft():
     assert (v.solver == "paper").all()
 
 
+def test_medians_both_at_numerical_zero_have_no_he_over_ft_ratio():
+    """HE and FT tails both below 1e-30 (|x| at numerical zero) give no HE/FT ratio: 1e-80
+    over 1e-83 is rounding, and the report's sentence says so instead of 0.001x; a state
+    norm above the threshold, and metrics of u, keep their ratio."""
+    from hyperjax.studies.report import _he_ft_sentence
+
+    df = synthetic_results()
+    at_zero = df.noise_power > 0  # the perturbed level converges exactly for both controllers
+    for m in ("tail_rms_norm", "tail_max_norm"):
+        df.loc[at_zero, m] *= np.where(df.loc[at_zero, "controller"] == "finite_time", 1e-80, 1e-83)
+    d = degradation(df)
+    at = d[(d.axis == "noise_power") & (d.level > 0) & (d.controller == "hyperexponential")]
+    for m in ("tail_rms_norm", "tail_max_norm"):
+        assert at[at.metric == m].vs_finite_time.isna().all(), m
+    assert at[at.metric == "max_abs_u"].vs_finite_time.notna().all()
+    sentence = _he_ft_sentence(d, "noise_power", {})
+    assert "both at numerical zero" in sentence and "0.001" not in sentence
+    # one controller above the threshold: the ratio stands
+    df.loc[at_zero & (df.controller == "finite_time"), "tail_rms_norm"] = 1e-3
+    d = degradation(df)
+    row = d[
+        (d.axis == "noise_power")
+        & (d.level > 0)
+        & (d.controller == "hyperexponential")
+        & (d.metric == "tail_rms_norm")
+    ]
+    assert row.vs_finite_time.notna().all()
+
+
 def test_steps_per_update_baseline_is_the_largest():
     df = synthetic_results()
     df = df[df.solver == "paper"].copy()
@@ -445,3 +474,18 @@ def test_upgrade_section_tabulates_the_unperturbed_rows(tmp_path):
     # the gain table: the ILF law is u = K x on V = 1, so its ratio to |K| is 1 there
     gain_row = next(line for line in text.splitlines() if "| HE | 1 |" in line)
     assert len(gain_row.split("|")) == 2 + 2 + 5
+
+
+def test_he_ft_table_names_its_context_column_for_what_it_holds():
+    """The HE/FT table's third column is the solver alone where nothing else varies, and the
+    context (design, solver, sampling mode) where the study varies more (the digital study)."""
+    from pathlib import Path
+
+    from hyperjax.studies.report import he_ft_table
+
+    root = Path(__file__).resolve().parents[1] / "results"
+    digital = he_ft_table(pd.read_csv(root / "digital" / "degradation.csv")).splitlines()
+    assert digital[0].startswith("| axis | level | context |")
+    assert "| paper mu=0.5, exact, consistent |" in "\n".join(digital)
+    default = he_ft_table(pd.read_csv(root / "default" / "degradation.csv")).splitlines()
+    assert default[0].startswith("| axis | level | solver |")

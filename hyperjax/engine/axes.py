@@ -395,7 +395,7 @@ AXIS_LIST: tuple[AxisSpec, ...] = (
     AxisSpec(
         "sampling_period",
         "sample_steps",
-        "V sampling period",
+        "sampling period",
         "s",
         time=True,
         integer=True,

@@ -27,6 +27,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from hyperjax.analysis.margins import SLOPE_SPREAD
 from hyperjax.core.canonical import COND_T_WARNING
 from hyperjax.core.controllers import CONTROLLERS
 from hyperjax.engine.axes import (
@@ -387,6 +388,15 @@ def plot_trace(traces: pd.DataFrame, example: int, path: Path) -> None:
 # ---------------------------------------------------------------- text
 
 
+def _growth(relative, unperturbed, what: str = " its unperturbed value") -> str:
+    """'1.02x its unperturbed value', or why there is no such figure."""
+    if not (relative is None or math.isnan(relative)):
+        return f"{_ratio(relative)}{what}"
+    if unperturbed == 0:
+        return "- (its unperturbed median is 0)"
+    return "- (no unperturbed median)"
+
+
 def _he_ft_sentence(degr: pd.DataFrame, axis: str, multi: dict) -> str:
     """One sentence: HE / FT and each one's growth at the axis's worst level."""
     d = degr[(degr["axis"] == axis) & (degr["metric"] == "tail_rms_norm")]
@@ -402,12 +412,23 @@ def _he_ft_sentence(degr: pd.DataFrame, axis: str, multi: dict) -> str:
     ft_rel_of = dict(zip(_join_key(ft_at, keys), ft_at["relative"], strict=True))
     he_at = he[he["level"] == worst]
     parts = []
+    ft_med_of = dict(zip(_join_key(ft_at, keys), ft_at["median"], strict=True))
+    ft_ref_of = dict(zip(_join_key(ft_at, keys), ft_at["unperturbed_median"], strict=True))
     for key, (_, row) in zip(_join_key(he_at, keys), he_at.iterrows(), strict=True):
         ft_rel = ft_rel_of.get(key, float("nan"))
+        ft_med = ft_med_of.get(key, float("nan"))
+        if row["median"] <= ZERO_THRESHOLD and ft_med <= ZERO_THRESHOLD:
+            parts.append(
+                f"no ratio with {_context_label(row, multi)}: both at numerical zero "
+                f"(HE {_fmt(row['median'])}, FT {_fmt(ft_med)}, at most {ZERO_THRESHOLD:g})"
+            )
+            continue
+        growth = (
+            f"FT at {_growth(ft_rel, ft_ref_of.get(key))}, "
+            f"HE at {_growth(row['relative'], row['unperturbed_median'], '')}"
+        )
         parts.append(
-            f"{_ratio(row['vs_finite_time'])} with {_context_label(row, multi)} "
-            f"(FT at {_ratio(ft_rel)} its unperturbed value, HE at "
-            f"{_ratio(row['relative'])})"
+            f"{_ratio(row['vs_finite_time'])} with {_context_label(row, multi)} ({growth})"
         )
     return (
         f"At {title} {_level(axis, worst)}, the hyperexponential controller's median tail "
@@ -453,9 +474,11 @@ def he_ft_table(degr: pd.DataFrame, multi: dict | None = None, study: str | None
     if d.empty:
         return "(no finite-time / hyperexponential pair in this sweep)"
     multi = multi if multi is not None else _multi(degr)
+    # the label holds more than the solver where the study varies design, sampling, ...
+    more = any(v for k, v in multi.items() if k != "solver_spec")
     header = (
         (["study"] if study else [])
-        + ["axis", "level", "solver"]
+        + ["axis", "level", "context" if more else "solver"]
         + [METRIC_TITLES[m] for m in DEGRADATION_METRICS]
     )
     rows = []
@@ -626,7 +649,7 @@ def _floor_section(results: pd.DataFrame) -> list[str]:
                 f"{len(hit)}/{len(g)}",
                 _fmt(float(np.median(hit["floor_time"]))) if len(hit) else "-",
                 _fmt(float(np.median(hit["floor_gain"]))) if len(hit) else "-",
-                _fmt(float(np.median(g["floor_fraction"]))),
+                _fmt(float(np.median(hit["floor_fraction"]))) if len(hit) else "-",
             ]
         )
     header = [
@@ -645,15 +668,12 @@ def _floor_section(results: pd.DataFrame) -> list[str]:
         "With the paper solver V cannot go below Vmin: from the first time the held V sits "
         "there (`floor_time`) the ILF controller is a fixed-gain linear loop with the gain "
         "`floor_gain` (rho(Vmin) for HE, 1/Vmin for FT) for the `floor_fraction` of the run. Over "
-        "every grid point (non-diverged trajectories; time and gain over those that reach it):",
+        "every grid point (non-diverged trajectories; time, gain and fraction over those that "
+        "reach it):",
         "",
         markdown_table(header, rows),
         "",
     ]
-
-
-# local slopes of one curve that differ by less than this are one asymptotic regime
-SLOPE_SPREAD = 0.5
 
 
 def _slope_fit(h: np.ndarray, groups: list[np.ndarray], rng) -> tuple[float, float, float]:
@@ -740,6 +760,9 @@ def _implementation_section(
                 prediction = f"{pred:.3g}: indeterminate (mixed regimes)"
             elif lo - 0.05 <= pred <= hi + 0.05:
                 prediction = f"{pred:.3g}: matches"
+            elif k["noise_power"] > 0 or k["delay"] > 0:
+                # the prediction is for the noise-free, undelayed residual set
+                prediction = f"{pred:.3g}: n/a (noise or delay in the loop)"
             else:
                 prediction = f"{pred:.3g}: differs (not the residual set)"
         elif homogeneous:
@@ -787,8 +810,9 @@ def _implementation_section(
         "settled within the horizon and no noise or delay dominates it. The verdict is 'matches' "
         "when the local slopes differ by at most 0.5 (one regime) and the prediction lies within "
         "0.05 of the interval; 'indeterminate' when the levels straddle a change of regime; "
-        "'differs' when one regime holds another slope (a noise floor, about 0.5 here, or a "
-        "transient that has not settled within the horizon, about 0). No prediction is derived "
+        "'differs' when one regime holds another slope without noise or delay in the loop (a "
+        "transient that has not settled within the horizon, about 0); 'n/a' where noise or "
+        "delay is in the loop (a noise floor holds a slope of about 0.5). No prediction is derived "
         "here for the implicit schemes; the linear law is shown once (zoh)."
         + (
             " Rows with integral action are left out (the predictions are the proportional "
@@ -1275,6 +1299,9 @@ def _output_feedback_section(results: pd.DataFrame, cfg) -> list[str]:
                 near_w = lo - 0.03 <= white <= hi + 0.03
                 if np.ptp(loc) > SLOPE_SPREAD:
                     verdict = "indeterminate (mixed regimes)"
+                elif near_b and bounded == white:
+                    # nu = 0 (a linear observer): the two regimes predict the same exponent
+                    verdict = f"matches {bounded:.3g} (both regimes predict it)"
                 elif near_b and near_w:
                     verdict = "indeterminate (both within the interval)"
                 elif near_b:
@@ -1351,12 +1378,12 @@ def _output_feedback_section(results: pd.DataFrame, cfg) -> list[str]:
     return lines
 
 
-# the first-passage threshold whose time the integral-action section reports as settling time
+# the first-passage threshold whose time the integral-action section reports
 SETTLING_EPS = 1e-4
 
 
 def _integral_section(results: pd.DataFrame) -> list[str]:
-    """Markdown lines on integral action: tail |x| and settling time against the disturbance.
+    """Markdown lines on integral action: tail |x| and first passage against the disturbance.
 
     Only for a study with the integral column (``simulation.integral``). One table per
     condition present in the grid: the clean constant disturbance, then each perturbation
@@ -1403,14 +1430,15 @@ def _integral_section(results: pd.DataFrame) -> list[str]:
         "",
         "PI: u = u_P + v, v' = u_i (hyperjax.core.integral; Ki = -B'P, conditional integration "
         "while the actuator saturates the way u_i pushes); P: the proportional law alone. "
-        "Steady-state error is the median max |x| over the tail window, the settling time the "
-        f"first time |x| <= {SETTLING_EPS:g} (inf: never). Constant disturbance d alone:",
+        "Steady-state error is the median max |x| over the tail window, the first-passage time "
+        f"the first time |x| <= {SETTLING_EPS:g} (inf: never; a loop may leave that ball again, "
+        "as its tail max shows). Constant disturbance d alone:",
         "",
         table(clean, "tail_max_norm"),
         "",
     ]
     if settle in clean.columns:
-        lines += ["Settling time [s] to |x| <= " + f"{SETTLING_EPS:g}:", "", table(clean, settle)]
+        lines += [f"First-passage time [s] to |x| <= {SETTLING_EPS:g}:", "", table(clean, settle)]
         lines += [""]
     for axis, (title, pick) in present.items():
         values = ok[axis].to_numpy(dtype=float)
@@ -1423,14 +1451,16 @@ def _integral_section(results: pd.DataFrame) -> list[str]:
         lines += [f"With {title.format(v=level)}:", "", table(part, "tail_max_norm"), ""]
         if axis == "noise_power":
             pi = part[part["integral"].astype(bool)]
-            floor = pi.groupby("controller", sort=False)["tail_rms_norm"]
+            per_d = pi.groupby(["controller", "input_disturbance"], sort=False)["tail_rms_norm"]
             spread = [
-                f"{CONTROLLER_SHORT.get(c, c)} {_fmt(float(g.min()))} to {_fmt(float(g.max()))}"
-                for c, g in floor
+                f"{CONTROLLER_SHORT.get(c, c)} "
+                + ", ".join(f"{_fmt(float(v))} (d = {d:g})" for (_, d), v in m.items())
+                for c, m in per_d.median().groupby(level=0, sort=False)
             ]
             lines += [
-                "The noise floor integral action reaches there (median tail RMS |x| over the "
-                f"disturbance levels, PI): {'; '.join(spread)}.",
+                "Median tail RMS |x| with integral action (PI) under this noise, per "
+                f"disturbance level: {'; '.join(spread)}. Where it grows with d the "
+                "disturbance, not the noise, sets the tail.",
                 "",
             ]
     return lines
@@ -1496,7 +1526,8 @@ def _upgrade_section(result: SweepResult) -> list[str]:
         "",
         "Unperturbed runs (every perturbation axis at its baseline), medians over seeds and x0: "
         "the upgraded FT / HE laws beside the user's linear u = K x they were built from "
-        "(`linear` uses that K).",
+        "(`linear` uses that K). first_hit_time_eps is the first time |x| <= eps (inf: not "
+        "within the horizon).",
         "",
         markdown_table(["design", "controller", *metrics], rows),
         "",
@@ -1517,6 +1548,8 @@ def _divergence_section(summary: pd.DataFrame) -> list[str]:
     if bad.empty:
         return []
     axes = [a for a in AXES if a in summary.columns]
+    # the context columns that tell the grid points apart where the study varies them
+    varied = [k for k in ("design", "observer", "integral") if _multi(summary).get(k)]
     rows = []
     for _, r in bad.sort_values("n_diverged", ascending=False, kind="stable").head(20).iterrows():
         rows.append(
@@ -1525,6 +1558,7 @@ def _divergence_section(summary: pd.DataFrame) -> list[str]:
                 solver_label(r["solver"], r["steps_per_update"]),
                 r["sampling"],
                 r["integrator"],
+                *[("PI" if r[k] else "P") if k == "integral" else str(r[k]) for k in varied],
                 *[_fmt(r[a]) for a in axes],
                 f"{int(r['n_diverged'])}/{int(r['n_trajectories'])}",
             ]
@@ -1534,6 +1568,7 @@ def _divergence_section(summary: pd.DataFrame) -> list[str]:
         "solver",
         "sampling",
         "integrator",
+        *[{"observer": "estimator"}.get(k, k) for k in varied],
         *[AXES[a].label() for a in axes],
         "diverged",
     ]
@@ -1659,8 +1694,8 @@ def write_report(result: SweepResult, overrides: Sequence[str] = ()) -> list[Pat
                 f"![trace {j}](plots/trace_{j}.png)",
                 "",
                 f"Example {j} ({label}; x0 = {cfg.grid.x0[0]}, seed {cfg.grid.seeds[0]}): "
-                "|x|(t) on a log scale (left) and ln V(t) as held by each "
-                "controller's V solver (right, symmetric log scale), one colour per "
+                "|x|(t) on a log scale (left) and -ln V(t) as held by each "
+                "controller's V solver (right, log scale, drawn where V < 1), one colour per "
                 "controller and one line style per solver.",
                 "",
             ]
@@ -1712,8 +1747,9 @@ def write_combined_report(
         "",
         "Each study varies one family of perturbations (see its own report for the setup). "
         "Entries are the hyperexponential controller's median divided by the finite-time "
-        "controller's at the same level and V solver (below 1: HE degrades less); medians "
-        "exclude diverged trajectories.",
+        "controller's at the same level and V solver (below 1: HE's median is the smaller "
+        "one at that level; how each controller's median moves from its unperturbed value is "
+        "in each study's report); medians exclude diverged trajectories.",
         "",
     ]
     figure = out / "he_over_ft.png"

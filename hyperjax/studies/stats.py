@@ -25,12 +25,15 @@ from hyperjax.engine.metrics import (
     ESTIMATION_METRICS,
     METRICS,
     OPTIONAL_METRICS,
+    ZERO_THRESHOLD,
 )
 from hyperjax.studies.io import NULLABLE_INT_COLUMNS
 
 # Static settings of a combination (one compiled program each).
 COMBO_KEYS = ("controller", "solver_spec", "solver", "iterations", "steps_per_update")
 # Static settings that tell two degradation curves apart (besides the controller).
+# degradation metrics that are norms of the state: below ZERO_THRESHOLD they are numerical zero
+STATE_NORM_METRICS = ("tail_rms_norm", "tail_max_norm")
 STATIC_CONTEXT_KEYS = ("solver_spec", "solver", "iterations", "sampling", "integrator")
 # Static switches written as a column only by the studies that vary them (integral action).
 OPTIONAL_STATIC_KEYS = ("integral",)
@@ -212,6 +215,14 @@ def degradation(results: pd.DataFrame, context_axes_extra=()) -> pd.DataFrame:
     )
     out = out.merge(ft, on=join, how="left", sort=False)
     out["vs_finite_time"] = np.where(out["_ft"] != 0, out["median"] / out["_ft"], np.nan)
+    # two medians of |x| both at numerical zero (the consistent scheme's exact convergence)
+    # have no meaningful ratio: 1e-80 over 1e-83 is rounding, not one controller doing better
+    both_zero = (
+        out["metric"].isin(STATE_NORM_METRICS)
+        & (out["median"] <= ZERO_THRESHOLD)
+        & (out["_ft"] <= ZERO_THRESHOLD)
+    )
+    out.loc[both_zero, "vs_finite_time"] = np.nan
     out = out.drop(columns="_ft")
     order = {a: i for i, a in enumerate(perturbation_axes())}
     out = out.sort_values(by="axis", key=lambda s: s.map(order), kind="stable").reset_index(
