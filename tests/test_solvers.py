@@ -310,6 +310,33 @@ def test_warm_newton_every_update_matches_bisection(fam, paper_gains):
     assert ds.max() < 1e-12, ds.max()
 
 
+def test_newton_count_after_measurement_jumps_is_documented():
+    """The stated accuracy of the default count, where it ends: with noise held over 10 steps
+    (the benchmark's noise-and-delay case, power 1e-5, delay 50 ms) the measurement jumps and s
+    with it (by up to 1.2 between updates); 4 warm Newton steps then leave up to ~2.5e-9 in s
+    against 64 bisection steps, 5 steps stay within 1e-12 (ExactSolver's docstring, README)."""
+    from dataclasses import replace
+
+    from hyperjax.core.ilf import log_rho
+    from hyperjax.engine.batch import simulate
+    from hyperjax.studies.bench import CASES, scenarios
+
+    case = CASES["he_noise_delay"]
+    base = replace(case.config(2000), trace_every=1)
+    two = jax.tree_util.tree_map(lambda a: a[:2], scenarios(case, 256))
+
+    def log_l(solver):
+        log_v = simulate(replace(base, solver=solver), two)[1].log_v
+        return np.asarray(jnp.where(log_v > 0, -log_v, log_rho(jnp.minimum(log_v, 0.0))))
+
+    root = log_l(ExactSolver(method="bisection"))
+    four = np.abs(log_l(ExactSolver()) - root)
+    five = np.abs(log_l(ExactSolver(iterations=5)) - root)
+    assert ExactSolver().iterations == 4
+    assert 1e-10 < four.max() < 1e-8 and 0.01 < np.mean(four > 1e-12) < 0.2
+    assert five.max() < 1e-12
+
+
 def test_paper_solver_printed_recursion_uses_rho_for_every_v(paper_gains):
     """recursion='printed' compares x' D(rho(V)) P D(rho(V)) x with 1 for every V (Remark 1 as
     printed). x = (2, 0, 0), x'Px = 13.2: by hand, rho(2) = 0.620 gives 1.95 > 1 (grow) and

@@ -296,13 +296,19 @@ class VSolver:
 
 @dataclass(frozen=True)
 class ExactSolver(VSolver):
-    """Exact V: s = ln l solved to the last few ulp of s at every update.
+    """Exact V: s = ln l solved by a fixed count of steps per update.
 
     method: 'bisection' (a fixed count of halvings of the (normus) bracket, then one Newton
         step; 64 resolve s over any float64 state) or 'newton' (safeguarded Newton inside the
         same bracket, warm-started from the previous update's s).
     iterations: static iteration count per update (default: 64 for bisection, 4 for newton;
-        ``warm_start`` primes the first update with a 12-step cold solve).
+        ``warm_start`` primes the first update with a 12-step cold solve). The 4 Newton steps
+        keep s within 1e-12 of the 64-bisection root (3e-15 measured) where the measurement
+        moves little between updates: the standard benchmark case, noise redrawn every step,
+        V sampled every 25 steps (3 steps leave 4e-8 there). Where the measurement jumps (noise
+        held over 10 steps at power 1e-5: s moves by up to 1.2 between updates), 4 steps leave
+        up to 2.7e-9 in a few % of the updates and 5 steps stay within 1e-12; give
+        ``iterations=5`` for such runs.
     The state carries the previous s in ``a`` (the warm start) and V in ``b``.
     """
 
