@@ -313,8 +313,9 @@ def test_warm_newton_every_update_matches_bisection(fam, paper_gains):
 def test_newton_count_after_measurement_jumps_is_documented():
     """The stated accuracy of the default count, where it ends: with noise held over 10 steps
     (the benchmark's noise-and-delay case, power 1e-5, delay 50 ms) the measurement jumps and s
-    with it (by up to 1.2 between updates); 4 warm Newton steps then leave up to ~2.5e-9 in s
-    against 64 bisection steps, 5 steps stay within 1e-12 (ExactSolver's docstring, README)."""
+    with it (by up to 1.8 between updates on these 2 trajectories x 2000 steps); 4 warm Newton
+    steps then leave 2.5e-9 in s against 64 bisection steps, in 8.6 % of the updates, and 5
+    steps stay within 1e-12 (ExactSolver's docstring, README: 256 trajectories)."""
     from dataclasses import replace
 
     from hyperjax.core.ilf import log_rho

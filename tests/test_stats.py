@@ -104,6 +104,9 @@ def test_implementation_section_fits_the_slope_and_says_when_it_matches():
     noisy = _held_results(0.5).assign(noise_power=1e-8)
     text = "\n".join(_implementation_section(noisy)[0])
     assert "2: n/a (noise or delay in the loop)" in text and ": differs" not in text
+    # a slope that happens to match under noise is no confirmation either
+    text = "\n".join(_implementation_section(_held_results(2.0).assign(delay=0.005))[0])
+    assert "2: n/a (noise or delay in the loop)" in text and "2: matches" not in text
 
 
 def _chattering_results(tail_slope):

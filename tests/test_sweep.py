@@ -196,7 +196,7 @@ def test_medians_both_at_numerical_zero_have_no_he_over_ft_ratio():
     """HE and FT tails both below 1e-30 (|x| at numerical zero) give no HE/FT ratio: 1e-80
     over 1e-83 is rounding, and the report's sentence says so instead of 0.001x; a state
     norm above the threshold, and metrics of u, keep their ratio."""
-    from hyperjax.studies.report import _he_ft_sentence
+    from hyperjax.studies.report import _he_ft_sentence, he_ft_table
 
     df = synthetic_results()
     at_zero = df.noise_power > 0  # the perturbed level converges exactly for both controllers
@@ -209,6 +209,7 @@ def test_medians_both_at_numerical_zero_have_no_he_over_ft_ratio():
     assert at[at.metric == "max_abs_u"].vs_finite_time.notna().all()
     sentence = _he_ft_sentence(d, "noise_power", {})
     assert "both at numerical zero" in sentence and "0.001" not in sentence
+    assert "n/a: both at 0" in he_ft_table(d)
     # one controller above the threshold: the ratio stands
     df.loc[at_zero & (df.controller == "finite_time"), "tail_rms_norm"] = 1e-3
     d = degradation(df)
@@ -219,6 +220,26 @@ def test_medians_both_at_numerical_zero_have_no_he_over_ft_ratio():
         & (d.metric == "tail_rms_norm")
     ]
     assert row.vs_finite_time.notna().all()
+    # HE at numerical zero at the level and unperturbed (1e-80 over 1e-83): no growth figure
+    he = df.controller == "hyperexponential"
+    df.loc[he & ~at_zero, "tail_rms_norm"] *= 1e-80
+    d = degradation(df)
+    at = d[(d.axis == "noise_power") & (d.metric == "tail_rms_norm") & (d.level > 0)]
+    assert at[at.controller == "hyperexponential"].relative.isna().all()
+    assert at[at.controller == "finite_time"].relative.notna().all()
+    assert "HE at - (both at numerical zero)" in _he_ft_sentence(d, "noise_power", {})
+
+
+def test_he_ft_sentence_says_why_a_growth_is_missing():
+    """Every HE run at the worst level diverged: no median there, and the sentence says so
+    (not that the unperturbed median is missing)."""
+    from hyperjax.studies.report import _he_ft_sentence
+
+    df = synthetic_results()
+    df.loc[(df.controller == "hyperexponential") & (df.noise_power > 0), "diverged"] = True
+    sentence = _he_ft_sentence(degradation(df), "noise_power", {})
+    assert "HE at - (every run at this level diverged)" in sentence
+    assert "FT at 11.0x its unperturbed value" in sentence
 
 
 def test_steps_per_update_baseline_is_the_largest():

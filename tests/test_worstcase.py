@@ -669,7 +669,7 @@ def test_worstcase_report_says_why_a_number_is_missing(tmp_path):
     assert "| 6 | indeterminate |" in text and "| 7 | yes |" in text
     assert (
         "- finite_time / exact / sampling_period_zoh / tail max vs h / x2: **indeterminate**: "
-        "local slopes from 5.71 to 50.6 (spread 44.9 > 0.5): not asymptotic, so p = 13.8 is "
+        "local slopes from 5.71 to 50.6 (a spread above 0.5): not asymptotic, so p = 13.8 is "
         "not compared with the prediction 6."
     ) in text
     assert "x3: **indeterminate**: no fit" in text and "| n/a: no fit |" in text

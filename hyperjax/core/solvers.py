@@ -306,9 +306,9 @@ class ExactSolver(VSolver):
         keep s within 1e-12 of the 64-bisection root (3e-15 measured) where the measurement
         moves little between updates: the standard benchmark case, noise redrawn every step,
         V sampled every 25 steps (3 steps leave 4e-8 there). Where the measurement jumps (noise
-        held over 10 steps at power 1e-5: s moves by up to 1.2 between updates), 4 steps leave
-        up to 2.7e-9 in a few % of the updates and 5 steps stay within 1e-12; give
-        ``iterations=5`` for such runs.
+        held over 10 steps at power 1e-5, the benchmark's noise-and-delay case: s moves by up
+        to 2.5 between updates over 256 trajectories x 2000 steps), 4 steps leave up to 2.7e-9
+        in 0.27 % of the updates and 5 steps stay within 1e-12; give ``iterations=5`` there.
     The state carries the previous s in ``a`` (the warm start) and V in ``b``.
     """
 

@@ -107,6 +107,8 @@ class MetricSpec:
             part of them).
         statistic: summarised (median, p90, max) in summary.csv.
         per_state: one entry per state component ([n]; columns name_x1 .. name_xn).
+        state_norm: a norm of the state, numerical zero at or below ZERO_THRESHOLD (two such
+            medians have no meaningful ratio).
     """
 
     name: str
@@ -120,6 +122,7 @@ class MetricSpec:
     degradation: int = 0
     statistic: bool = True
     per_state: bool = False
+    state_norm: bool = False
 
 
 def _u_max_abs(u):
@@ -165,6 +168,7 @@ METRICS: tuple[MetricSpec, ...] = (
         lambda i: i.norm0,
         lambda m, v: v.norm_next,
         gradient="smooth",
+        state_norm=True,
     ),
     MetricSpec(
         "tail_max_norm",
@@ -174,6 +178,7 @@ METRICS: tuple[MetricSpec, ...] = (
         lambda m, v: jnp.where(_live_tail(v), jnp.maximum(m, v.norm_next), m),
         gradient="kinked",
         degradation=2,
+        state_norm=True,
     ),
     MetricSpec(
         "tail_rms_norm",
@@ -184,6 +189,7 @@ METRICS: tuple[MetricSpec, ...] = (
         finalize=lambda m, f: jnp.sqrt(m / f.tail_steps),
         gradient="smooth",
         degradation=1,
+        state_norm=True,
     ),
     MetricSpec(
         "first_hit_time",
@@ -438,6 +444,7 @@ KINKED_METRICS = tuple(s.name for s in METRICS if s.gradient == "kinked")
 DEGRADATION_METRICS = tuple(
     s.name for s in sorted((s for s in METRICS if s.degradation), key=lambda s: s.degradation)
 )
+STATE_NORM_METRICS = tuple(s.name for s in METRICS if s.state_norm)
 METRIC_TITLES = {s.name: s.title for s in METRIC_SPECS.values()}
 
 
@@ -525,6 +532,7 @@ __all__ = [
     "Metrics",
     "ObservedMetrics",
     "StepView",
+    "STATE_NORM_METRICS",
     "ZERO_THRESHOLD",
     "check_optional",
     "finalize",

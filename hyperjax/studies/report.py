@@ -42,7 +42,7 @@ from hyperjax.engine.axes import (
 from hyperjax.engine.metrics import DEGRADATION_METRICS, METRIC_TITLES, ZERO_THRESHOLD
 from hyperjax.studies.io import to_csv, write_atomic
 from hyperjax.studies.plan import solver_label
-from hyperjax.studies.stats import curve_context
+from hyperjax.studies.stats import at_numerical_zero, curve_context
 from hyperjax.studies.sweep import SweepResult
 
 PERTURBATION_AXES = perturbation_axes()
@@ -388,13 +388,17 @@ def plot_trace(traces: pd.DataFrame, example: int, path: Path) -> None:
 # ---------------------------------------------------------------- text
 
 
-def _growth(relative, unperturbed, what: str = " its unperturbed value") -> str:
-    """'1.02x its unperturbed value', or why there is no such figure."""
-    if not (relative is None or math.isnan(relative)):
-        return f"{_ratio(relative)}{what}"
-    if unperturbed == 0:
+def _growth(row, what: str = " its unperturbed value") -> str:
+    """'1.02x its unperturbed value' of a degradation row, or why there is no such figure."""
+    if not math.isnan(row["relative"]):
+        return f"{_ratio(row['relative'])}{what}"
+    if math.isnan(row["median"]):
+        return "- (every run at this level diverged)"
+    if math.isnan(row["unperturbed_median"]):
+        return "- (every unperturbed run diverged)"
+    if row["unperturbed_median"] == 0:
         return "- (its unperturbed median is 0)"
-    return "- (no unperturbed median)"
+    return "- (both at numerical zero)"
 
 
 def _he_ft_sentence(degr: pd.DataFrame, axis: str, multi: dict) -> str:
@@ -409,27 +413,25 @@ def _he_ft_sentence(degr: pd.DataFrame, axis: str, multi: dict) -> str:
     # the FT curve of the same context (solver, design, sampling, integrator, context axes)
     keys = [*curve_context(d), "steps_per_update"]
     ft_at = ft[ft["level"] == worst]
-    ft_rel_of = dict(zip(_join_key(ft_at, keys), ft_at["relative"], strict=True))
+    ft_row_of = {k: r for k, (_, r) in zip(_join_key(ft_at, keys), ft_at.iterrows(), strict=True)}
     he_at = he[he["level"] == worst]
     parts = []
-    ft_med_of = dict(zip(_join_key(ft_at, keys), ft_at["median"], strict=True))
-    ft_ref_of = dict(zip(_join_key(ft_at, keys), ft_at["unperturbed_median"], strict=True))
     for key, (_, row) in zip(_join_key(he_at, keys), he_at.iterrows(), strict=True):
-        ft_rel = ft_rel_of.get(key, float("nan"))
-        ft_med = ft_med_of.get(key, float("nan"))
-        if row["median"] <= ZERO_THRESHOLD and ft_med <= ZERO_THRESHOLD:
+        ft_row = ft_row_of.get(key)
+        where = _context_label(row, multi)
+        if ft_row is None:
+            parts.append(f"{_ratio(row['vs_finite_time'])} with {where} (no FT curve there)")
+            continue
+        if at_numerical_zero("tail_rms_norm", row["median"]) and at_numerical_zero(
+            "tail_rms_norm", ft_row["median"]
+        ):
             parts.append(
-                f"no ratio with {_context_label(row, multi)}: both at numerical zero "
-                f"(HE {_fmt(row['median'])}, FT {_fmt(ft_med)}, at most {ZERO_THRESHOLD:g})"
+                f"no ratio with {where}: both at numerical zero (HE {_fmt(row['median'])}, "
+                f"FT {_fmt(ft_row['median'])}, at most {ZERO_THRESHOLD:g})"
             )
             continue
-        growth = (
-            f"FT at {_growth(ft_rel, ft_ref_of.get(key))}, "
-            f"HE at {_growth(row['relative'], row['unperturbed_median'], '')}"
-        )
-        parts.append(
-            f"{_ratio(row['vs_finite_time'])} with {_context_label(row, multi)} ({growth})"
-        )
+        growth = f"FT at {_growth(ft_row)}, HE at {_growth(row, '')}"
+        parts.append(f"{_ratio(row['vs_finite_time'])} with {where} ({growth})")
     return (
         f"At {title} {_level(axis, worst)}, the hyperexponential controller's median tail "
         f"RMS |x| is, relative to the finite-time one's, {'; '.join(parts)}."
@@ -483,15 +485,21 @@ def he_ft_table(degr: pd.DataFrame, multi: dict | None = None, study: str | None
     )
     rows = []
     keys = ["axis", "level", *curve_context(d), "steps_per_update"]
+    hes = degr[degr["controller"] == "hyperexponential"]
     for _, g in d.groupby(keys, sort=False, dropna=False):
         first = g.iloc[0]
-        vals = {r["metric"]: r["vs_finite_time"] for _, r in g.iterrows()}
+        # every metric's HE row of this point: a ratio, or NaN where both medians are zero
+        at = hes.merge(g[keys].drop_duplicates(), on=keys, how="inner")
+        cells = {}
+        for _, r in at.iterrows():
+            zero = math.isnan(r["vs_finite_time"]) and at_numerical_zero(r["metric"], r["median"])
+            cells[r["metric"]] = "n/a: both at 0" if zero else _ratio(r["vs_finite_time"])
         row = ([study] if study else []) + [
             axis_title(first["axis"])[0],
             _level(first["axis"], first["level"]),
             _context_label(first, multi),
         ]
-        rows.append(row + [_ratio(vals.get(m)) for m in DEGRADATION_METRICS])
+        rows.append(row + [cells.get(m, "-") for m in DEGRADATION_METRICS])
     return markdown_table(header, rows)
 
 
@@ -756,13 +764,13 @@ def _implementation_section(
         one_regime = np.ptp(local) <= SLOPE_SPREAD
         if k["sampling"] == "zoh" and homogeneous:
             pred = 1.0 / k["mu"]
-            if not one_regime:
+            if k["noise_power"] > 0 or k["delay"] > 0:
+                # the prediction is for the noise-free, undelayed residual set
+                prediction = f"{pred:.3g}: n/a (noise or delay in the loop)"
+            elif not one_regime:
                 prediction = f"{pred:.3g}: indeterminate (mixed regimes)"
             elif lo - 0.05 <= pred <= hi + 0.05:
                 prediction = f"{pred:.3g}: matches"
-            elif k["noise_power"] > 0 or k["delay"] > 0:
-                # the prediction is for the noise-free, undelayed residual set
-                prediction = f"{pred:.3g}: n/a (noise or delay in the loop)"
             else:
                 prediction = f"{pred:.3g}: differs (not the residual set)"
         elif homogeneous:
@@ -808,7 +816,8 @@ def _implementation_section(
         "|x_i| ~ h^(r_i / mu) with r_i = 1 + (n - i) mu, so |x| (dominated by x_n, r_n = 1) "
         "~ h^(1/mu); it applies only where the tail is that residual set, i.e. the loop has "
         "settled within the horizon and no noise or delay dominates it. The verdict is 'matches' "
-        "when the local slopes differ by at most 0.5 (one regime) and the prediction lies within "
+        f"when the local slopes differ by at most {SLOPE_SPREAD:g} (one regime) and the "
+        "prediction lies within "
         "0.05 of the interval; 'indeterminate' when the levels straddle a change of regime; "
         "'differs' when one regime holds another slope without noise or delay in the loop (a "
         "transient that has not settled within the horizon, about 0); 'n/a' where noise or "
@@ -1631,7 +1640,9 @@ def write_report(result: SweepResult, overrides: Sequence[str] = ()) -> list[Pat
             "## Hyperexponential relative to finite time",
             "",
             "Each entry is the hyperexponential controller's median divided by the "
-            "finite-time controller's at the same level and solver (below 1: HE is better).",
+            "finite-time controller's at the same level and in the same context (below 1: HE's "
+            f"median is the smaller one); n/a where both medians of |x| are numerical zero (<= "
+            f"{ZERO_THRESHOLD:g}).",
             "",
             he_ft_table(degr, multi),
             "",

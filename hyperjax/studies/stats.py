@@ -25,6 +25,7 @@ from hyperjax.engine.metrics import (
     ESTIMATION_METRICS,
     METRICS,
     OPTIONAL_METRICS,
+    STATE_NORM_METRICS,
     ZERO_THRESHOLD,
 )
 from hyperjax.studies.io import NULLABLE_INT_COLUMNS
@@ -32,8 +33,6 @@ from hyperjax.studies.io import NULLABLE_INT_COLUMNS
 # Static settings of a combination (one compiled program each).
 COMBO_KEYS = ("controller", "solver_spec", "solver", "iterations", "steps_per_update")
 # Static settings that tell two degradation curves apart (besides the controller).
-# degradation metrics that are norms of the state: below ZERO_THRESHOLD they are numerical zero
-STATE_NORM_METRICS = ("tail_rms_norm", "tail_max_norm")
 STATIC_CONTEXT_KEYS = ("solver_spec", "solver", "iterations", "sampling", "integrator")
 # Static switches written as a column only by the studies that vary them (integral action).
 OPTIONAL_STATIC_KEYS = ("integral",)
@@ -138,6 +137,20 @@ def summarize(results: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
+def at_numerical_zero(metric: str, value: float) -> bool:
+    """Whether a median of a state norm is numerical zero (|x| <= ZERO_THRESHOLD)."""
+    return metric in STATE_NORM_METRICS and value <= ZERO_THRESHOLD
+
+
+def _relative(metric: str, median: float, unperturbed: float) -> float:
+    """median / unperturbed; NaN for a zero unperturbed median or two numerical zeros."""
+    if unperturbed == 0 or (
+        at_numerical_zero(metric, median) and at_numerical_zero(metric, unperturbed)
+    ):
+        return float("nan")
+    return median / unperturbed
+
+
 def degradation(results: pd.DataFrame, context_axes_extra=()) -> pd.DataFrame:
     """Per perturbation axis and level: each controller's median relative to its unperturbed one.
 
@@ -149,7 +162,8 @@ def degradation(results: pd.DataFrame, context_axes_extra=()) -> pd.DataFrame:
     sampling mode, integrator, context axes such as the noise sample time) and controller,
     pooling seeds and initial states. ``relative`` is the median over the median at the axis's
     baseline level; ``vs_finite_time`` is the median over the finite-time controller's in the
-    same context and level (so HE / FT on hyperexponential rows). Diverged trajectories are
+    same context and level (so HE / FT on hyperexponential rows); both are NaN for two medians
+    of a state norm at numerical zero (<= ZERO_THRESHOLD). Diverged trajectories are
     excluded from the medians and counted in ``n_diverged``. Axes in ``context_axes_extra``
     get no table of their own: their levels separate curves instead.
     """
@@ -190,7 +204,7 @@ def degradation(results: pd.DataFrame, context_axes_extra=()) -> pd.DataFrame:
                             "n_diverged": int(len(at) - len(ok)),
                             "median": med,
                             "unperturbed_median": ref_med,
-                            "relative": med / ref_med if ref_med != 0 else float("nan"),
+                            "relative": _relative(m, med, ref_med),
                         }
                     )
     cols = [
@@ -217,10 +231,12 @@ def degradation(results: pd.DataFrame, context_axes_extra=()) -> pd.DataFrame:
     out["vs_finite_time"] = np.where(out["_ft"] != 0, out["median"] / out["_ft"], np.nan)
     # two medians of |x| both at numerical zero (the consistent scheme's exact convergence)
     # have no meaningful ratio: 1e-80 over 1e-83 is rounding, not one controller doing better
-    both_zero = (
-        out["metric"].isin(STATE_NORM_METRICS)
-        & (out["median"] <= ZERO_THRESHOLD)
-        & (out["_ft"] <= ZERO_THRESHOLD)
+    both_zero = np.array(
+        [
+            at_numerical_zero(m, a) and at_numerical_zero(m, b)
+            for m, a, b in zip(out["metric"], out["median"], out["_ft"], strict=True)
+        ],
+        dtype=bool,
     )
     out.loc[both_zero, "vs_finite_time"] = np.nan
     out = out.drop(columns="_ft")
@@ -247,6 +263,7 @@ def _ordered(levels, axis: str) -> list:
 __all__ = [
     "COMBO_KEYS",
     "DESIGN_KEYS",
+    "at_numerical_zero",
     "axis_columns",
     "context_keys",
     "curve_context",

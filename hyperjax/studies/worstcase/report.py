@@ -10,7 +10,6 @@ import numpy as np
 import pandas as pd
 
 from hyperjax.analysis import margins as mg
-from hyperjax.analysis.margins import SLOPE_SPREAD
 from hyperjax.studies.figures import frame_markdown
 from hyperjax.studies.io import write_atomic
 from hyperjax.studies.report import _save, subplots
@@ -203,9 +202,9 @@ def _exponents_section(cfg, exps: pd.DataFrame, raw: list[dict]) -> list[str]:
         f"{mg.ABOVE_UNPERTURBED:g}x of the unperturbed loop's is `not applicable (unperturbed "
         "tail)`. `inside`: `yes` where the prediction lies in [`p_low`, `p_high`], `no` where "
         "it does not, `indeterminate` where the local slopes spread (largest minus smallest) "
-        f"by more than {SLOPE_SPREAD:g}: the fit is not in one asymptotic regime, p is no "
+        f"by more than {mg.SLOPE_SPREAD:g}: the fit is not in one asymptotic regime, p is no "
         "estimate of the asymptotic exponent, and an interval widened to drifting slopes "
-        "neither confirms nor refutes the prediction.",
+        "neither confirms nor refutes the prediction (and where there is no fit at all).",
         "",
         frame_markdown(view, ".3g"),
         "",
@@ -259,8 +258,8 @@ def _indeterminate_notes(exps: pd.DataFrame) -> list[str]:
     for r in exps[exps.inside == "indeterminate"].itertuples():
         local = [float(v) for v in r.local_slopes.split()]
         why = (
-            f"local slopes from {min(local):.3g} to {max(local):.3g} (spread "
-            f"{max(local) - min(local):.3g} > {SLOPE_SPREAD:g}): not asymptotic, so p = "
+            f"local slopes from {min(local):.3g} to {max(local):.3g} (a spread above "
+            f"{mg.SLOPE_SPREAD:g}): not asymptotic, so p = "
             f"{r.p:.3g} is not compared with the prediction {r.predicted:.3g}"
             if not math.isnan(r.p)
             else "no fit (fewer than two levels with |x_i| > 0)"
