@@ -472,7 +472,12 @@ def _axis_table(degr: pd.DataFrame, axis: str, multi: dict) -> str:
 
 def he_ft_table(degr: pd.DataFrame, multi: dict | None = None, study: str | None = None) -> str:
     """Table of HE / FT median ratios for every degradation metric at every axis level."""
-    d = degr[(degr["controller"] == "hyperexponential") & degr["vs_finite_time"].notna()]
+    he = degr[degr["controller"] == "hyperexponential"]
+    # a ratio, or none because both medians are numerical zero (FT's too: the ratio is NaN)
+    zero = he["vs_finite_time"].isna() & np.array(
+        [at_numerical_zero(m, v) for m, v in zip(he["metric"], he["median"], strict=True)]
+    )
+    d = he[he["vs_finite_time"].notna() | zero]
     if d.empty:
         return "(no finite-time / hyperexponential pair in this sweep)"
     multi = multi if multi is not None else _multi(degr)
@@ -485,15 +490,12 @@ def he_ft_table(degr: pd.DataFrame, multi: dict | None = None, study: str | None
     )
     rows = []
     keys = ["axis", "level", *curve_context(d), "steps_per_update"]
-    hes = degr[degr["controller"] == "hyperexponential"]
     for _, g in d.groupby(keys, sort=False, dropna=False):
         first = g.iloc[0]
-        # every metric's HE row of this point: a ratio, or NaN where both medians are zero
-        at = hes.merge(g[keys].drop_duplicates(), on=keys, how="inner")
-        cells = {}
-        for _, r in at.iterrows():
-            zero = math.isnan(r["vs_finite_time"]) and at_numerical_zero(r["metric"], r["median"])
-            cells[r["metric"]] = "n/a: both at 0" if zero else _ratio(r["vs_finite_time"])
+        cells = {
+            r["metric"]: "n/a: both at 0" if zero[i] else _ratio(r["vs_finite_time"])
+            for i, r in g.iterrows()
+        }
         row = ([study] if study else []) + [
             axis_title(first["axis"])[0],
             _level(first["axis"], first["level"]),

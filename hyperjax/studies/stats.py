@@ -142,13 +142,14 @@ def at_numerical_zero(metric: str, value: float) -> bool:
     return metric in STATE_NORM_METRICS and value <= ZERO_THRESHOLD
 
 
-def _relative(metric: str, median: float, unperturbed: float) -> float:
-    """median / unperturbed; NaN for a zero unperturbed median or two numerical zeros."""
-    if unperturbed == 0 or (
-        at_numerical_zero(metric, median) and at_numerical_zero(metric, unperturbed)
+def _ratio_to(metric: str, median: float, reference: float) -> float:
+    """median / reference; NaN for a zero reference or two numerical zeros (two medians of |x|
+    at 1e-80 and 1e-83 differ by rounding, not one controller doing better)."""
+    if reference == 0 or (
+        at_numerical_zero(metric, median) and at_numerical_zero(metric, reference)
     ):
         return float("nan")
-    return median / unperturbed
+    return median / reference
 
 
 def degradation(results: pd.DataFrame, context_axes_extra=()) -> pd.DataFrame:
@@ -204,7 +205,7 @@ def degradation(results: pd.DataFrame, context_axes_extra=()) -> pd.DataFrame:
                             "n_diverged": int(len(at) - len(ok)),
                             "median": med,
                             "unperturbed_median": ref_med,
-                            "relative": _relative(m, med, ref_med),
+                            "relative": _ratio_to(m, med, ref_med),
                         }
                     )
     cols = [
@@ -228,17 +229,9 @@ def degradation(results: pd.DataFrame, context_axes_extra=()) -> pd.DataFrame:
         columns={"median": "_ft"}
     )
     out = out.merge(ft, on=join, how="left", sort=False)
-    out["vs_finite_time"] = np.where(out["_ft"] != 0, out["median"] / out["_ft"], np.nan)
-    # two medians of |x| both at numerical zero (the consistent scheme's exact convergence)
-    # have no meaningful ratio: 1e-80 over 1e-83 is rounding, not one controller doing better
-    both_zero = np.array(
-        [
-            at_numerical_zero(m, a) and at_numerical_zero(m, b)
-            for m, a, b in zip(out["metric"], out["median"], out["_ft"], strict=True)
-        ],
-        dtype=bool,
-    )
-    out.loc[both_zero, "vs_finite_time"] = np.nan
+    out["vs_finite_time"] = [
+        _ratio_to(m, a, b) for m, a, b in zip(out["metric"], out["median"], out["_ft"], strict=True)
+    ]
     out = out.drop(columns="_ft")
     order = {a: i for i, a in enumerate(perturbation_axes())}
     out = out.sort_values(by="axis", key=lambda s: s.map(order), kind="stable").reset_index(
